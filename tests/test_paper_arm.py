@@ -96,8 +96,8 @@ def test_feedforward_moves_before_the_reference_does(runs):
 def test_contour_error_on_lines_and_arc(runs, name):
     # Issue 6: < 1 mm on the lines, < 2 mm on the arc, more than 0.5 s from the start, the
     # corner and the stop - and, for the LQ law, from the tangent joints as well: there the
-    # curvature jumps, and the optimum itself (K(w) above) leaves the path by ~3.5 mm
-    # (a / omega^2 scale, a = v^2/R = 2 m/s^2); see the next test.
+    # curvature jumps, and the optimum itself leaves the path by 3 mm (closed form in
+    # test_tangent_joint_error_is_the_closed_form), so no run of this law meets 1 mm there.
     log = runs[name]["log"]
     y = np.c_[log["ytrue0"], log["ytrue1"]]
     N = len(y)
@@ -129,6 +129,43 @@ def test_tangent_joints_are_as_smooth_as_the_optimum(runs):
     assert sel.sum() > 50
     assert c[sel].max() <= 1.10 * c_opt[sel].max()
     assert c_opt[sel].max() > 1e-3
+
+
+def test_tangent_joint_error_is_the_closed_form(runs):
+    # Why the 1 mm bound cannot hold at a tangent joint, by hand: the optimum's error obeys
+    # e'''' + omega^4 e = r'''' (from K(w) above), so e = f * r'''' with the Green's function
+    # f(t) = exp(-u) (cos u + sin u) / (2 sqrt(2) omega^3), u = omega |t| / sqrt(2). Where the arc
+    # ends, r'' steps from a = v^2/R along the normal n to 0 (r'''' holds -a n delta' there), and
+    # on the arc r''''.n = -a w_c^2 cos(w_c tau), w_c = v/R. On the line after the arc the
+    # distance to the path is the normal error, at time t after the joint:
+    #   e_n(t) = -a f'(t) - a w_c^2 int_0^L f(t + tau) cos(w_c tau) dtau  (tau: time before it)
+    # whose first term alone peaks at a exp(-pi/4) / (2 sqrt(2) omega^2) = 3.2 mm, t = 0.11 s.
+    # The run must match max |e_n| within 10 % (the 100 Hz sampling, omega T, as above).
+    from scipy.integrate import quad
+
+    v, R = JOB.reference["speed"], JOB.reference["R"]
+    a, wc = v**2 / R, v / R
+    arc = next(s for s in REF.segments if s.kind == "arc")
+    L = arc.t_end - arc.t_start
+
+    def f(t):
+        u = OMEGA * abs(t) / np.sqrt(2)
+        return np.exp(-u) * (np.cos(u) + np.sin(u)) / (2 * np.sqrt(2) * OMEGA**3)
+
+    def e_n(t):
+        u = OMEGA * t / np.sqrt(2)
+        df = -np.exp(-u) * np.sin(u) / (2 * OMEGA**2)
+        return -a * df - a * wc**2 * quad(lambda tau: f(t + tau) * np.cos(wc * tau), 0, L)[0]
+
+    closed = np.abs([e_n(t) for t in np.linspace(0.0, 0.5, 501)]).max()
+    assert a * np.exp(-np.pi / 4) / (2 * np.sqrt(2) * OMEGA**2) == pytest.approx(3.224e-3, rel=1e-3)
+    assert closed > 1e-3
+
+    log = runs["lq"]["log"]
+    y = np.c_[log["ytrue0"], log["ytrue1"]]
+    t = REF.t[: len(y)]
+    after = (t >= arc.t_end) & (t <= arc.t_end + 0.5)
+    assert REF.path_distance(y)[after].max() == pytest.approx(closed, rel=0.10)
 
 
 def test_lq_tracks_the_optimum(runs):
