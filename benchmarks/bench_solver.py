@@ -106,9 +106,10 @@ def main() -> None:
 
     di = plants.double_integrator()
     # case 1: 1 joint, 1000 s at 1 kHz, saw-tooth +-0.5 at 0.5/s
-    t_ref = time.perf_counter()
     ref1 = refs.sawtooth(0.5, 0.5, 249, 0.001, t_start=0.5, t_end=1000.0)
-    t_ref = time.perf_counter() - t_ref
+    ref_w, ref_c = timed(
+        lambda: refs.sawtooth(0.5, 0.5, 249, 0.001, t_start=0.5, t_end=1000.0), args.runs
+    )
     N1 = ref1.N
     tab_w, tab_c = timed(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, predict=False), args.runs)
     full_w, full_c = timed(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0), args.runs)
@@ -131,7 +132,10 @@ def main() -> None:
     )
 
     print(f"\ncase 1: double integrator, 1 joint, 1000 s at 1 kHz, finite horizon, N = {N1}")
-    print(f"  reference construction            {t_ref * 1e3:8.1f} ms")
+    print(
+        f"  reference construction            {ref_w * 1e3:8.1f} ms wall {ref_c * 1e3:8.1f} ms CPU"
+        f"   target < 1/3 of the tables ({ref_c / tab_c:.2f} CPU)"
+    )
     print(
         f"  tables (G, h, u_ff)               {tab_w * 1e3:8.1f} ms wall {tab_c * 1e3:8.1f} ms CPU"
         f"   target < 100 ms"

@@ -603,7 +603,7 @@ void bind_plants(py::module_& m) {
           "Open loop through the card, ticks k = 0..N-1: sample(k), read, write(u_k), advance. Returns "
           "{'t', 'y', 'fresh', 'dac', 'ytrue'} (ytrue and t at the sample instant).");
 
-  py::class_<Rng>(m, "Rng", "xoshiro256** seeded by splitmix64; normals by Box-Muller.")
+  py::class_<Rng>(m, "Rng", "xoshiro256** seeded by splitmix64; normals by the ziggurat method.")
       .def(py::init<std::uint64_t>(), py::arg("seed") = 1)
       .def("next_u64", &Rng::next_u64)
       .def("uniform", &Rng::uniform)
@@ -611,9 +611,9 @@ void bind_plants(py::module_& m) {
       .def(
           "normals",
           [](Rng& r, py::ssize_t n) {
+            if (n < 0 || n > INT32_MAX) throw py::value_error("Rng.normals: n must be in [0, 2^31)");
             Array out(n);
-            double* p = out.mutable_data();
-            for (py::ssize_t i = 0; i < n; ++i) p[i] = r.normal();
+            r.normals(out.mutable_data(), static_cast<int>(n));
             return out;
           },
           py::arg("n"));

@@ -379,6 +379,94 @@ REPORT_CASES = [
                 ("bad-p.log.csv", "abc")),
 ]
 
+# Refusals where the output directory does not exist yet: it must not be created (every input
+# is checked first). `fresh` is below the case directory, so the snapshot sees it appear.
+GOOD_ROWS = b"0,0,0,0,0,0,0,0,0\n1,0.01,0,0,0,0,0,0,0\n"
+PNG = b"\x89PNG\r\n\x1a\n\x00\x00\x00\rIHDR" + bytes(240)  # past the 128-byte header
+
+
+def fresh_report_case(cid: str, log: bytes | None, words: tuple[str, ...],
+                      name: str = "bad-p.log.csv", **files: bytes | None) -> Case:
+    if log is not None:
+        files[name] = log
+    return Case(cid, "lqtrack", ("report", f"{{d}}/{name}", "-o", "{d}/fresh", "--job",
+                                 "{d}/job.toml", "--no-figures"), words,
+                {"job.toml": JOB.encode(), **files})
+
+
+FRESH_OUTPUT_CASES = [
+    # read_log: file, 1-based line as in the file, what was expected
+    fresh_report_case("fresh-report-log-missing", None, ("bad-p.log.csv", "No such file")),
+    fresh_report_case("fresh-report-log-is-directory", None, ("bad-p.log.csv", "directory"),
+                      **{"bad-p.log.csv": None}),
+    fresh_report_case("fresh-report-log-empty", b"", ("bad-p.log.csv:", "empty file",
+                                                      "tick,t,status,fault")),
+    fresh_report_case("fresh-report-log-no-header", GOOD_ROWS,
+                      ("bad-p.log.csv:1:", "missing header", "tick,t,status,fault")),
+    fresh_report_case("fresh-report-log-field-count", LOG_HEADER + GOOD_ROWS + b"2,0.02,0,0\n",
+                      ("bad-p.log.csv:4:", "4 columns", "expected 9")),
+    fresh_report_case("fresh-report-log-not-a-number",
+                      LOG_HEADER + GOOD_ROWS + b"2,0.02,0,0,0,0,0,abc,0\r\n",
+                      ("bad-p.log.csv:4:", "'abc' in column u0", "not a number")),
+    fresh_report_case("fresh-report-log-png", PNG, ("bad-p.log.csv:1:", "0x89", "run log")),
+    fresh_report_case("fresh-report-log-is-table", table_bytes(), ("bad-p.log.csv:1:",
+                                                                   "run log")),
+    # a well-formed log that does not fit the job: named, still nothing created
+    fresh_report_case("fresh-report-log-too-short", LOG_HEADER + GOOD_ROWS,
+                      ("bad-p.log.csv", "2 rows", "too few")),
+    fresh_report_case("fresh-report-log-no-axis-columns", b"tick,t,status,fault\n" + b"".join(
+        f"{k},{k / 100:g},0,0\n".encode() for k in range(10)), ("bad-p.log.csv", "'r0'")),
+    Case("fresh-report-job-is-png", "lqtrack",
+         ("report", "{d}/bad-p.log.csv", "-o", "{d}/fresh", "--job", "{d}/job.png"),
+         ("job.png", "UTF-8"), {"job.png": PNG, "bad-p.log.csv": LOG_HEADER + GOOD_ROWS}),
+    # `lqtrack run`: the run names, the reference, the tables directory and the solution are
+    # all checked before the output directory is made
+    Case("fresh-run-unknown-run", "lqtrack",
+         ("run", "{d}/job.toml", "-o", "{d}/fresh", "--run", "nope"), ("job.toml", "'nope'"),
+         {"job.toml": JOB.encode()}),
+    Case("fresh-run-tables-dir-missing", "lqtrack",
+         ("run", "{d}/job.toml", "-o", "{d}/fresh", "--tables", "{d}/none"),
+         ("none", "no such directory", "lqtrack generate"), {"job.toml": JOB.encode()}),
+    Case("fresh-run-tables-is-file", "lqtrack",
+         ("run", "{d}/job.toml", "-o", "{d}/fresh", "--tables", "{d}/t.lqt"),
+         ("t.lqt", "--tables", "not a directory"), {"job.toml": JOB.encode(),
+                                                   "t.lqt": table_bytes()}),
+    Case("fresh-run-tables-missing-run", "lqtrack",
+         ("run", "{d}/job.toml", "-o", "{d}/fresh", "--tables", "{d}/tabs"),
+         ("tabs/bad-p.lqt", "no table file", "'p'"), {"job.toml": JOB.encode(), "tabs": None}),
+    Case("fresh-run-unsolvable", "lqtrack", ("run", "{d}/job.toml", "-o", "{d}/fresh"),
+         ("job.toml", "lq", "detectable"),
+         {"job.toml": (JOB + '\n[[run]]\nname = "lq"\nlaw = "lq"\nQ = 0.0\n').encode()}),
+    Case("fresh-run-duration-zero", "lqtrack",
+         ("run", "{d}/job.toml", "-o", "{d}/fresh", "--duration", "0"), ("--duration", "> 0"),
+         {"job.toml": JOB.encode()}),
+    # an output path that names an existing file: refused before any input is read
+    Case("output-is-file-generate", "lqtrack", ("generate", "{d}/job.toml", "-o", "{d}/job.toml"),
+         ("job.toml", "-o", "existing file", "directory"), {"job.toml": JOB.encode()}),
+    Case("output-is-file-run", "lqtrack", ("run", "{d}/job.toml", "-o", "{d}/t.lqt"),
+         ("t.lqt", "-o", "existing file", "directory"),
+         {"job.toml": JOB.encode(), "t.lqt": table_bytes()}),
+    Case("output-is-file-report", "lqtrack", ("report", "{d}/bad-p.log.csv", "-o", "{d}/job.toml",
+                                              "--job", "{d}/job.toml"),
+         ("job.toml", "-o", "existing file", "directory"),
+         {"job.toml": JOB.encode(), "bad-p.log.csv": LOG_HEADER + GOOD_ROWS}),
+    Case("output-is-file-demo", "lqtrack", ("demo", "tr400", "-o", "{d}/job.toml"),
+         ("job.toml", "-o", "existing file", "directory"), {"job.toml": JOB.encode()}),
+    Case("output-is-file-export-csv", "lqtrack", ("export", "{d}/t.lqt", "--csv", "{d}/t.lqt"),
+         ("t.lqt", "--csv", "existing file", "directory"), {"t.lqt": table_bytes()}),
+    Case("output-is-dir-export-npz", "lqtrack", ("export", "{d}/t.lqt", "--npz", "{d}/adir"),
+         ("adir", "--npz", "directory", "file name"), {"t.lqt": table_bytes(), "adir": None}),
+    # the side file of a log: JSON, but not what `lqtrack run` writes
+    fresh_report_case("fresh-report-side-file-list", LOG_HEADER + GOOD_ROWS,
+                      ("bad-p.run.json", "JSON object", "job_file"),
+                      **{"bad-p.run.json": b"[1, 2]\n"}),
+    fresh_report_case("fresh-report-side-file-no-run", LOG_HEADER + GOOD_ROWS,
+                      ("bad-p.run.json", "JSON object", "run"),
+                      **{"bad-p.run.json": b'{"job_file": "job.toml", "job_hash": "0"}\n'}),
+    Case("fresh-export-csv-bad-table", "lqtrack", ("export", "{d}/t.png", "--csv", "{d}/fresh"),
+         ("t.png", "magic"), {"t.png": PNG}),
+]
+
 DAMAGE_WORDS: dict[str, tuple[str, ...]] = {
     "empty": ("0 bytes", "128"),
     "garbage": ("magic",),
@@ -465,10 +553,34 @@ FLAG_CASES = [
     Case("cli-run-duration-text", "lqtrack",
          ("run", "{d}/job.toml", "-o", "{d}/out", "--duration", "ten"), ("--duration", "ten"),
          {"job.toml": JOB.encode()}),
+    # lqtrack-controller as a user gets it wrong: each flag without its value, or with the next
+    # flag as its value; each flag twice; numbers of seconds that give no tick, too many, or are
+    # not plain decimals; a PLANT.toml that is a directory.
+    *(flag_case(f"flag-{f[2:]}-value-missing", (f,), (f, "needs a value"))
+      for f in ("--tables", "--plant", "--log", "--check", "--stats-interval")),
+    flag_case("flag-value-is-a-flag", (), ("--tables", "needs a value", "'--plant'"),
+              base=("--tables", "--plant", "{d}/plant.toml", "--log", "{d}/out/l.csv")),
+    *(flag_case(f"flag-{f[2:]}-twice", (f, v, f, v), (f, "given twice"))
+      for f, v in (("--duration", "1"), ("--stats-interval", "1"), ("--log", "{d}/out/m.csv"))),
+    flag_case("flag-check-twice", (), ("--check", "given twice"),
+              base=("--check", "{d}/t.lqt", "--check", "{d}/t.lqt")),
+    flag_case("flag-duration-inf", ("--duration", "inf"), ("--duration 'inf'", "finite")),
+    flag_case("flag-duration-hex", ("--duration", "0x10"), ("--duration '0x10'", "> 0")),
+    flag_case("flag-duration-blank", ("--duration", " 1"), ("--duration ' 1'", "> 0")),
+    flag_case("flag-duration-no-tick", ("--duration", "1e-9"),
+              ("--duration '1e-9'", "1 to 2^40 ticks at 100 Hz", "controller.rate_hz")),
+    flag_case("flag-stats-huge", ("--stats-interval", "1e300"),
+              ("--stats-interval '1e300'", "1 to 2^40 ticks at 100 Hz")),
+    flag_case("flag-stats-no-tick", ("--stats-interval", "0.001"),
+              ("--stats-interval '0.001'", "1 to 2^40 ticks at 100 Hz")),
+    Case("plant-is-directory", "controller",
+         ("--tables", "{d}/t.lqt", "--plant", "{d}/plant.toml", "--log", "{d}/out/l.csv"),
+         ("plant.toml", "is a directory", "TOML file"),
+         {"t.lqt": table_bytes(), "plant.toml": None}),
 ]
 
 CASES = (JOB_CASES + CSV_CASES + PLANT_CASES + RUN_CASES + REPORT_CASES + TABLE_CASES
-         + FLAG_CASES)
+         + FLAG_CASES + FRESH_OUTPUT_CASES)
 assert len({c.id for c in CASES}) == len(CASES)
 
 # ---------------------------------------------------------------------------- running
@@ -562,6 +674,65 @@ def test_refused(case: Case, outcomes: dict[str, Outcome]) -> None:
 
 def test_matrix_size() -> None:
     assert len(CASES) >= 40
+
+
+# read_log itself: the whole one-line message, file:line as in the file (CRLF rows too)
+READ_LOG_CASES = {
+    "empty": (b"", "{p}: empty file, expected an lqtrack run log with the header "
+              "'tick,t,status,fault,...'"),
+    "blank-lines-only": (b"\n\r\n\n", "{p}: empty file, expected an lqtrack run log with the "
+                         "header 'tick,t,status,fault,...'"),
+    "no-header": (GOOD_ROWS, "{p}:1: missing header line, expected 'tick,t,status,fault,...' "
+                  "before the first row"),
+    "other-csv": (b"time,pos\n0,1\n", "{p}:1: not an lqtrack run log (header starts "
+                  "'time,pos', expected 'tick,t,status,fault')"),
+    "field-count": (LOG_HEADER + GOOD_ROWS + b"2,0.02,0,0,0,0,0,0,0,7\n",
+                    "{p}:4: 10 columns, expected 9 as in the header"),
+    "text-cell": (LOG_HEADER.replace(b"\n", b"\r\n") + b"0,0,0,0,0,0,0,0,0\r\n"
+                  b"1,0.01,0,0,0,0,0,abc,0\r\n", "{p}:3: 'abc' in column u0 is not a number"),
+    "empty-cell": (LOG_HEADER + b"0,0,0,0,,0,0,0,0\n", "{p}:2: '' in column r0 is not a number"),
+    "nul-in-cell": (LOG_HEADER + b"0,0,0,0,0,0\x00.5,0,0,0\n",
+                    "{p}:2: '0\\x00.5' in column y0 is not a number"),
+    "fractional-status": (LOG_HEADER + GOOD_ROWS.replace(b"1,0.01,0", b"1,0.01,0.5"),
+                          "{p}:3: '0.5' in column status is not an integer"),
+    "non-ascii": (LOG_HEADER + GOOD_ROWS + "2,0.02,0,0,0,0,0,0,0 \u00b5\n".encode(),
+                  "{p}:4: not an lqtrack run log (byte 0xc2 is not ASCII text; expected the "
+                  "header 'tick,t,status,fault,...')"),
+    "repeated-column": (b"tick,t,status,fault,r0,r0\n", "{p}:1: header names column 'r0' "
+                        "twice"),
+    "unnamed-column": (b"tick,t,status,fault,,u0\n", "{p}:1: header column 5 has no name"),
+}
+
+
+@pytest.mark.parametrize("kind", list(READ_LOG_CASES))
+def test_read_log_message(kind: str, tmp_path: Path) -> None:
+    from lqtrack.errors import InputError
+    from lqtrack.runner import read_log
+
+    data, message = READ_LOG_CASES[kind]
+    path = tmp_path / "log.csv"
+    path.write_bytes(data)
+    with pytest.raises(InputError) as info:
+        read_log(path)
+    assert str(info.value) == message.format(p=path)
+
+
+def test_read_log_reads_what_the_contract_allows(tmp_path: Path) -> None:
+    """The positive control of the cases above: CRLF, no final newline, nan/inf cells (a
+    sensor fault logs them) and a header-only log (no ticks run)."""
+    from lqtrack.runner import read_log
+
+    path = tmp_path / "log.csv"
+    path.write_bytes(LOG_HEADER.replace(b"\n", b"\r\n") + b"0,0,0,0,0.5,nan,0,-inf,0\r\n"
+                     b"1,0.01,300,1,0.25,1e-3,0,0,0")
+    log = read_log(path)
+    assert list(log) == LOG_HEADER.decode().strip().split(",")
+    assert log["tick"].dtype == np.int64 and log["tick"].tolist() == [0, 1]
+    assert log["status"].tolist() == [0, 300] and log["fault"].tolist() == [0, 1]
+    assert log["r0"].tolist() == [0.5, 0.25] and np.isnan(log["y0"][0])
+    assert log["u0"][0] == -np.inf and log["y0"][1] == 1e-3
+    path.write_bytes(LOG_HEADER)
+    assert all(len(v) == 0 for v in read_log(path).values())
 
 
 # ---------------------------------------------------------------------------- positive controls

@@ -4,6 +4,8 @@ log left behind."""
 
 from __future__ import annotations
 
+import os
+import stat
 import subprocess
 
 import numpy as np
@@ -56,7 +58,7 @@ RUN = ["--tables", "{t}", "--plant", "{p}", "--log", "{l}"]
      "--duration '-1': expected a number of seconds > 0"),
     ([*RUN, "--duration", "abc"], "--duration 'abc'"),
     ([*RUN, "--duration", "nan"], "--duration 'nan'"),
-    ([*RUN, "--duration", "1e300"], "--duration 1e+300"),
+    ([*RUN, "--duration", "1e300"], "--duration '1e300'"),
     ([*RUN, "--stats-interval", "0"],
      "--stats-interval '0'"),
     ([*RUN, "--realtime", "--realtime"],
@@ -80,7 +82,7 @@ def test_flag_errors(files, argv, part):
 
 PLANT_CASES = [
     ('[plant]\nkind = "hydraulic"\nzeta = -0.3\n[controller]\nrate_hz = 100.0\n',
-     "plant.toml:3: plant.zeta = -0.29999999999999999, expected a finite number > 0"),
+     "plant.toml:3: plant.zeta = -0.3, expected a finite number > 0"),
     ('[plant]\nkind = "hydraulic"\n[controller]\nrate = 100.0\n',
      "plant.toml:4: unknown key controller.rate (expected one of: rate_hz,"),
     ('[plant]\nkind = "hydraulic"\n[controller]\n', "plant.toml: missing key controller.rate_hz"),
@@ -91,7 +93,7 @@ PLANT_CASES = [
     ('[plant]\nkind = "hydraulic"\nK = [1.0, 2.0]\n',
      "plant.toml:3: plant.K has 2 values, expected one value or an array of 1 (one per axis)"),
     ('[plant]\nkind = "hydraulic"\nasymmetry = 1.0\n',
-     "plant.asymmetry = 1, expected a number in (-1, 1)"),
+     "plant.asymmetry = 1.0, expected a number in (-1, 1)"),
     ('[plant]\nkind = "hydraulic"\n[controller]\nrate_hz = 100.0\nat_end = "loop"\n',
      'plant.toml:5: controller.at_end = "loop", expected one of "hold", "stop", "repeat"'),
     ('[plant]\nkind = "hydraulic"\n[controller]\nrate_hz = 1000.0\n',
@@ -208,3 +210,125 @@ def test_runner_reports_missing_log_columns(tmp_path):
     from lqtrack.errors import InputError
     with pytest.raises(InputError, match=r"x\.csv:1: not an lqtrack run log"):
         read_log(tmp_path / "x.csv")
+
+
+# ------------------------------------------------------------------ messages as the user meets them
+
+def refused_line(proc: subprocess.CompletedProcess[str]) -> str:
+    assert_refused(proc, "")
+    return proc.stderr.rstrip("\n")
+
+
+ARM = '[plant]\nkind = "two_link_arm"\n{plant}\n[controller]\nrate_hz = {rate}\n'
+
+
+@pytest.mark.parametrize("text,part", [
+    # the number as written in the file, not its nearest double printed with 17 digits
+    ('[plant]\nkind = "hydraulic"\nzeta = -0.3\n[controller]\nrate_hz = 100.0\n',
+     "plant.toml:3: plant.zeta = -0.3, expected a finite number > 0"),
+    ('[plant]\nkind = "hydraulic"\nomega_h = [-1e-3]\n[controller]\nrate_hz = 100.0\n',
+     "plant.toml:3: plant.omega_h[0] = -1e-3, expected"),
+    ('[plant]\nkind = "hydraulic"\n[card]\nnoise_std = -0.1\n[controller]\nrate_hz = 100.0\n',
+     "plant.toml:4: card.noise_std = -0.1, expected a finite number >= 0"),
+    ('[plant]\nkind = "hydraulic"\naxes = 1_000\n[controller]\nrate_hz = 100.0\n',
+     "plant.toml:3: plant.axes = 1_000, expected an integer 1..8"),
+    ('[plant]\nkind = "hydraulic"\n[card]\nadc_min = 0.1234567\nadc_max = 0.1\n'
+     '[controller]\nrate_hz = 100.0\n',
+     "plant.toml:4: card.adc_min[0] = 0.1234567 is not below card.adc_max[0] = 0.1"),
+    ('[plant]\nkind = "hydraulic"\n[card]\ndac_min = 0.1234567\n[controller]\nrate_hz = 100.0\n',
+     "card.dac_min[0] = 0.1234567, card.dac_max[0] = inf: expected dac_min < dac_max"),
+    (ARM.format(plant="l1 = 0.6\nlc1 = 0.7", rate="100.0"),
+     "plant.toml:4: plant.lc1 = 0.7, expected <= plant.l1 = 0.6"),
+    (ARM.format(plant="", rate="333.3333"),
+     "plant.sub_rate = 1000 Hz is not an integer multiple of controller.rate_hz = 333.3333 Hz"),
+])
+def test_config_messages_echo_numbers_as_written(files, text, part):
+    tmp, tables, _ = files
+    plant = plant_file(tmp / "plant.toml", text)
+    line = refused_line(run("--tables", tables, "--plant", plant, "--log", tmp / "log.csv"))
+    assert part in line, line
+
+
+@pytest.mark.parametrize("flag,value", [
+    ("--duration", "1e300"),        # beyond 2^40 ticks
+    ("--duration", "0.001"),        # round(0.1 ticks) = 0
+    ("--stats-interval", "1e300"),  # was run with a line per tick (the tick count overflowed)
+    ("--stats-interval", "0.001"),  # was run with a line per tick
+])
+def test_seconds_flags_echo_the_text_given(files, flag, value):
+    tmp, tables, plant = files
+    proc = run("--tables", tables, "--plant", plant, "--log", tmp / "log.csv", flag, value)
+    line = refused_line(proc)
+    assert f"{flag} '{value}': expected seconds giving 1 to 2^40 ticks at 100 Hz" in line, line
+    assert proc.stdout == ""
+    assert sorted(p.name for p in tmp.iterdir()) == ["p.lqt", "plant.toml"]
+
+
+def test_check_errors_carry_the_prefix(files):
+    tmp, tables, plant = files
+    data = bytearray(tables.read_bytes())
+    data[-1] ^= 0xFF
+    (tmp / "bad.lqt").write_bytes(bytes(data))
+    (tmp / "text.lqt").write_text(hydraulic_toml())
+    other = plant_file(tmp / "two.toml", hydraulic_toml(axes=2))
+    for argv, part in [
+        (["--check", tmp / "missing.lqt"], "missing.lqt: cannot open"),
+        (["--check", tmp / "bad.lqt"], "bad.lqt: CRC-32"),
+        (["--check", tmp / "text.lqt"], "text.lqt: "),
+        (["--check", tmp / "bad.lqt", "--plant", plant], "bad.lqt: CRC-32"),
+        (["--check", tables, "--plant", other], "axes"),
+    ]:
+        proc = run(*argv)
+        assert_refused(proc, part)
+        assert proc.stdout == "", proc.stdout
+
+
+def test_error_lines_escape_control_characters(files):
+    """A file name with a newline in it still gives one line."""
+    tmp, _, _ = files
+    proc = run("--check", tmp / "a\nb.lqt")
+    assert_refused(proc, "a\\nb.lqt: cannot open")
+
+
+def _log_refused_before_the_run(tmp, tables, plant, log, part):
+    before = sorted(p.name for p in tmp.iterdir())
+    # With --stats-interval a run prints a line per 0.1 s: none may appear.
+    proc = run("--tables", tables, "--plant", plant, "--log", log, "--stats-interval", "0.1")
+    line = refused_line(proc)
+    assert f"{log}: " in line and part in line, line
+    assert proc.stdout == "", "the run was computed before the log was refused"
+    assert sorted(p.name for p in tmp.iterdir()) == before
+
+
+def test_log_path_is_a_directory(files):
+    tmp, tables, plant = files
+    (tmp / "logs").mkdir()
+    _log_refused_before_the_run(tmp, tables, plant, tmp / "logs", "it is a directory")
+    assert list((tmp / "logs").iterdir()) == []
+
+
+def test_log_path_is_not_a_regular_file(files):
+    """The temp file renamed onto a FIFO (or device) would replace it: refused."""
+    tmp, tables, plant = files
+    os.mkfifo(tmp / "fifo")
+    _log_refused_before_the_run(tmp, tables, plant, tmp / "fifo", "not a regular file")
+    assert stat.S_ISFIFO((tmp / "fifo").stat().st_mode)
+
+
+def test_log_parent_missing(files):
+    tmp, tables, plant = files
+    _log_refused_before_the_run(tmp, tables, plant, tmp / "no" / "log.csv",
+                                f"cannot create the log in directory {tmp / 'no'}: No such file")
+
+
+@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into a read-only directory")
+def test_log_directory_read_only(files):
+    tmp, tables, plant = files
+    ro = tmp / "ro"
+    ro.mkdir()
+    ro.chmod(0o555)
+    try:
+        _log_refused_before_the_run(tmp, tables, plant, ro / "log.csv", "Permission denied")
+        assert list(ro.iterdir()) == []
+    finally:
+        ro.chmod(0o755)

@@ -10,6 +10,7 @@ import math
 
 import numpy as np
 import pytest
+from scipy import stats
 from scipy.integrate import solve_ivp
 from scipy.linalg import expm
 from scipy.signal import cont2discrete, lsim
@@ -284,16 +285,28 @@ def xoshiro256ss(seed: int, count: int) -> list[int]:
     return out
 
 
-def test_rng_is_xoshiro256starstar_with_box_muller():
+def test_rng_is_xoshiro256starstar():
     assert splitmix64(0)[1] == 0xE220A8397B1DCDAF  # published first output for seed 0
     want = xoshiro256ss(2024, 8)
     rng = _runtime.Rng(2024)
     assert [rng.next_u64() for _ in range(8)] == want
     u = [(w >> 11) * 2.0**-53 for w in xoshiro256ss(5, 4)]
-    r = [math.sqrt(-2 * math.log(1 - u[0])), math.sqrt(-2 * math.log(1 - u[2]))]
-    box_muller = [r[0] * math.cos(2 * math.pi * u[1]), r[0] * math.sin(2 * math.pi * u[1]),
-                  r[1] * math.cos(2 * math.pi * u[3]), r[1] * math.sin(2 * math.pi * u[3])]
-    np.testing.assert_allclose(_runtime.Rng(5).normals(4), box_muller, rtol=1e-15, atol=0)
+    rng = _runtime.Rng(5)
+    assert [rng.uniform() for _ in range(4)] == u
+
+
+def test_rng_normals_are_standard_normal():
+    # Against scipy's N(0, 1): the Kolmogorov-Smirnov test on 2^18 draws (fixed seed, so the
+    # outcome is fixed; p > 1e-3 is what an exact generator passes 999 seeds in 1000), and the
+    # variance within 5 standard errors sqrt(2/n). The batch equals n single draws.
+    n = 1 << 18
+    x = _runtime.Rng(7).normals(n)
+    assert stats.kstest(x, "norm").pvalue > 1e-3
+    assert abs(x.var() - 1.0) < 5 * np.sqrt(2 / n)
+    rng = _runtime.Rng(7)
+    assert [rng.normal() for _ in range(100)] == list(x[:100])
+    with pytest.raises(ValueError, match="n must be"):
+        _runtime.Rng(1).normals(-1)
 
 
 def test_each_fault_kind_on_its_ticks_and_channels():

@@ -10,6 +10,7 @@ import sys
 from pathlib import Path
 
 import numpy as np
+import pytest
 
 from lqtrack import cli
 from lqtrack.tables import write_tables
@@ -105,3 +106,53 @@ def test_controller_check_reports_what_python_wrote(tmp_path):
     assert float(re.search(r"t0\s+(\S+) s", out).group(1)) == t.t0
     assert f"0x{field(path.read_bytes(), 'crc32'):08x} OK" in out
     assert re.search(r"samples N\s+33\b", out) and re.search(r"axes J\s+3\b", out)
+
+
+def test_cli_start_imports_no_scipy_or_matplotlib(tmp_path):
+    """Building the parser (every subcommand registered, as for `lqtrack --help`) and running
+    `inspect` and `export` load neither scipy nor matplotlib; the package's lazy top-level
+    exports still resolve, by attribute and by `from lqtrack import ...`."""
+    path, _ = _write(tmp_path, law="fixed_feedback", N=5)
+    code = f"""
+import contextlib, io, json, sys
+from lqtrack import cli
+heavy = lambda: sorted(m for m in ("scipy", "matplotlib") if m in sys.modules)
+cli.build_parser().format_help()
+seen = {{"parser": heavy()}}
+with contextlib.redirect_stdout(io.StringIO()):
+    assert cli.main(["inspect", {str(path)!r}]) == 0
+    assert cli.main(["export", {str(path)!r}, "--npz", {str(tmp_path / "t.npz")!r}]) == 0
+seen["inspect+export"] = heavy()
+import lqtrack
+names = dir(lqtrack)
+from lqtrack import Solution, plants, references, solve
+assert lqtrack.solve is solve and lqtrack.Solution is Solution and callable(solve)
+assert plants is sys.modules["lqtrack.plants"] and references is sys.modules["lqtrack.references"]
+seen["dir"] = sorted(n for n in lqtrack.__all__ if n not in names)
+seen["after solve"] = heavy()
+print(json.dumps(seen))
+"""
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          timeout=60)
+    assert proc.returncode == 0, proc.stderr
+    seen = json.loads(proc.stdout)
+    assert seen == {"parser": [], "inspect+export": [], "dir": [], "after solve": ["scipy"]}
+
+
+def test_unknown_top_level_name_is_an_attribute_error():
+    import lqtrack
+
+    with pytest.raises(AttributeError, match="no attribute 'nope'"):
+        lqtrack.nope  # noqa: B018
+
+
+def test_inspect_into_a_closed_pipe_stops_quietly(tmp_path):
+    """`lqtrack inspect FILE | head -0`: the reader is gone before the summary is printed; the
+    command ends like a tool killed by SIGPIPE (128 + 13), without an error message."""
+    path, _ = _write(tmp_path)
+    proc = subprocess.Popen([str(Path(sys.executable).parent / "lqtrack"), "inspect", str(path)],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()  # long before the interpreter has started and read the table
+    err = proc.stderr.read().decode()
+    assert proc.wait(timeout=60) == 141, err
+    assert err == ""

@@ -25,36 +25,70 @@ Link2 link2_with_payload(const ArmParams& a) {
 
 }  // namespace
 
-Mat2 arm_inertia(const ArmParams& a, const Vec2& q) {
+ArmTerms arm_terms(const ArmParams& a) {
   const Link2 b = link2_with_payload(a);
-  const double c2 = std::cos(q(1));
-  const double m22 = b.m * b.lc * b.lc + b.I;
-  const double m12 = m22 + b.m * a.l1 * b.lc * c2;
-  const double m11 = a.m1 * a.lc1 * a.lc1 + a.I1 + b.m * (a.l1 * a.l1 + 2.0 * a.l1 * b.lc * c2) + m22;
+  ArmTerms t;
+  t.m11_0 = a.m1 * a.lc1 * a.lc1 + a.I1;
+  t.m22 = b.m * b.lc * b.lc + b.I;
+  t.m = b.m;
+  t.l1_sq = a.l1 * a.l1;
+  t.two_l1_lc = 2.0 * a.l1 * b.lc;
+  t.h0 = b.m * a.l1 * b.lc;
+  t.g_arm1 = a.m1 * a.lc1 + b.m * a.l1;
+  t.m_lc = b.m * b.lc;
+  t.g = a.g;
+  t.g_m_lc = a.g * b.m * b.lc;
+  for (int i = 0; i < 2; ++i) {
+    t.viscous[i] = a.viscous[i];
+    t.coulomb[i] = a.coulomb[i];
+  }
+  t.coulomb_velocity = a.coulomb_velocity;
+  return t;
+}
+
+namespace {
+
+Mat2 inertia(const ArmTerms& t, double c2) {
+  const double m12 = t.m22 + t.h0 * c2;
+  const double m11 = t.m11_0 + t.m * (t.l1_sq + t.two_l1_lc * c2) + t.m22;
   Mat2 M;
-  M << m11, m12, m12, m22;
+  M << m11, m12, m12, t.m22;
   return M;
 }
 
-Vec2 arm_bias(const ArmParams& a, const Vec2& q, const Vec2& qd) {
-  const Link2 b = link2_with_payload(a);
-  const double s2 = std::sin(q(1));
-  const double h = b.m * a.l1 * b.lc * s2;
+Vec2 bias(const ArmTerms& t, const Vec2& q, const Vec2& qd, double s2) {
+  const double h = t.h0 * s2;
   // Coriolis and centrifugal torques C(q, q') q'.
   const double c1 = -h * (2.0 * qd(0) * qd(1) + qd(1) * qd(1));
   const double cc2 = h * qd(0) * qd(0);
   // Gravity torques dV/dq, V = g (m1 lc1 sin q1 + m2 (l1 sin q1 + lc2 sin(q1 + q2))).
   const double c12 = std::cos(q(0) + q(1));
-  const double g1 = a.g * ((a.m1 * a.lc1 + b.m * a.l1) * std::cos(q(0)) + b.m * b.lc * c12);
-  const double g2 = a.g * b.m * b.lc * c12;
+  const double g1 = t.g * (t.g_arm1 * std::cos(q(0)) + t.m_lc * c12);
+  const double g2 = t.g_m_lc * c12;
   Vec2 n;
   for (int i = 0; i < 2; ++i) {
     const double friction =
-        a.viscous[i] * qd(i) +
-        (a.coulomb[i] != 0.0 ? a.coulomb[i] * std::tanh(qd(i) / a.coulomb_velocity) : 0.0);
+        t.viscous[i] * qd(i) +
+        (t.coulomb[i] != 0.0 ? t.coulomb[i] * std::tanh(qd(i) / t.coulomb_velocity) : 0.0);
     n(i) = -((i == 0 ? c1 : cc2) + (i == 0 ? g1 : g2) + friction);
   }
   return n;
+}
+
+}  // namespace
+
+void arm_dynamics(const ArmTerms& t, const Vec2& q, const Vec2& qd, Mat2& M, Vec2& n) {
+  const double s2 = std::sin(q(1)), c2 = std::cos(q(1));
+  M = inertia(t, c2);
+  n = bias(t, q, qd, s2);
+}
+
+Mat2 arm_inertia(const ArmParams& a, const Vec2& q) {
+  return inertia(arm_terms(a), std::cos(q(1)));
+}
+
+Vec2 arm_bias(const ArmParams& a, const Vec2& q, const Vec2& qd) {
+  return bias(arm_terms(a), q, qd, std::sin(q(1)));
 }
 
 Vec2 arm_tip(const ArmParams& a, const Vec2& q) {

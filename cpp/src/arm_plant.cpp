@@ -7,9 +7,11 @@ namespace lqtrack {
 namespace {
 
 // q'' from (1): M(q) q'' = n(q, q') + tau; M is 2x2 symmetric positive definite.
-Vec2 acceleration(const ArmParams& a, const Vec2& q, const Vec2& qd, const Vec2& tau) {
-  const Mat2 M = arm_inertia(a, q);
-  const Vec2 rhs = arm_bias(a, q, qd) + tau;
+Vec2 acceleration(const ArmTerms& a, const Vec2& q, const Vec2& qd, const Vec2& tau) {
+  Mat2 M;
+  Vec2 n;
+  arm_dynamics(a, q, qd, M, n);
+  const Vec2 rhs = n + tau;
   const double det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0);
   return Vec2((M(1, 1) * rhs(0) - M(0, 1) * rhs(1)) / det, (M(0, 0) * rhs(1) - M(1, 0) * rhs(0)) / det);
 }
@@ -47,6 +49,7 @@ Status ArmPlant::configure(const ArmPlantParams& p, Error& err, const char* pref
                    prefix, p.sub_rate, 1.0 / p.T);
   }
   arm_ = p.arm;
+  terms_ = arm_terms(p.arm);
   tau_max_[0] = p.tau_max[0];
   tau_max_[1] = p.tau_max[1];
   T_ = p.T;
@@ -75,13 +78,13 @@ void ArmPlant::step(const double* tau_in) {
   const double h = h_;
   for (int s = 0; s < substeps_; ++s) {
     const Vec2 k1q = qd_;
-    const Vec2 k1v = acceleration(arm_, q_, qd_, tau);
+    const Vec2 k1v = acceleration(terms_, q_, qd_, tau);
     const Vec2 k2q = qd_ + 0.5 * h * k1v;
-    const Vec2 k2v = acceleration(arm_, q_ + 0.5 * h * k1q, k2q, tau);
+    const Vec2 k2v = acceleration(terms_, q_ + 0.5 * h * k1q, k2q, tau);
     const Vec2 k3q = qd_ + 0.5 * h * k2v;
-    const Vec2 k3v = acceleration(arm_, q_ + 0.5 * h * k2q, k3q, tau);
+    const Vec2 k3v = acceleration(terms_, q_ + 0.5 * h * k2q, k3q, tau);
     const Vec2 k4q = qd_ + h * k3v;
-    const Vec2 k4v = acceleration(arm_, q_ + h * k3q, k4q, tau);
+    const Vec2 k4v = acceleration(terms_, q_ + h * k3q, k4q, tau);
     q_ += (h / 6.0) * (k1q + 2.0 * k2q + 2.0 * k3q + k4q);
     qd_ += (h / 6.0) * (k1v + 2.0 * k2v + 2.0 * k3v + k4v);
   }

@@ -3,6 +3,7 @@
 #include "lqtrack/config.hpp"
 
 #include <cmath>
+#include <cstdio>
 #include <cstring>
 #include <initializer_list>
 #include <limits>
@@ -33,6 +34,18 @@ bool in_range(const Range& r, double x) {
   if (r.lo_open ? !(x > r.lo) : !(x >= r.lo)) return false;
   if (r.hi_open ? !(x < r.hi) : !(x <= r.hi)) return false;
   return true;
+}
+
+// A number as the user wrote it (the token from the file; element `index` of an array), or a
+// default the file did not set (v null) in its shortest round-trip form. buf: 32 bytes.
+const char* written(const Value* v, int index, double x, char* buf) {
+  if (v != nullptr && v->type == Type::kArray) {
+    v = index >= 0 && static_cast<std::size_t>(index) < v->items.size()
+            ? &v->items[static_cast<std::size_t>(index)]
+            : nullptr;
+  }
+  if (v != nullptr && !v->text.empty()) return v->text.c_str();
+  return format_shortest(buf, x);
 }
 
 const Range kPositive{0.0, kInf, true, false, false, "a finite number > 0"};
@@ -96,11 +109,25 @@ class Reader {
     }
     const double x = v.as_number();
     if (!in_range(r, x)) {
-      return err_.set(Status::kConfigRange, "%s:%d: %s = %.17g, expected %s", file_, v.line, name,
-                      x, r.text);
+      char buf[32];
+      return err_.set(Status::kConfigRange, "%s:%d: %s = %s, expected %s", file_, v.line, name,
+                      written(&v, -1, x, buf), r.text);
     }
     out = x;
     return Status::kOk;
+  }
+
+  // key <= bound_key, both read already (x, bound: their values, defaults when absent).
+  Status not_above(const Value& t, const char* table, const char* key, double x,
+                   const char* bound_key, double bound) {
+    if (x <= bound) return Status::kOk;
+    const Value* v = t.find(key);
+    const Value* b = t.find(bound_key);
+    const Value* at = v ? v : b;
+    char xt[32], bt[32];
+    return err_.set(Status::kConfigRange, "%s:%d: %s.%s = %s, expected <= %s.%s = %s", file_,
+                    at ? at->line : t.line, table, key, written(v, -1, x, xt), table, bound_key,
+                    written(b, -1, bound, bt));
   }
 
   Status integer(const Value& t, const char* table, const char* key, std::int64_t& out,
@@ -119,8 +146,9 @@ class Reader {
                       article(v.type), text);
     }
     if (v.integer < lo || v.integer > hi) {
-      return err_.set(Status::kConfigRange, "%s:%d: %s = %lld, expected %s", file_, v.line, name,
-                      static_cast<long long>(v.integer), text);
+      char buf[32];
+      return err_.set(Status::kConfigRange, "%s:%d: %s = %s, expected %s", file_, v.line, name,
+                      written(&v, -1, static_cast<double>(v.integer), buf), text);
     }
     out = v.integer;
     return Status::kOk;
@@ -384,6 +412,8 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
     LQ_TRY(rd.number(plant, "plant", "g", m.g, kNonNegative));
     LQ_TRY(rd.number(plant, "plant", "payload", m.payload, kNonNegative));
     LQ_TRY(rd.number(plant, "plant", "coulomb_velocity", m.coulomb_velocity, kPositive));
+    LQ_TRY(rd.not_above(plant, "plant", "lc1", m.lc1, "l1", m.l1));
+    LQ_TRY(rd.not_above(plant, "plant", "lc2", m.lc2, "l2", m.l2));
     if (const Value* v = plant.find("viscous")) LQ_TRY(rd.fixed_array(*v, "plant", "viscous", 2, m.viscous, kNonNegative));
     if (const Value* v = plant.find("coulomb")) LQ_TRY(rd.fixed_array(*v, "plant", "coulomb", 2, m.coulomb, kNonNegative));
     LQ_TRY(rd.per(plant, "plant", "tau_max", 2, "joint", a.tau_max, kPositiveOrInf));
@@ -513,25 +543,35 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
   LQ_TRY(rd.per(card, "card", "dac_min", nout, "output channel", dlo, kAnyOrInf));
   LQ_TRY(rd.per(card, "card", "dac_max", nout, "output channel", dhi, kAnyOrInf));
   LQ_TRY(rd.per_int(card, "card", "dac_bits", nout, "output channel", bits, 0, 24, "an integer 0..24"));
+  char lo_text[32], hi_text[32];
   for (int i = 0; i < nin; ++i) {
     if (!(lo[i] < hi[i])) {
-      const Value* v = card.find("adc_min");
-      return err.set(Status::kConfigRange, "%s:%d: card.adc_min[%d] = %g is not below card.adc_max[%d] = %g",
-                     rd.file(), v ? v->line : card.line, i, lo[i], i, hi[i]);
+      const Value* vlo = card.find("adc_min");
+      const Value* vhi = card.find("adc_max");
+      const Value* v = vlo ? vlo : vhi;
+      return err.set(Status::kConfigRange, "%s:%d: card.adc_min[%d] = %s is not below card.adc_max[%d] = %s",
+                     rd.file(), v ? v->line : card.line, i, written(vlo, i, lo[i], lo_text), i,
+                     written(vhi, i, hi[i], hi_text));
     }
     io.in[i].quantum = q[i], io.in[i].noise_std = noise[i], io.in[i].min = lo[i], io.in[i].max = hi[i];
   }
   for (int i = 0; i < nout; ++i) {
     if (!(dlo[i] < dhi[i]) || !(dlo[i] <= 0.0 && dhi[i] >= 0.0)) {
-      const Value* v = card.find("dac_min");
+      const Value* vlo = card.find("dac_min");
+      const Value* vhi = card.find("dac_max");
+      const Value* v = vlo ? vlo : vhi;
       return err.set(Status::kConfigRange,
-                     "%s:%d: card.dac_min[%d] = %g, card.dac_max[%d] = %g: expected dac_min < dac_max with 0 between them",
-                     rd.file(), v ? v->line : card.line, i, dlo[i], i, dhi[i]);
+                     "%s:%d: card.dac_min[%d] = %s, card.dac_max[%d] = %s: expected dac_min < dac_max with 0 between them",
+                     rd.file(), v ? v->line : card.line, i, written(vlo, i, dlo[i], lo_text), i,
+                     written(vhi, i, dhi[i], hi_text));
     }
     if (bits[i] > 0 && (std::isinf(dlo[i]) || std::isinf(dhi[i]))) {
       const Value* v = card.find("dac_bits");
-      return err.set(Status::kConfigRange, "%s:%d: card.dac_bits = %d needs a finite card.dac_min and card.dac_max",
-                     rd.file(), v ? v->line : card.line, bits[i]);
+      char index[16] = "";
+      if (v != nullptr && v->type == Type::kArray) std::snprintf(index, sizeof index, "[%d]", i);
+      return err.set(Status::kConfigRange,
+                     "%s:%d: card.dac_bits%s = %s needs a finite card.dac_min and card.dac_max",
+                     rd.file(), v ? v->line : card.line, index, written(v, i, bits[i], lo_text));
     }
     io.out[i].min = dlo[i], io.out[i].max = dhi[i], io.out[i].bits = bits[i];
   }
@@ -601,7 +641,7 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
   return Status::kOk;
 }
 
-Status read_controller(Reader& rd, const Value& t, RunConfig& cfg) {
+Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig& cfg) {
   Error& err = rd.err();
   ControllerOptions& c = cfg.controller;
   LQ_TRY(rd.unknown_keys(t, "controller", {"rate_hz", "delay", "at_end", "u_max", "stop_decel"}));
@@ -616,9 +656,14 @@ Status read_controller(Reader& rd, const Value& t, RunConfig& cfg) {
   if (cfg.hardware.kind == PlantKind::kArm) {
     const double ratio = cfg.hardware.arm.sub_rate / c.rate_hz;
     if (std::fabs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
+      const Value* rate_v = t.find("rate_hz");
+      const Value* sub_v = plant.find("sub_rate");
+      char rate_text[32], sub_text[32];
       return err.set(Status::kConfigRange,
-                     "%s: plant.sub_rate = %g Hz is not an integer multiple of controller.rate_hz = %g Hz",
-                     rd.file(), cfg.hardware.arm.sub_rate, c.rate_hz);
+                     "%s:%d: plant.sub_rate = %s Hz is not an integer multiple of controller.rate_hz = %s Hz",
+                     rd.file(), sub_v ? sub_v->line : rate_v->line,
+                     written(sub_v, -1, cfg.hardware.arm.sub_rate, sub_text),
+                     written(rate_v, -1, c.rate_hz, rate_text));
     }
   }
   return Status::kOk;
@@ -680,7 +725,7 @@ Status read_config(const Value& root, const char* file, RunConfig& cfg, Error& e
   if (controller == nullptr) {
     return rd.missing("controller", "rate_hz", "a [controller] table with rate_hz, the controller rate in Hz");
   }
-  LQ_TRY(read_controller(rd, *controller, cfg));
+  LQ_TRY(read_controller(rd, *controller, *plant, cfg));
   const Value* faults = rd.table(root, "faults", bad);
   if (bad) return err.status;
   LQ_TRY(read_faults(rd, faults ? *faults : empty, cfg));

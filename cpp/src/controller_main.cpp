@@ -1,6 +1,6 @@
 // lqtrack-controller: the deployable controller, run here against emulated hardware.
 // Exit status: 0 clean run, 2 refused (flags, configuration, table, files), 3 faulted run.
-#include <cerrno>
+#include <charconv>
 #include <cmath>
 #include <cstdio>
 #include <cstdlib>
@@ -39,9 +39,28 @@ const char kUsage[] =
 
 constexpr int kExitRefused = 2;
 constexpr int kExitFault = 3;
+// The HIL run's tick limit (hil.cpp), for --stats-interval.
+constexpr double kMaxTicks = 1099511627776.0;  // 2^40
+
+// Every error of the executable is one stderr line "lqtrack-controller: ...": control characters
+// (a newline in a file name or in a table's provenance) are escaped, not printed.
+void print_error(const char* msg) {
+  std::fputs("lqtrack-controller: ", stderr);
+  for (const char* p = msg; *p != '\0'; ++p) {
+    const unsigned char c = static_cast<unsigned char>(*p);
+    if (c == '\n') {
+      std::fputs("\\n", stderr);
+    } else if (c < 0x20 || c == 0x7F) {
+      std::fprintf(stderr, "\\x%02x", c);
+    } else {
+      std::fputc(c, stderr);
+    }
+  }
+  std::fputc('\n', stderr);
+}
 
 int refuse(const char* msg) {
-  std::fprintf(stderr, "lqtrack-controller: %s\n", msg);
+  print_error(msg);
   return kExitRefused;
 }
 
@@ -51,18 +70,24 @@ struct Args {
   const char* log = nullptr;
   const char* check = nullptr;
   double duration = 0.0;
+  const char* duration_text = nullptr;  // as given, for messages
   bool has_duration = false;
   bool realtime = false;
   double stats_interval = 0.0;
+  const char* stats_text = nullptr;
   bool has_stats = false;
 };
 
+// A decimal number of seconds: from_chars, unlike strtod, takes no hex, no leading blanks and
+// no locale; a leading '+' is allowed.
 bool parse_seconds(const char* flag, const char* text, double& out, char* msg, std::size_t size) {
-  char* end = nullptr;
-  errno = 0;
-  const double v = std::strtod(text, &end);
-  if (end == text || *end != '\0' || errno == ERANGE || !std::isfinite(v) || !(v > 0.0)) {
-    std::snprintf(msg, size, "%s '%.40s': expected a number of seconds > 0", flag, text);
+  const char* first = text + (*text == '+' ? 1 : 0);
+  const char* last = text + std::strlen(text);
+  double v = 0.0;
+  const std::from_chars_result r = std::from_chars(first, last, v);
+  if (r.ec != std::errc() || r.ptr != last || first == last || !std::isfinite(v) || !(v > 0.0)) {
+    std::snprintf(msg, size, "%s '%.40s': expected a %snumber of seconds > 0", flag, text,
+                  r.ec == std::errc() && std::isinf(v) ? "finite " : "");
     return false;
   }
   out = v;
@@ -92,6 +117,10 @@ int parse_args(int argc, char** argv, Args& a) {
         return refuse(msg);
       }
       const char* v = argv[++i];
+      if (std::strncmp(v, "--", 2) == 0) {  // `--tables --plant p.toml`: not a file named --plant
+        std::snprintf(msg, sizeof msg, "%s needs a value, got the option '%.60s' (see --help)", f, v);
+        return refuse(msg);
+      }
       if (slot != nullptr) {
         if (*slot != nullptr) {
           std::snprintf(msg, sizeof msg, "%s given twice", f);
@@ -105,10 +134,12 @@ int parse_args(int argc, char** argv, Args& a) {
       } else if (std::strcmp(f, "--duration") == 0) {
         if (a.has_duration) return refuse("--duration given twice");
         if (!parse_seconds(f, v, a.duration, msg, sizeof msg)) return refuse(msg);
+        a.duration_text = v;
         a.has_duration = true;
       } else {
         if (a.has_stats) return refuse("--stats-interval given twice");
         if (!parse_seconds(f, v, a.stats_interval, msg, sizeof msg)) return refuse(msg);
+        a.stats_text = v;
         a.has_stats = true;
       }
     } else if (std::strcmp(f, "--realtime") == 0) {
@@ -143,19 +174,27 @@ int parse_args(int argc, char** argv, Args& a) {
   return -1;
 }
 
+// The summary is printed only once every check has passed: never "OK" and then a refusal.
 int check(const Args& a) {
-  const int rc = lqtrack::run_table_check(a.check, stdout, stderr);
-  if (rc != 0 || a.plant == nullptr) return rc;
   lqtrack::Error err;
+  lqtrack::Table table;
+  if (table.load_file(a.check, lqtrack::TableExpect{}, err) != lqtrack::Status::kOk) {
+    return refuse(err.message);
+  }
+  if (a.plant == nullptr) {
+    lqtrack::print_table_summary(a.check, table, stdout);
+    return 0;
+  }
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
-  lqtrack::Table table;
   if (table.load_file(a.check, lqtrack::table_expect(*cfg), err) != lqtrack::Status::kOk ||
       lqtrack::check_table(*cfg, table, a.check, err) != lqtrack::Status::kOk) {
     return refuse(err.message);
   }
-  std::fprintf(stdout, "%s: runs on %s (%s, %d axes, %g Hz)\n", a.check, a.plant, cfg->kind.c_str(),
-               cfg->axes, cfg->controller.rate_hz);
+  lqtrack::print_table_summary(a.check, table, stdout);
+  char rate[32];
+  std::fprintf(stdout, "%s: runs on %s (%s, %d axes, %s Hz)\n", a.check, a.plant, cfg->kind.c_str(),
+               cfg->axes, lqtrack::format_shortest(rate, cfg->controller.rate_hz));
   return 0;
 }
 
@@ -166,8 +205,23 @@ int run(const Args& a) {
   auto hil = std::make_unique<lqtrack::HilRun>();
   if (hil->setup(*cfg, a.tables, err) != lqtrack::Status::kOk) return refuse(err.message);
   lqtrack::HilOptions o;
+  char msg[512], rate[32];
+  lqtrack::format_shortest(rate, cfg->controller.rate_hz);
+  // The flags' messages quote the text as given (the HIL run's own would print the parsed value).
   if (a.has_duration && hil->ticks_for(a.duration, o.ticks, err) != lqtrack::Status::kOk) {
-    return refuse(err.message);
+    std::snprintf(msg, sizeof msg,
+                  "--duration '%.40s': expected seconds giving 1 to 2^40 ticks at %s Hz (controller.rate_hz in %.100s)",
+                  a.duration_text, rate, a.plant);
+    return refuse(msg);
+  }
+  if (a.has_stats) {
+    const double ticks = std::round(a.stats_interval * cfg->controller.rate_hz);
+    if (!(ticks >= 1.0 && ticks <= kMaxTicks)) {
+      std::snprintf(msg, sizeof msg,
+                    "--stats-interval '%.40s': expected seconds giving 1 to 2^40 ticks at %s Hz (controller.rate_hz in %.100s)",
+                    a.stats_text, rate, a.plant);
+      return refuse(msg);
+    }
   }
   o.realtime = a.realtime;
   o.stats_interval = a.has_stats ? a.stats_interval : 0.0;
@@ -187,7 +241,7 @@ int run(const Args& a) {
                  res.realtime.jitter_median, res.realtime.jitter_max);
   }
   if (res.status.fault != lqtrack::Status::kOk) {
-    std::fprintf(stderr, "lqtrack-controller: %s\n", res.fault);
+    print_error(res.fault);
     return kExitFault;
   }
   return 0;

@@ -19,6 +19,20 @@ constexpr KindName kKindNames[] = {
 
 double clamp(double v, double lo, double hi) { return v < lo ? lo : (v > hi ? hi : v); }
 
+// A/D: clamp to the range, then round to the nearest multiple of the quantum (0: none).
+inline double adc_convert(const InputChannelParams& c, double y) {
+  const double v = clamp(y, c.min, c.max);
+  return c.quantum > 0.0 ? c.quantum * std::round(v / c.quantum) : v;
+}
+
+// D/A: a NaN becomes the zero output; clamp; with codes > 0 the nearest code min + c lsb.
+inline double dac_convert(const OutputChannelParams& c, double codes, double lsb, double u) {
+  const double v = clamp(std::isnan(u) ? 0.0 : u, c.min, c.max);
+  if (c.bits == 0) return v;
+  const double code = clamp(std::round((v - c.min) / lsb), 0.0, codes - 1.0);
+  return c.min + code * lsb;
+}
+
 }  // namespace
 
 const char* fault_kind_name(FaultKind k) {
@@ -119,6 +133,19 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
   nin_ = nin;
   nout_ = nout;
   nfaults_ = p.faults;
+  nnoisy_ = 0;
+  for (int i = 0; i < nin; ++i) {
+    if (p.in[i].noise_std > 0.0) {
+      noisy_[nnoisy_] = i;
+      noise_std_[nnoisy_++] = p.in[i].noise_std;
+    }
+  }
+  for (int i = 0; i < kMaxChannels; ++i) {
+    const OutputChannelParams& c = p.out[i];
+    dac_codes_[i] = i < nout && c.bits > 0 ? std::ldexp(1.0, c.bits) : 0.0;
+    dac_lsb_[i] = i < nout && c.bits > 0 ? (c.max - c.min) / dac_codes_[i] : 0.0;
+  }
+  ziggurat_layers();  // the generator's tables are built now, never inside a tick
   reset();
   return Status::kOk;
 }
@@ -133,25 +160,19 @@ void EmulatedIo::reset() {
   }
 }
 
+// A D/A takes a number: a NaN from the controller becomes the zero output.
 double EmulatedIo::convert_output(int channel, double u) const {
-  const OutputChannelParams& c = p_.out[channel];
-  // A D/A takes a number: a NaN from the controller becomes the zero output.
-  const double v = clamp(std::isnan(u) ? 0.0 : u, c.min, c.max);
-  if (c.bits == 0) return v;
-  const double codes = std::ldexp(1.0, c.bits);
-  const double lsb = (c.max - c.min) / codes;
-  const double code = clamp(std::round((v - c.min) / lsb), 0.0, codes - 1.0);
-  return c.min + code * lsb;
+  return dac_convert(p_.out[channel], dac_codes_[channel], dac_lsb_[channel], u);
 }
 
 double EmulatedIo::convert_input(int channel, double y) const {
-  const InputChannelParams& c = p_.in[channel];
-  const double v = clamp(y, c.min, c.max);
-  return c.quantum > 0.0 ? c.quantum * std::round(v / c.quantum) : v;
+  return adc_convert(p_.in[channel], y);
 }
 
 void EmulatedIo::write(const double* u) {
-  for (int i = 0; i < nout_; ++i) dac_[i] = convert_output(i, u[i]);
+  for (int i = 0; i < nout_; ++i) {
+    dac_[i] = dac_convert(p_.out[i], dac_codes_[i], dac_lsb_[i], u[i]);
+  }
 }
 
 bool EmulatedIo::read(double* y) {
@@ -161,15 +182,22 @@ bool EmulatedIo::read(double* y) {
 
 void EmulatedIo::sample(std::int64_t tick) {
   plant_->sense(raw_);
+  // Noise is drawn every tick for every noisy channel in channel order, faulted or not, so the
+  // stream depends only on the tick count.
+  double z[kMaxChannels];
+  rng_.normals(z, nnoisy_);
+  for (int n = 0; n < nnoisy_; ++n) raw_[noisy_[n]] += noise_std_[n] * z[n];
+  fresh_ = true;
+  if (nfaults_ == 0) {  // nothing to inject: every channel fresh
+    for (int i = 0; i < nin_; ++i) y_[i] = adc_convert(p_.in[i], raw_[i]);
+    return;
+  }
   double now[kMaxChannels];
   bool stale[kMaxChannels];
   for (int i = 0; i < nin_; ++i) {
-    const double sd = p_.in[i].noise_std;
-    // Noise is drawn every tick, faulted or not, so the stream depends only on the tick count.
-    now[i] = convert_input(i, sd > 0.0 ? raw_[i] + sd * rng_.normal() : raw_[i]);
+    now[i] = adc_convert(p_.in[i], raw_[i]);
     stale[i] = false;
   }
-  fresh_ = true;
   for (int e = 0; e < nfaults_; ++e) {
     const FaultEvent& f = p_.fault[e];
     if (tick < f.first_tick || tick - f.first_tick >= f.ticks) continue;

@@ -143,15 +143,25 @@ void HilRun::fill_row() {
   const double* u = ctl_.control();
   const double* uff = ctl_.feedforward();
   const int p = L.p(), m = L.m();
-  for (int j = 0; j < L.axes(); ++j) {
-    for (int i = 0; i < p; ++i) {
-      row_[L.r(j, i)] = r[j * p + i];
-      row_[L.y(j, i)] = y[j * p + i];
-      row_[L.ytrue(j, i)] = ytrue_[j * p + i];
+  if (p == 1 && m == 1) {  // one output and one input per axis (the P laws): no inner loops
+    for (int j = 0; j < L.axes(); ++j) {
+      row_[L.r(j, 0)] = r[j];
+      row_[L.y(j, 0)] = y[j];
+      row_[L.ytrue(j, 0)] = ytrue_[j];
+      row_[L.u(j, 0)] = u[j];
+      row_[L.uff(j, 0)] = uff[j];
     }
-    for (int i = 0; i < m; ++i) {
-      row_[L.u(j, i)] = u[j * m + i];
-      row_[L.uff(j, i)] = uff[j * m + i];
+  } else {
+    for (int j = 0; j < L.axes(); ++j) {
+      for (int i = 0; i < p; ++i) {
+        row_[L.r(j, i)] = r[j * p + i];
+        row_[L.y(j, i)] = y[j * p + i];
+        row_[L.ytrue(j, i)] = ytrue_[j * p + i];
+      }
+      for (int i = 0; i < m; ++i) {
+        row_[L.u(j, i)] = u[j * m + i];
+        row_[L.uff(j, i)] = uff[j * m + i];
+      }
     }
   }
   if (L.arm()) {

@@ -49,23 +49,32 @@ Status HydraulicPlant::configure(const HydraulicParams& p, Error& err, const cha
   }
   if (lin_.configure(lp, err, prefix) != Status::kOk) return err.status;
   for (int j = 0; j < kMaxAxes; ++j) {
+    const double a = j < p.joints ? p.joint[j].asymmetry : 0.0;
     v_max_[j] = j < p.joints ? p.joint[j].v_max : 0.0;
-    asym_[j] = j < p.joints ? p.joint[j].asymmetry : 0.0;
+    gain_pos_[j] = 1.0 + a;
+    gain_neg_[j] = 1.0 - a;
   }
   return Status::kOk;
 }
 
-double HydraulicPlant::valve(int joint, double v) const {
-  const double vm = v_max_[joint];
+namespace {
+
+// B carries K, so scaling the saturated signal by (1 +- a) gives the flow gain K(1 +- a).
+inline double valve_signal(double v, double vm, double gain_pos, double gain_neg) {
   const double vs = v > vm ? vm : (v < -vm ? -vm : v);
-  // B carries K, so scaling the signal by (1 +- a) gives the flow gain K(1 +- a).
-  return vs > 0.0 ? vs * (1.0 + asym_[joint]) : vs * (1.0 - asym_[joint]);
+  return vs > 0.0 ? vs * gain_pos : vs * gain_neg;
+}
+
+}  // namespace
+
+double HydraulicPlant::valve(int joint, double v) const {
+  return valve_signal(v, v_max_[joint], gain_pos_[joint], gain_neg_[joint]);
 }
 
 void HydraulicPlant::step(const double* v) {
   double ve[kMaxAxes];
   const int J = lin_.axes();
-  for (int j = 0; j < J; ++j) ve[j] = valve(j, v[j]);
+  for (int j = 0; j < J; ++j) ve[j] = valve_signal(v[j], v_max_[j], gain_pos_[j], gain_neg_[j]);
   lin_.step(ve);
 }
 

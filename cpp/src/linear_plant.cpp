@@ -132,11 +132,40 @@ Status LinearPlant::configure(const LinearPlantParams& p, Error& err, const char
   return Status::kOk;
 }
 
+namespace {
+
+template <int N>
+double dot_fixed(const double (&d)[kMaxStates], const double (&x)[kMaxStates]) {
+  double acc = 0.0;
+  for (int c = 0; c < N; ++c) acc += d[c] * x[c];
+  return acc;
+}
+
+// y = D x per axis into y (axis-major).
+void form_outputs(const double (&D)[kMaxAxes][kMaxOutputs][kMaxStates],
+                  const double (&x)[kMaxAxes][kMaxStates], int axes, int n, int p, double* y) {
+  for (int j = 0; j < axes; ++j) {
+    if (p == 1 && n <= 3) {  // one output of a small axis (every paper plant): fixed size
+      y[j] = n == 3 ? dot_fixed<3>(D[j][0], x[j]) : n == 2 ? dot_fixed<2>(D[j][0], x[j])
+                                                          : dot_fixed<1>(D[j][0], x[j]);
+      continue;
+    }
+    for (int r = 0; r < p; ++r) {
+      double acc = 0.0;
+      for (int c = 0; c < n; ++c) acc += D[j][r][c] * x[j][c];
+      y[j * p + r] = acc;
+    }
+  }
+}
+
+}  // namespace
+
 void LinearPlant::reset() {
   k_ = 0;
   for (int j = 0; j < kMaxAxes; ++j) {
     for (int i = 0; i < kMaxStates; ++i) x_[j][i] = x0_[j][i];
   }
+  y_valid_ = false;
 }
 
 namespace {
@@ -182,39 +211,26 @@ void LinearPlant::step(const double* u) {
     else step_any(Ad_[j], Bd_[j], x_[j], uj, n_, m_);
   }
   ++k_;
+  y_valid_ = false;
 }
 
-namespace {
-
-template <int N>
-double dot_fixed(const double (&d)[kMaxStates], const double (&x)[kMaxStates]) {
-  double acc = 0.0;
-  for (int c = 0; c < N; ++c) acc += d[c] * x[c];
-  return acc;
+const double* LinearPlant::output_values() const {
+  if (!y_valid_) {
+    form_outputs(D_, x_, axes_, n_, p_, y_);
+    y_valid_ = true;
+  }
+  return y_;
 }
-
-}  // namespace
 
 void LinearPlant::true_outputs(double* y) const {
-  for (int j = 0; j < axes_; ++j) {
-    if (p_ == 1 && n_ <= 3) {  // one output of a small axis (every paper plant): fixed size
-      y[j] = n_ == 3 ? dot_fixed<3>(D_[j][0], x_[j]) : n_ == 2 ? dot_fixed<2>(D_[j][0], x_[j])
-                                                               : dot_fixed<1>(D_[j][0], x_[j]);
-      continue;
-    }
-    double out[kMaxOutputs];
-    for (int r = 0; r < p_; ++r) {
-      double acc = 0.0;
-      for (int c = 0; c < n_; ++c) acc += D_[j][r][c] * x_[j][c];
-      out[r] = acc;
-    }
-    for (int r = 0; r < p_; ++r) y[j * p_ + r] = out[r];
-  }
+  const double* out = output_values();
+  for (int i = 0; i < axes_ * p_; ++i) y[i] = out[i];
 }
 
 void LinearPlant::sense(double* y) const {
   if (sense_ == SenseMode::kOutputs) {
-    true_outputs(y);
+    const double* out = output_values();
+    for (int i = 0; i < axes_ * p_; ++i) y[i] = out[i];
     return;
   }
   for (int j = 0; j < axes_; ++j) {

@@ -7,6 +7,7 @@
 #include <charconv>
 #include <cstdlib>
 #include <cstring>
+#include <filesystem>
 
 namespace lqtrack {
 
@@ -51,13 +52,23 @@ int format_g17(char* buf, double v) {
 
 Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
   abandon();
+  // The temp file is renamed onto the path at the end: refuse now what that rename would
+  // refuse (a directory) or wreck (a device or pipe replaced by a regular file).
+  struct stat st {};
+  if (::stat(path, &st) == 0 && !S_ISREG(st.st_mode)) {
+    return err.set(Status::kConfigIo, "%s: cannot write the log there: %s, expected a file name",
+                   path, S_ISDIR(st.st_mode) ? "it is a directory" : "it is not a regular file");
+  }
   path_ = path;
   temp_ = path_ + ".XXXXXX";
   std::vector<char> name(temp_.begin(), temp_.end());
   name.push_back('\0');
   const int fd = ::mkstemp(name.data());
   if (fd < 0) {
-    return err.set(Status::kConfigIo, "%s: cannot create the log: %s", path, std::strerror(errno));
+    const int e = errno;
+    const std::string dir = std::filesystem::path(path_).parent_path().string();
+    return err.set(Status::kConfigIo, "%s: cannot create the log in directory %s: %s", path,
+                   dir.empty() ? "." : dir.c_str(), std::strerror(e));
   }
   temp_ = name.data();
   // mkstemp makes the file 0600; a log is an ordinary file (0666 less the umask).

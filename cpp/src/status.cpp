@@ -1,5 +1,6 @@
 #include "lqtrack/status.hpp"
 
+#include <charconv>
 #include <cstdarg>
 #include <cstdio>
 
@@ -54,6 +55,12 @@ Status Error::set(Status s, const char* fmt, ...) {
   std::vsnprintf(message, sizeof message, fmt, args);
   va_end(args);
   return s;
+}
+
+char* format_shortest(char* buf, double v) {
+  // Without a precision, to_chars gives the shortest form that round-trips (31 chars suffice).
+  *std::to_chars(buf, buf + 31, v).ptr = '\0';
+  return buf;
 }
 
 }  // namespace lqtrack

@@ -1,16 +1,8 @@
 #include "lqtrack/table_check.hpp"
 
-#include "lqtrack/table.hpp"
-
 namespace lqtrack {
 
-int run_table_check(const char* path, std::FILE* out, std::FILE* err) {
-  Table table;
-  Error e;
-  if (table.load_file(path, TableExpect{}, e) != Status::kOk) {
-    std::fprintf(err, "%s\n", e.message);
-    return 2;
-  }
+void print_table_summary(const char* path, const Table& table, std::FILE* out) {
   const double duration = static_cast<double>(table.samples()) * table.period();
   std::fprintf(out,
                "%s: OK\n"
@@ -37,9 +29,13 @@ int run_table_check(const char* path, std::FILE* out, std::FILE* err) {
                table.stored_as_float32() ? "float32" : "float64",
                table.has_trajectory() ? "yes" : "no", table.model_size(), table.crc(),
                table.provenance());
-  return 0;
 }
 
-int run_table_check(const char* path, std::FILE* out) { return run_table_check(path, out, stderr); }
+Status check_table_file(const char* path, std::FILE* out, Error& err) {
+  Table table;
+  if (table.load_file(path, TableExpect{}, err) != Status::kOk) return err.status;
+  print_table_summary(path, table, out);
+  return Status::kOk;
+}
 
 }  // namespace lqtrack

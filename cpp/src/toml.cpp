@@ -1,6 +1,8 @@
 // The TOML subset of toml.hpp: a hand-written recursive-descent reader.
 #include "lqtrack/toml.hpp"
 
+#include <sys/stat.h>
+
 #include <cerrno>
 #include <cmath>
 #include <cstdio>
@@ -406,6 +408,7 @@ class Parser {
       const double x = body[0] == 'i' ? std::numeric_limits<double>::infinity()
                                       : std::numeric_limits<double>::quiet_NaN();
       v.number = *t == '-' ? -x : x;
+      v.text = tok;
       return Status::kOk;
     }
     if (body[0] == '0' && (body[1] == 'x' || body[1] == 'o' || body[1] == 'b')) {
@@ -450,6 +453,7 @@ class Parser {
       is_float = true;
     }
     if (*p != '\0') return bad_number(tok, "expected a number (or true, false, a string or an array)");
+    v.text = tok;
     errno = 0;
     char* endp = nullptr;
     if (is_float) {
@@ -499,6 +503,11 @@ Status parse_file(const char* path, Value& root, Error& err) {
   std::FILE* f = std::fopen(path, "rb");
   if (f == nullptr) {
     return err.set(Status::kConfigIo, "%s: cannot open: %s", path, std::strerror(errno));
+  }
+  struct stat st {};
+  if (::fstat(::fileno(f), &st) == 0 && S_ISDIR(st.st_mode)) {
+    std::fclose(f);
+    return err.set(Status::kConfigIo, "%s: is a directory, expected a TOML file", path);
   }
   std::string text;
   char buf[65536];

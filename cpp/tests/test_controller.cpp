@@ -260,7 +260,7 @@ void test_config() {
     const char* part;
   } bad[] = {
       {"[plant]\nkind = \"hydraulic\"\nzeta = -0.3\n[controller]\nrate_hz = 100\n", Status::kConfigRange,
-       "p.toml:3: plant.zeta = -0.29999999999999999, expected a finite number > 0"},
+       "p.toml:3: plant.zeta = -0.3, expected a finite number > 0"},
       {"[plant]\nkind = \"hydraulic\"\n[controller]\nrate = 100\n", Status::kConfigUnknownKey,
        "p.toml:4: unknown key controller.rate (expected one of: rate_hz"},
       {"[plant]\nkind = \"hydraulic\"\n[controller]\n", Status::kConfigMissingKey,

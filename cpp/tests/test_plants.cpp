@@ -349,6 +349,26 @@ void test_noise() {
   check(std::fabs(m2) < 5 * 0.02 / std::sqrt(N), "noise mean 0 (std 0.02)", m2, 0.0);
   check(std::fabs(sd2 - 0.02) < 5 * 0.02 / std::sqrt(2.0 * N), "noise std 0.02", sd2, 0.02);
 
+  // The noise is noise_std times the generator's ziggurat normals (their distribution:
+  // test_rng.cpp), one per noisy channel in channel order, every tick, stale or not.
+  io.faults = 1;
+  io.fault[0] = {3, 2, kAllChannels, FaultKind::kStale, 0.0};
+  check(a.configure(plant, io, err) == Status::kOk, err.message);
+  Rng ref(io.seed);
+  bool stream = true;
+  for (int k = 0; k < 200; ++k) {
+    double z[2], y[3];
+    ref.normals(z, 2);
+    a.sample(k);
+    const bool fresh = a.read(y);
+    if (fresh) {
+      stream = stream && y[0] == 1.0 + 0.5 * z[0] && y[1] == 2.0 && y[2] == 3.0 + 0.02 * z[1];
+    }
+    stream = stream && fresh == (k < 3 || k > 4);
+  }
+  check(stream, "card noise = noise_std * Rng(seed).normals, noisy channels in order");
+  io.faults = 0;
+
   io.seed = 12346;
   check(b.configure(plant, io, err) == Status::kOk, err.message);
   a.reset();

@@ -1,4 +1,4 @@
-// The table reader from C++ alone: CRC-32 check value, accessor layout, run_table_check's
+// The table reader from C++ alone: CRC-32 check value, accessor layout, check_table_file's
 // verdicts and the provenance validator (run under ASan+UBSan by tests/test_cpp_unit.py).
 #include <cstdio>
 #include <cstring>
@@ -75,7 +75,7 @@ void test_accessor_layout() {
   check(std::strncmp(err.message, "CRC-32 = 0x", 11) == 0, err.message);
 }
 
-void test_run_table_check() {
+void test_check_table_file() {
   const auto spec = lqtrack::testing::p_table(2, 5, 0.01, 20.0, 0.0,
                                               {0, 0, 1, 1, 2, 2, 3, 3, 4, 4});
   const auto bytes = lqtrack::testing::encode_table(spec);
@@ -87,37 +87,33 @@ void test_run_table_check() {
   std::fclose(gf);
 
   std::FILE* out = std::tmpfile();
-  std::FILE* err = std::tmpfile();
-  check(lqtrack::run_table_check(good, out, err) == 0, "check accepts a good table");
-  const std::string summary = slurp(out), errs = slurp(err);
+  lqtrack::Error err;
+  check(lqtrack::check_table_file(good, out, err) == lqtrack::Status::kOk, "accepts a good table");
+  const std::string summary = slurp(out);
   check(summary.find(": OK\n") != std::string::npos, "summary says OK");
   check(summary.find("p_feedback") != std::string::npos, "summary names the law");
   check(summary.find("samples N    5") != std::string::npos, "summary gives N");
-  check(errs.empty(), "nothing on err for a good table");
   std::fclose(out);
-  std::fclose(err);
 
   // Truncated: exit 2, one line naming the file, nothing on out.
   std::FILE* tf = std::fopen(good, "wb");
   std::fwrite(bytes.data(), 1, bytes.size() / 2, tf);
   std::fclose(tf);
   out = std::tmpfile();
-  err = std::tmpfile();
-  check(lqtrack::run_table_check(good, out, err) == 2, "check refuses a truncated table");
-  const std::string line = slurp(err);
+  check(lqtrack::check_table_file(good, out, err) != lqtrack::Status::kOk, "refuses a truncated table");
+  const std::string line = err.message;
   check(slurp(out).empty(), "nothing on out for a refused table");
   check(line.rfind(std::string(good) + ": file has ", 0) == 0, line.c_str());
-  check(line.find('\n') == line.size() - 1, "exactly one line");
+  check(line.find('\n') == std::string::npos, "exactly one line");
   std::fclose(out);
-  std::fclose(err);
   std::remove(good);
 
   out = std::tmpfile();
-  err = std::tmpfile();
-  check(lqtrack::run_table_check("/nonexistent/table.lqt", out, err) == 2, "missing file");
-  check(slurp(err).find("cannot open") != std::string::npos, "missing file reason");
+  check(lqtrack::check_table_file("/nonexistent/table.lqt", out, err) != lqtrack::Status::kOk,
+        "missing file");
+  check(std::string(err.message).find("cannot open") != std::string::npos,
+        "missing file reason");
   std::fclose(out);
-  std::fclose(err);
 }
 
 void test_json_check() {
@@ -157,7 +153,7 @@ void test_json_check() {
 int main() {
   test_crc_check_value();
   test_accessor_layout();
-  test_run_table_check();
+  test_check_table_file();
   test_json_check();
   if (failures) std::fprintf(stderr, "%d failure(s)\n", failures);
   return failures ? 1 : 0;

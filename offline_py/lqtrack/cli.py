@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
+import signal
 import sys
 from typing import NoReturn
 
@@ -41,12 +43,21 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        status = int(args.func(args) or 0)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's exit
+        return status
+    except BrokenPipeError:
+        # the reader went away (`lqtrack inspect FILE | head`): stop quietly, as a tool killed
+        # by SIGPIPE would; stdout goes to /dev/null so that the exit's flush cannot fail again
+        os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 128 + signal.SIGPIPE
     except LqtrackError as exc:
         print(f"lqtrack {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except OSError as exc:
-        where = f" {exc.filename}:" if exc.filename else ""
+        # os.replace(tmp, dest) of an atomic write: name the destination, not the temp file
+        name = exc.filename2 or exc.filename
+        where = f" {name}:" if name else ""
         print(f"lqtrack {args.command}: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:

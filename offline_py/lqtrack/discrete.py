@@ -71,11 +71,13 @@ def h_constant(pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray) -> np
 
 
 def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
-    """Backward Riccati difference sweep; stops when R_{k} reaches the DARE solution.
+    """Backward Riccati difference sweep; stops when R_k reaches the DARE solution or stops
+    changing.
 
     Returns (k_switch (J,), G (N, J, m, n), Kff (N, J, m, n), R (N+1, J, n, n), h (N+1, J, n)).
-    For axis j everything at k >= k_switch[j] is final; R[:k_switch[j] + 1, j] is R_inf and
-    G, Kff before k_switch[j] are its constant gains; the caller fills the earlier h.
+    For axis j everything at k >= k_switch[j] is final; R[:k_switch[j] + 1, j] is R_inf (or
+    the fixed point) and G, Kff before k_switch[j] are its constant gains; the caller fills
+    the earlier h.
     """
     N, J, n, m, _ = pb.shape
     T = pb.T
@@ -92,6 +94,7 @@ def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray 
     scale = None if R_inf is None else np.abs(R_inf).max(axis=(1, 2))
     k_switch = np.zeros(J, dtype=int)
     done = np.zeros(J, dtype=bool)
+    at_inf = np.zeros(J, dtype=bool)  # done by nearness to R_inf (else by a fixed point)
     for k in range(N - 1, -1, -1):
         Gk, Kk = gains(pb, Ad, Bd, R[k + 1])
         Ac = Ad + Bd @ Gk
@@ -99,19 +102,29 @@ def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray 
         R[k] = 0.5 * (Rk + tr(Rk))
         h[k] = mv(tr(Ac), h[k + 1]) - mv(DQT, pb.r[k])
         G[k], Kff[k] = Gk, Kk
+        # an axis is done when R_k is within _CONVERGED of the DARE solution, or when the
+        # iteration has reached a floating-point fixed point R_k == R_{k+1} (then every
+        # earlier R, G, Kff equals this one bit for bit: at T = 1 ms the fixed point can lie
+        # 2e-13 from the DARE solution, and without this test the sweep ran all N samples)
+        fixed = ~done & np.all(R[k] == R[k + 1], axis=(1, 2))
         if scale is not None:
-            now = ~done & (np.abs(R[k] - R_inf).max(axis=(1, 2)) <= _CONVERGED * scale)
-            k_switch[now] = k
-            done |= now
-            if done.all():
-                break
-    if R_inf is not None:
-        Gc, Kc = gains(pb, Ad, Bd, R_inf)
-        for j in range(J):
-            if done[j]:
-                ks = k_switch[j]
+            near = ~done & (np.abs(R[k] - R_inf).max(axis=(1, 2)) <= _CONVERGED * scale)
+            at_inf[near & ~fixed] = True
+            fixed |= near
+        k_switch[fixed] = k
+        done |= fixed
+        if done.all():
+            break
+    Gc, Kc = (None, None) if R_inf is None else gains(pb, Ad, Bd, R_inf)
+    for j in range(J):
+        if done[j]:
+            ks = k_switch[j]
+            if at_inf[j]:
                 R[: ks + 1, j] = R_inf[j]
                 G[:ks, j], Kff[:ks, j] = Gc[j], Kc[j]
+            else:
+                R[:ks, j] = R[ks, j]
+                G[:ks, j], Kff[:ks, j] = G[ks, j], Kff[ks, j]
     return k_switch, G, Kff, R, h
 
 

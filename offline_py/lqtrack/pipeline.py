@@ -131,22 +131,29 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
 
     if duration is not None and not (math.isfinite(duration) and duration > 0.0):
         raise InputError(f"--duration {duration!r}: expected a number of seconds > 0")
-    out.mkdir(parents=True, exist_ok=True)
+    # Every input is checked before `out` is made: a refusal leaves nothing behind.
     runs = run_names(job, only)
     reference = build_reference(job)
+    q0 = None
+    if job.plant["kind"] == "two_link_arm":
+        q0 = arm_initial_q(job, np.asarray(reference.r)[0])
     if tables_dir is None:
-        generate(job, out, [r.name for r in runs])
+        generate(job, out, [r.name for r in runs])  # solves every run before it writes
         tables_dir = out
+    elif not tables_dir.is_dir():
+        what = "not a directory" if tables_dir.exists() else "no such directory"
+        raise InputError(f"{tables_dir}: --tables: {what}, expected the tables of "
+                         f"`lqtrack generate {job.path} -o {tables_dir}`")
+    for spec in runs:
+        tab = tables_dir / f"{stem(job, spec)}.lqt"
+        if not tab.is_file():
+            raise InputError(f"{tab}: no table file for run {spec.name!r} "
+                             f"(run `lqtrack generate {job.path} -o {tables_dir}` first)")
+    out.mkdir(parents=True, exist_ok=True)
     logs = {}
     faults = []
     for spec in runs:
         tab = tables_dir / f"{stem(job, spec)}.lqt"
-        if not tab.exists():
-            raise InputError(f"{tab}: no table file for run {spec.name!r} "
-                             f"(run `lqtrack generate {job.path} -o {tables_dir}` first)")
-        q0 = None
-        if job.plant["kind"] == "two_link_arm":
-            q0 = arm_initial_q(job, np.asarray(reference.r)[0])
         sense = "state" if spec.law == "lq" else "outputs"
         plant = out / f"{stem(job, spec)}.plant.toml"
         write_text_atomic(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0))
@@ -177,7 +184,7 @@ def run_meta(log: Path, job: Job | None = None) -> dict[str, Any]:
     name = log.name.removesuffix(".log.csv")
     side = log.with_name(f"{name}.run.json")
     try:
-        return json.loads(side.read_text(encoding="utf-8"))
+        meta = json.loads(side.read_text(encoding="utf-8"))
     except FileNotFoundError:
         if job is not None and name.startswith(f"{job.name}-"):
             return {"job_file": str(job.path), "job_hash": job.hash, "job": job.name,
@@ -185,8 +192,13 @@ def run_meta(log: Path, job: Job | None = None) -> dict[str, Any]:
         raise InputError(f"{log}: no side file {side.name} (logs from `lqtrack run` have one; "
                          "otherwise name the log <job>-<run>.log.csv and give --job JOB)"
                          ) from None
-    except (OSError, json.JSONDecodeError) as exc:
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
         raise InputError(f"{side}: unreadable run side file: {exc}") from None
+    if not isinstance(meta, dict) or not all(isinstance(meta.get(k), str)
+                                             for k in ("job_file", "job_hash", "run")):
+        raise InputError(f"{side}: expected a JSON object with the strings job_file, job_hash "
+                         "and run (as `lqtrack run` writes it)")
+    return meta
 
 
 def job_for_log(log: Path, meta: dict[str, Any], job: Job | None) -> Job:

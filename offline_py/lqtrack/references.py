@@ -37,12 +37,26 @@ class Segment:
     angle: float | None = None
 
 
+class _Fresh(np.ndarray):
+    """Marks an array this module has just computed for a Reference (nobody else holds it):
+    the Reference takes it without the protective copy."""
+
+
+def _fresh(a: np.ndarray) -> np.ndarray:
+    return a.view(_Fresh)
+
+
 def _frozen(a: np.ndarray | None) -> np.ndarray | None:
     if a is None:
         return None
-    a = np.array(a, dtype=np.float64)
+    a = a.view(np.ndarray) if type(a) is _Fresh else np.array(a, dtype=np.float64)
     a.setflags(write=False)
     return a
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    # one pass: a NaN or Inf makes the sum non-finite; only then (or on overflow) look closer
+    return bool(np.isfinite(a.sum())) or bool(np.all(np.isfinite(a)))
 
 
 @dataclass(frozen=True)
@@ -69,11 +83,11 @@ class Reference:
         r = _frozen(self.r)
         if r.ndim not in (2, 3) or r.shape[0] < 2 or r.shape[1] < 1:
             raise InputError(f"reference: r must be (N >= 2, J) or (N, J, p), got {r.shape}")
-        if not np.all(np.isfinite(r)):
+        if not _all_finite(r):
             raise InputError("reference: r contains NaN or Inf")
         for name in ("rdot", "rddot"):
             v = _frozen(getattr(self, name))
-            if v is not None and (v.shape != r.shape or not np.all(np.isfinite(v))):
+            if v is not None and (v.shape != r.shape or not _all_finite(v)):
                 raise InputError(f"reference: {name} must be finite with the shape of r {r.shape}")
             object.__setattr__(self, name, v)
         object.__setattr__(self, "T", T)
@@ -95,7 +109,8 @@ class Reference:
         """Sample times t0 + k T from the integer index k."""
         t = np.arange(self.N, dtype=np.float64)  # k exactly; then in place: one array, not 3
         t *= self.T
-        t += self.t0
+        if self.t0 != 0.0:  # adding 0.0 changes nothing: skip the pass
+            t += self.t0
         return t
 
     def path_distance(self, points: Any) -> np.ndarray:
@@ -152,17 +167,40 @@ class _Pieces:
     c2: list[np.ndarray]
 
     def add(self, ta: float, c0: Any, c1: Any, c2: Any = 0.0) -> None:
-        J = len(np.atleast_1d(c0))
+        a0 = np.atleast_1d(np.asarray(c0, dtype=np.float64))
+        J = a0.shape[0]
         self.ta.append(float(ta))
-        self.c0.append(np.broadcast_to(np.asarray(c0, dtype=np.float64), (J,)))
-        self.c1.append(np.broadcast_to(np.asarray(c1, dtype=np.float64), (J,)))
-        self.c2.append(np.broadcast_to(np.asarray(c2, dtype=np.float64), (J,)))
+        for store, c in ((self.c0, a0), (self.c1, c1), (self.c2, c2)):
+            a = np.asarray(c, dtype=np.float64)
+            store.append(a if a.shape == (J,) else np.full(J, a))
 
     def evaluate(self, t: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """r, rdot, rddot (len(t), J) at the ascending times t."""
         ta = np.array(self.ta)
-        i = np.clip(np.searchsorted(ta, t, side="right") - 1, 0, len(ta) - 1)
-        tau = (t - ta[i])[:, None]
-        c0, c1, c2 = (np.array(c)[i] for c in (self.c0, self.c1, self.c2))
+        # piece i holds the samples with ta_i <= t < ta_{i+1} (the first also those before
+        # ta_0): the index ranges from one search per piece instead of one per sample
+        start = np.searchsorted(t, ta[1:], side="left")
+        C0, C1, C2 = (np.array(c) for c in (self.c0, self.c1, self.c2))
+        if not np.any(C2) and t.size >= 256 * len(ta):
+            # long straight pieces (c1 + tau * 0 is c1, rddot = 0): slice by slice, in cache
+            J = C0.shape[1]
+            r, rd = np.empty((t.size, J)), np.empty((t.size, J))
+            bounds = np.concatenate([[0], start, [t.size]]).tolist()
+            for i in range(len(ta)):
+                a, b = bounds[i], bounds[i + 1]
+                if b <= a:
+                    continue
+                tau = t[a:b] - ta[i]
+                for j in range(J):  # Python floats: a few us per piece
+                    c0, c1 = float(C0[i, j]), float(C1[i, j])
+                    col = tau * c1
+                    np.add(col, c0, out=r[a:b, j])
+                    rd[a:b, j] = c1
+            return r, rd, np.zeros(r.shape)
+        # piece index per sample: +1 at every later piece's first sample, summed up
+        idx = np.cumsum(np.bincount(start, minlength=t.size + 1)[: t.size])
+        tau = (t - np.take(ta, idx))[:, None]
+        c0, c1, c2 = (np.take(c, idx, axis=0) for c in (C0, C1, C2))
         return c0 + tau * (c1 + tau * c2), c1 + 2.0 * tau * c2, 2.0 * c2
 
 
@@ -183,7 +221,11 @@ def _grid(t0: float, t_end: float, T: float) -> np.ndarray:
     if N > MAX_SAMPLES:
         raise InputError(f"reference: {N} samples ({t0:g} to {t_end:g} s at T = {T:g} s), "
                          f"expected at most {MAX_SAMPLES}")
-    return t0 + np.arange(N) * T
+    t = np.arange(N, dtype=np.float64)  # k exactly; in place: one array, not 3
+    t *= T
+    if t0 != 0.0:
+        t += t0
+    return t
 
 
 def _period(T: Any) -> float:
@@ -308,9 +350,9 @@ def polyline(
     return Reference(
         T=T,
         t0=t0,
-        r=r,
-        rdot=rd,
-        rddot=rdd if tb is not None else None,
+        r=_fresh(r),
+        rdot=_fresh(rd),
+        rddot=_fresh(rdd) if tb is not None else None,
         corners=tuple(corners),
         segments=tuple(segs),
         kind="polyline",
@@ -390,8 +432,8 @@ def sawtooth(
     if not math.isfinite(t_end) or t_end < t_motion - 1e-12:
         raise InputError(f"sawtooth: t_end = {t_end} is before the end of the motion {t_motion}")
     tk = _grid(t0, t_end, T)
-    r = np.empty((tk.size, J))
-    rd = np.empty((tk.size, J))
+    r = np.empty((tk.size, J)) if J > 1 else None
+    rd = np.empty((tk.size, J)) if J > 1 else None
     corners: set[float] = set()
     segs: list[Segment] = []
     for j in range(J):
@@ -412,12 +454,15 @@ def sawtooth(
         pieces.add(t, off[j], 0.0)
         corners.add(t)
         rj, rdj, _ = pieces.evaluate(tk)
-        r[:, j], rd[:, j] = rj[:, 0], rdj[:, 0]
+        if J == 1:  # the arrays themselves, no copy
+            r, rd = rj, rdj
+        else:
+            r[:, j], rd[:, j] = rj[:, 0], rdj[:, 0]
     return Reference(
         T=T,
         t0=t0,
-        r=r,
-        rdot=rd,
+        r=_fresh(r),
+        rdot=_fresh(rd),
         rddot=None,
         corners=tuple(sorted(corners)),
         segments=tuple(segs),
@@ -530,8 +575,8 @@ def line_arc_path(
     return Reference(
         T=T,
         t0=t0,
-        r=r,
-        rdot=rd,
+        r=_fresh(r),
+        rdot=_fresh(rd),
         rddot=None,
         corners=tuple(corners),
         segments=tuple(segs),
@@ -623,4 +668,4 @@ def from_csv(path: str | Path, T: float) -> Reference:
     except InputError as exc:
         raise InputError(f"{path}: {exc}") from None
     r = np.stack([np.interp(tk, data[:, 0], data[:, c]) for c in range(1, ncol)], -1)
-    return Reference(T=T, t0=t_first, r=r, kind="csv")
+    return Reference(T=T, t0=t_first, r=_fresh(r), kind="csv")

@@ -277,32 +277,41 @@ def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
 
 def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
            figures: bool = True) -> dict[str, Any]:
-    """Metrics (and figures) of every log; writes out/metrics.json; returns its content."""
+    """Metrics (and figures) of every log; writes out/metrics.json; returns its content.
+
+    Every log (and its job) is read and measured before `out` is created, so a bad input
+    leaves nothing behind.
+    """
     from .runner import read_log
 
-    out.mkdir(parents=True, exist_ok=True)
     by_job: dict[str, tuple[Job, Any, dict[str, Log]]] = {}
-    results: list[dict[str, Any]] = []
+    measured: list[tuple[Job, RunSpec, Any, Log, dict[str, Any]]] = []
     for path in logs:
         path = Path(path)
+        log = read_log(path)  # the log itself first: a wrong file is named as such
         meta = run_meta(path, job)
         jb = job_for_log(path, meta, job)
         spec = jb.run(meta["run"])
         if jb.hash not in by_job:
             by_job[jb.hash] = (jb, build_reference(jb), {})
         _, reference, lg = by_job[jb.hash]
-        log = read_log(path)
-        m = run_metrics(jb, spec, reference, log)
+        try:
+            _columns(log, "r", reference.J)  # the figures plot the reference used
+            m = run_metrics(jb, spec, reference, log)
+        except InputError as exc:
+            raise InputError(f"{path}: {exc}") from None
         m["log"] = path.name
         m["fault"] = meta.get("fault")
-        if figures:
-            m["figures"] = [p.name for p in run_figures(jb, spec, reference, log, out)]
         lg[spec.name] = log
-        results.append(m)
+        measured.append((jb, spec, reference, log, m))
+    out.mkdir(parents=True, exist_ok=True)
     job_figs: list[str] = []
     if figures:
+        for jb, spec, reference, log, m in measured:
+            m["figures"] = [p.name for p in run_figures(jb, spec, reference, log, out)]
         for jb, reference, lg in by_job.values():
             job_figs += [p.name for p in job_figures(jb, reference, lg, out)]
+    results = [m for *_, m in measured]
     doc = {"tool": "lqtrack", "version": __version__, "figures": job_figs,
            "runs": {f"{m['job']}/{m['run']}": m for m in results}}
     write_text_atomic(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")

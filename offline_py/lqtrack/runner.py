@@ -82,29 +82,92 @@ def run_controller(
     return proc
 
 
+LOG_HEADER = "tick,t,status,fault"
+
+
 def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Columns of a per-tick log by name: float64 arrays, int64 for tick, status and fault."""
+    """Columns of a per-tick log by name: float64 arrays, int64 for tick, status and fault.
+
+    Raises InputError naming the file, the line (1-based, as in the file) and what was
+    expected for an unreadable, empty, non-ASCII or malformed log.
+    """
     p = Path(path)
-    with p.open("r", encoding="ascii", newline="") as f:
-        try:
-            header = f.readline().rstrip("\r\n")
-        except UnicodeDecodeError:
-            raise InputError(f"{p}:1: not an lqtrack run log (not ASCII text; expected the "
-                             "header 'tick,t,status,fault,...')") from None
-        names = header.split(",")
-        if names[:4] != ["tick", "t", "status", "fault"]:
-            raise InputError(f"{p}:1: not an lqtrack run log (header starts {header[:40]!r}, "
-                             "expected 'tick,t,status,fault')")
-        try:
-            data = np.loadtxt(f, delimiter=",", dtype=np.float64, ndmin=2)
-        except ValueError as exc:
-            raise InputError(f"{p}: malformed log row: {exc}") from None
-    if data.size == 0:
-        data = np.zeros((0, len(names)))
-    if data.shape[1] != len(names):
-        raise InputError(f"{p}: rows have {data.shape[1]} columns, the header {len(names)}")
+    try:
+        raw = p.read_bytes()
+    except OSError as exc:
+        raise InputError(f"{p}: cannot read run log: {exc.strerror or exc}") from None
+    try:
+        text = raw.decode("ascii")
+    except UnicodeDecodeError as exc:
+        line = raw.count(b"\n", 0, exc.start) + 1
+        raise InputError(f"{p}:{line}: not an lqtrack run log (byte 0x{raw[exc.start]:02x} is "
+                         f"not ASCII text; expected the header '{LOG_HEADER},...')") from None
+    lines = text.split("\n")
+    while lines and not lines[-1].strip():  # the final newline (and blank lines after it)
+        lines.pop()
+    if not lines:
+        raise InputError(f"{p}: empty file, expected an lqtrack run log with the header "
+                         f"'{LOG_HEADER},...'")
+    names = _header(p, lines[0].rstrip("\r"))
+    body = [line.rstrip("\r") for line in lines[1:]]  # CRLF rows too
+    for i, line in enumerate(body):
+        if line.count(",") != len(names) - 1:
+            raise InputError(f"{p}:{i + 2}: {line.count(',') + 1} columns, expected "
+                             f"{len(names)} as in the header")
+    try:  # numpy's C parser for the usual, valid log; Python's float() to name a bad cell
+        rows = (np.loadtxt(body, delimiter=",", comments=None, dtype=np.float64, ndmin=2)
+                if body else np.zeros((0, len(names))))
+    except ValueError:
+        rows = _parse_rows(p, names, body)
     out: dict[str, np.ndarray] = {}
-    for i, name in enumerate(names):
-        col = np.ascontiguousarray(data[:, i])
-        out[name] = col.astype(np.int64) if name in INTEGER_COLUMNS else col
+    for j, name in enumerate(names):
+        col = np.ascontiguousarray(rows[:, j])
+        if name in INTEGER_COLUMNS:
+            whole = np.isfinite(col) & (col == np.round(col))
+            if not whole.all():
+                i = int(np.argmin(whole))
+                raise InputError(f"{p}:{i + 2}: {body[i].split(',')[j][:40]!r} in column "
+                                 f"{name} is not an integer")
+            col = col.astype(np.int64)
+        out[name] = col
     return out
+
+
+def _header(p: Path, header: str) -> list[str]:
+    """The column names of line 1, checked: the contract's first four, no blank or repeated."""
+    names = header.split(",")
+    if names[:4] != LOG_HEADER.split(","):
+        if all(_is_number(v) for v in names):
+            raise InputError(f"{p}:1: missing header line, expected '{LOG_HEADER},...' "
+                             "before the first row")
+        raise InputError(f"{p}:1: not an lqtrack run log (header starts {header[:40]!r}, "
+                         f"expected '{LOG_HEADER}')")
+    seen: set[str] = set()
+    for k, name in enumerate(names):
+        if not name.strip():
+            raise InputError(f"{p}:1: header column {k + 1} has no name")
+        if name in seen:
+            raise InputError(f"{p}:1: header names column {name!r} twice")
+        seen.add(name)
+    return names
+
+
+def _parse_rows(p: Path, names: list[str], body: list[str]) -> np.ndarray:
+    """The rows by float(); raises InputError at the first cell that is not a number."""
+    rows = np.empty((len(body), len(names)))
+    for i, line in enumerate(body):
+        for j, v in enumerate(line.split(",")):
+            try:
+                rows[i, j] = float(v)
+            except ValueError:
+                raise InputError(f"{p}:{i + 2}: {v[:40]!r} in column {names[j]} is not a "
+                                 "number") from None
+    return rows
+
+
+def _is_number(v: str) -> bool:
+    try:
+        float(v)
+    except ValueError:
+        return False
+    return True

@@ -32,6 +32,7 @@ def lfilter(b: np.ndarray, a: np.ndarray, x: np.ndarray, zi: np.ndarray) -> tupl
 
 
 BLOCK = 1024
+CHUNK = 8192  # samples per chunk of the modal filters and products (about 128 kB per array)
 MODAL_MIN = 256  # shorter recursions: a plain loop (setting up the modes costs ~100 us)
 MODAL_COND = 1e3  # largest condition number of the balanced eigenvectors used for the modal form
 
@@ -60,8 +61,7 @@ def forward(
     if L >= MODAL_MIN:
         modes = [_modes(Phi[j]) for j in range(J)]
         if all(md is not None for md in modes):
-            for j in range(J):
-                _modal(modes[j], c[:, j], x0[j], out[:, j], backward=False)
+            _modal(modes, c, x0, out, backward=False)
             return out
     flat = out.reshape(L + 1, J * n)
     if not np.may_share_memory(flat, out):  # reshape had to copy: work on a buffer
@@ -150,57 +150,95 @@ def _modes(Phi: np.ndarray) -> list[tuple[complex, np.ndarray, np.ndarray]] | No
     return modes
 
 
-def _dot(X: np.ndarray, v: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """X (L, b) @ v (b,) -> (L,): a gemv when X is contiguous, else b strided 1-D products
-    (numpy's matmul falls back to a slow copy-and-loop path for strided rows)."""
-    if X.shape[1] == 1:
-        return np.multiply(X[:, 0], v[0], out=out)
-    if X.flags.c_contiguous:
-        if out is None:
-            return X @ v
-        out[...] = X @ v
-        return out
-    out = np.multiply(X[:, 0], v[0], out=out)
-    for k in range(1, X.shape[1]):
-        out += X[:, k] * v[k]
-    return out
+def fill_rows(out: np.ndarray, row: np.ndarray) -> None:
+    """out[k] = row for every k, for a C-contiguous out by doubling contiguous copies (a
+    broadcast assignment of a few elements per row is a slow per-row loop)."""
+    if out.shape[0] == 0 or not out.flags.c_contiguous:
+        out[...] = row
+        return
+    flat = out.reshape(out.shape[0], -1)
+    flat[0] = np.ravel(row)
+    k = 1
+    while k < flat.shape[0]:
+        step = min(k, flat.shape[0] - k)
+        flat[k : k + step] = flat[:step]
+        k += step
+
+
+def _chunk(width: int) -> int:
+    """Samples per chunk: the chunk's arrays stay in cache and every (chunk, a) @ (a, b)
+    product stays below OpenBLAS's threading threshold (its threads spin on a loaded machine:
+    20 times the CPU time)."""
+    return max(256, min(CHUNK, 2**15 // max(1, width)))
+
+
+def _run_modes(modes, L: int, feed, nums, zis, dest) -> None:
+    """Every axis's and mode's first-order filter m_{s+1} = lam m_s + w_s over the filter
+    steps s = 0..L-1, chunk by chunk (lfilter's state zi carries over exactly), all axes of a
+    chunk together so that its rows of the (L, J, n) arrays are written while in cache.
+
+    modes[j]: axis j's modes; feed(lo, hi, j, i): the filter input of mode i of axis j on
+    steps lo..hi-1; nums[j][i]: its numerator taps; zis[j][i]: its initial state.
+    dest(lo, hi, j): the (hi-lo, n) view that receives axis j's states, sum over the modes of
+    m Wout (one small product per chunk and axis, written straight into the view).
+    """
+    W = [np.vstack([wout for _, _, wout in md]) for md in modes]  # (n, n) per axis
+    n = W[0].shape[0]
+    C = _chunk(n * n)
+    S = np.empty((C, n))
+    zis = [list(z) for z in zis]
+    dens = [[np.array([1.0, -lam]) for lam, _, _ in md] for md in modes]
+    for lo in range(0, L, C):
+        hi = min(L, lo + C)
+        Sc = S[: hi - lo]
+        for j, md in enumerate(modes):
+            col = 0
+            for i, (_, win, _) in enumerate(md):
+                q = win.shape[1]
+                y, zis[j][i] = lfilter(nums[j][i], dens[j][i], feed(lo, hi, j, i), zis[j][i])
+                y = y.view(np.float64).reshape(hi - lo, q)
+                if q == n:  # one mode (a pair of a 2-state axis): no copy
+                    Sc = y
+                else:
+                    Sc[:, col : col + q] = y
+                col += q
+            np.matmul(Sc, W[j], out=dest(lo, hi, j))
+            Sc = S[: hi - lo]
+
+
+def _coef(v: np.ndarray, pair: bool):
+    """A mode's input weight from v = row @ win: complex for a pair ([Re, Im]), else real."""
+    return v.view(np.complex128)[0] if pair else v[0]
+
+
+def _start(modes, x0: np.ndarray) -> list[np.ndarray]:
+    """lfilter's initial states lam m_0 of the modes for the start value x0."""
+    return [np.array([lam * _coef(x0 @ win, win.shape[1] == 2)]) for lam, win, _ in modes]
+
+
+def _dest(out: np.ndarray, L: int, backward: bool):
+    """Where the states of filter steps lo..hi-1 of axis j go in out (L+1, J, n): forwards
+    x_{lo+1}..x_{hi}, backwards h_{L-1-lo}..h_{L-hi} (a view with negative stride)."""
+    if backward:
+        return lambda lo, hi, j: out[L - hi : L - lo, j][::-1]
+    return lambda lo, hi, j: out[lo + 1 : hi + 1, j]
 
 
 def _modal(modes, c: np.ndarray, x0: np.ndarray, out: np.ndarray, backward: bool) -> None:
-    """One axis: x_{k+1} = Phi x_k + c_k from x_0 = x0 (or backwards, h_k = Phi h_{k+1} + c_k
-    from h_L = x0) into out (L+1, n), mode by mode.
-
-    Products with the samples are matrix-vector (gemv): OpenBLAS runs an (L, n) @ (n, 2)
-    gemm on threads that spin on a loaded machine, 20 times the CPU time of n gemv calls.
-    """
+    """All axes: x_{k+1} = Phi x_k + c_k from x_0 = x0 (or backwards, h_k = Phi h_{k+1} + c_k
+    from h_L = x0), c (L, J, n), into out (L+1, J, n), mode by mode, in chunks."""
     L = c.shape[0]
     out[L if backward else 0] = x0
-    for i, (lam, win, wout) in enumerate(modes):
-        pair = win.shape[1] == 2
-        u = np.empty(L, np.complex128 if pair else np.float64)
-        uf = u.view(np.float64).reshape(L, -1)  # the [Re, Im] columns of a pair, no copy
-        for a in range(win.shape[1]):
-            _dot(c, win[:, a], out=uf[:, a])
-        m0 = (x0 @ win).view(np.complex128) if pair else x0 @ win
-        # m_{k+1} = lam m_k + w_k is lfilter([1], [1, -lam]) with zi = lam m_0; backwards it
-        # runs on the reversed samples and its output is read reversed
-        w = u[::-1] if backward else u
-        m = lfilter(np.ones(1), np.array([1.0, -lam]), w, zi=lam * m0)[0]
-        _add_mode(m, wout, out, backward, i == 0)
+    cs = c[::-1] if backward else c
 
+    def feed(lo, hi, j, i):
+        win = modes[j][i][1]
+        w = cs[lo:hi, j] @ win  # (C, 1 or 2) real: [Re, Im] of a pair's input
+        return w.view(np.complex128)[:, 0] if win.shape[1] == 2 else w[:, 0]
 
-def _add_mode(m: np.ndarray, wout: np.ndarray, out: np.ndarray, backward: bool, first: bool):
-    """out[body] (+)= the mode's part m Wout; m in filter order (reversed when backward)."""
-    L = m.shape[0]
-    body = out[:L] if backward else out[1:]
-    mf = m.view(np.float64).reshape(L, -1)
-    mf = mf[::-1] if backward else mf
-    # einsum writes the (L, n) product straight into the strided output in one pass (a gemm
-    # would go to spinning OpenBLAS threads, gemv per column costs a pass per column)
-    if first:
-        np.einsum("ki,ia->ka", mf, wout, out=body)
-    else:
-        body += np.einsum("ki,ia->ka", mf, wout)
+    nums = [[np.ones(1)] * len(md) for md in modes]
+    zis = [_start(md, x0[j]) for j, md in enumerate(modes)]
+    _run_modes(modes, L, feed, nums, zis, _dest(out, L, backward))
 
 
 def forward_terms(
@@ -212,8 +250,8 @@ def forward_terms(
     """x_{k+1} = Phi x_k + sum_t M_t X_t[k] for k = 0..L-1 from x0, terms (M (J, n, b),
     X (L, J, b)) -> (L+1, J, n) (into `out`).
 
-    The modal form builds each mode's input straight from the X_t (one product per term and
-    mode column) instead of first forming the (L, J, n) array of c_k.
+    The modal form builds each mode's input straight from the X_t, chunk by chunk, instead
+    of first forming the (L, J, n) array of c_k.
     """
     L = terms[0][1].shape[0]
     J, n, _ = Phi.shape
@@ -225,21 +263,21 @@ def forward_terms(
         return forward(Phi, c, x0, out)
     if out is None:
         out = np.empty((L + 1, J, n))
-    for j in range(J):
-        out[0, j] = x0[j]
-        for i, (lam, win, wout) in enumerate(modes[j]):
-            pair = win.shape[1] == 2
-            u = np.empty(L, np.complex128 if pair else np.float64)
-            uf = u.view(np.float64).reshape(L, -1)
-            for a in range(win.shape[1]):
-                for t, (M, X) in enumerate(terms):
-                    if t == 0:
-                        _dot(X[:, j], win[:, a] @ M[j], out=uf[:, a])
-                    else:
-                        uf[:, a] += _dot(X[:, j], win[:, a] @ M[j])
-            m0 = (x0[j] @ win).view(np.complex128) if pair else x0[j] @ win
-            m = lfilter(np.ones(1), np.array([1.0, -lam]), u, zi=lam * m0)[0]
-            _add_mode(m, wout, out[:, j], False, i == 0)
+    out[0] = x0
+    # per axis, mode and term: the (b, 1 or 2) weights of X_t[k] in the mode input
+    wts = [[[M[j].T @ win for M, _ in terms] for _, win, _ in modes[j]] for j in range(J)]
+    Xs = [X for _, X in terms]
+
+    def feed(lo, hi, j, i):
+        wt = wts[j][i]
+        w = Xs[0][lo:hi, j] @ wt[0]
+        for t in range(1, len(Xs)):
+            w += Xs[t][lo:hi, j] @ wt[t]
+        return w.view(np.complex128)[:, 0] if w.shape[1] == 2 else w[:, 0]
+
+    nums = [[np.ones(1)] * len(md) for md in modes]
+    zis = [_start(md, x0[j]) for j, md in enumerate(modes)]
+    _run_modes(modes, L, feed, nums, zis, _dest(out, L, False))
     return out
 
 
@@ -266,37 +304,52 @@ def backward_affine(
         return backward(Phi, c, hN, out)
     if out is None:
         out = np.empty((L + 1, J, n))
+    out[L] = hN
+    rho = r[L - 1 :: -1, :, 0] if L > 0 else r[:0, :, 0]  # r_{L-1} .. r_0
+    nums = [[] for _ in range(J)]
+    zis = [[] for _ in range(J)]
     for j in range(J):
-        out[L, j] = hN[j]
-        rho = r[L - 1 :: -1, j, 0] if L > 0 else r[:0, j, 0]  # r_{L-1} .. r_0
-        for i, (lam, win, wout) in enumerate(modes[j]):
+        for lam, win, _ in modes[j]:
             pair = win.shape[1] == 2
-            cplx = (lambda v: v.view(np.complex128)[0]) if pair else (lambda v: v[0])
-            alpha = cplx(E1[j, :, 0] @ win)  # mode input w_k = alpha r_{k+1} + beta r_k
-            beta = cplx(E0[j, :, 0] @ win)
-            mL = cplx(hN[j] @ win)
+            alpha = _coef(E1[j, :, 0] @ win, pair)  # mode input w_k = alpha r_{k+1} + beta r_k
+            beta = _coef(E0[j, :, 0] @ win, pair)
+            mL = _coef(hN[j] @ win, pair)
             # in reversed time s = L-1-k: y_s = lam y_{s-1} + beta rho_s + alpha rho_{s-1}
             # with rho_s = r_{L-1-s}; the first step's alpha r_L + lam m_L enters through zi
-            zi = np.array([alpha * r[L, j, 0] + lam * mL])
-            m = lfilter(np.array([beta, alpha]), np.array([1.0, -lam]), rho, zi=zi)[0]
-            _add_mode(m, wout, out[:, j], True, i == 0)
+            nums[j].append(np.array([beta, alpha]))
+            zis[j].append(np.array([alpha * r[L, j, 0] + lam * mL]))
+    _run_modes(modes, L, lambda lo, hi, j, i: rho[lo:hi, j], nums, zis, _dest(out, L, True))
     return out
 
 
 def apply(M: np.ndarray, x: np.ndarray) -> np.ndarray:
     """Per-axis constant matrices M (J, a, b) applied to x (L, J, b) -> (L, J, a).
 
-    One matrix-vector product per output column (_dot): for these few columns einsum's generic
-    loop is slow, and a gemm of (L, b) @ (b, a) goes to OpenBLAS threads that spin on a loaded
+    Chunk by chunk, all axes in one small product with the block-diagonal matrix of the M_j^T
+    (the zero blocks add exact zeros): einsum's generic loop is slow for these few columns,
+    and one (L, J b) @ (J b, J a) gemm goes to OpenBLAS threads that spin on a loaded
     machine (20 times the CPU time).
     """
-    L, J, _ = x.shape
+    L, J, b = x.shape
     a = M.shape[1]
     out = np.empty((L, J, a))
+    if J * max(a, b) > 32:  # many axes: one at a time, the zero blocks would dominate
+        for j in range(J):
+            out[:, j] = apply(M[j : j + 1], x[:, j : j + 1])[:, 0]
+        return out
+    Mb = np.zeros((J * b, J * a))
     for j in range(J):
-        for i in range(a):
-            _dot(x[:, j], M[j, i], out=out[:, j, i])
+        Mb[j * b : (j + 1) * b, j * a : (j + 1) * a] = M[j].T
+    xf = x.reshape(L, J * b)  # a copy only if x's axes cannot be merged
+    of = out.reshape(L, J * a)
+    C = _chunk(J * b * J * a)
+    for lo in range(0, L, C):
+        np.matmul(xf[lo : lo + C], Mb, out=of[lo : lo + C])
     return out
+
+
+def tr(M: np.ndarray) -> np.ndarray:
+    return np.swapaxes(M, -1, -2)
 
 
 def tv_backward(A: np.ndarray, c: np.ndarray, hL: np.ndarray) -> np.ndarray:

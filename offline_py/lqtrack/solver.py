@@ -118,7 +118,8 @@ def _reference_array(reference: Reference, p: int) -> np.ndarray:
         raise InputError(f"solve: reference r must be (N, J) or (N, J, {p}), got {r.shape}")
     if r.shape[0] < 2:
         raise InputError("solve: the reference needs at least 2 samples")
-    if not np.all(np.isfinite(r)):
+    # a Reference checked its samples when it was made and froze them (read-only)
+    if reference.r.flags.writeable and not np.all(np.isfinite(r)):
         raise InputError("solve: the reference contains NaN or Inf")
     return r
 
@@ -237,11 +238,14 @@ def solve(
     else:
         out = _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
     G, R, h, u_ff, x = out
-    for name, arr in (("G", G), ("h", h), ("u_ff", u_ff), ("x_opt", x)):
+    # before k_const every gain is G[0] (the steady gain of the finite horizon's early part)
+    k_const = R.k_lo if isinstance(R, RiccatiTable) and G.shape[0] == R.N else 0
+    G_distinct = G if k_const == 0 else G[k_const - 1 :]
+    for name, arr in (("G", G_distinct), ("h", h), ("u_ff", u_ff), ("x_opt", x)):
         if arr is not None:
             finite(name, arr)
     y = None if x is None else scan.apply(pb.D, x)
-    u = None if x is None else _law(G, x) + u_ff
+    u = None if x is None else _law(G, x, k_const) + u_ff
     return Solution(
         t=reference.t,
         T=T,
@@ -318,7 +322,7 @@ def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
     tail, k_lo, _ = ct.riccati_finite(pb, R_inf)
     G = np.empty((N, J, m, n))
     if k_lo > 0:
-        G[:k_lo] = ct.gain(pb, R_inf)
+        scan.fill_rows(G[:k_lo], ct.gain(pb, R_inf))
     G[k_lo:] = ct.gain(pb, tail)
     R = RiccatiTable(N, k_lo, tail, R_inf)
     h = np.empty((N, J, n))
@@ -339,11 +343,16 @@ def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
     return G, R, h, x
 
 
-def _law(G: np.ndarray, x: np.ndarray) -> np.ndarray:
-    """G_k x_k for G (1 or N, J, m, n) and x (N, J, n)."""
+def _law(G: np.ndarray, x: np.ndarray, k_const: int = 0) -> np.ndarray:
+    """G_k x_k for G (1 or N, J, m, n) and x (N, J, n); G_k = G_0 for k < k_const."""
     if G.shape[0] == 1:
         return scan.apply(G[0], x)
-    return np.einsum("kjmn,kjn->kjm", G, x)
+    if k_const == 0:
+        return np.einsum("kjmn,kjn->kjm", G, x)
+    out = np.empty((x.shape[0], *G.shape[1:3]))
+    out[:k_const] = scan.apply(G[0], x[:k_const])
+    out[k_const:] = np.einsum("kjmn,kjn->kjm", G[k_const:], x[k_const:])
+    return out
 
 
 def _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal):

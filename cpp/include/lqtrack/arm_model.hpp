@@ -27,6 +27,28 @@ struct ArmParams {
 using Vec2 = Eigen::Vector2d;
 using Mat2 = Eigen::Matrix2d;
 
+// The constant products in M(q) and n(q, q') of one arm, payload folded into link 2 (m, lc, I
+// below are link 2's with it): formed once, so a plant evaluating (1) forty times a tick does
+// not form them each time. arm_inertia and arm_bias compute from them too: one set of formulas,
+// the same results bit for bit.
+struct ArmTerms {
+  double m11_0;      // m1 lc1^2 + I1
+  double m22;        // m lc^2 + I
+  double m;          // m2 + payload
+  double l1_sq;      // l1^2
+  double two_l1_lc;  // 2 l1 lc
+  double h0;         // m l1 lc: M12 = m22 + h0 cos q2, h = h0 sin q2
+  double g_arm1;     // m1 lc1 + m l1 (gravity lever of joint 1, times cos q1)
+  double m_lc;       // m lc (times cos(q1 + q2))
+  double g;
+  double g_m_lc;     // g m lc
+  double viscous[2], coulomb[2], coulomb_velocity;
+};
+ArmTerms arm_terms(const ArmParams& a);
+
+// M(q) and n(q, q') together (one sine and cosine of q2 for both).
+void arm_dynamics(const ArmTerms& t, const Vec2& q, const Vec2& qd, Mat2& M, Vec2& n);
+
 Mat2 arm_inertia(const ArmParams& a, const Vec2& q);                   // M(q)
 Vec2 arm_bias(const ArmParams& a, const Vec2& q, const Vec2& qd);      // n(q, q')
 Vec2 arm_tip(const ArmParams& a, const Vec2& q);                       // p(q)

@@ -44,6 +44,7 @@ class ArmPlant : public Plant {
 
  private:
   ArmParams arm_;
+  ArmTerms terms_ = {};  // arm_terms(arm_)
   double tau_max_[2] = {0.0, 0.0};
   double T_ = 0.0, t0_ = 0.0, h_ = 0.0;
   int substeps_ = 0;

@@ -1,7 +1,8 @@
 // Emulated I/O card at the controller rate, wrapping a Plant. Each tick the HIL loop calls
 // sample(k) (sensors -> noise -> A/D clamp and quantisation -> injected faults), the controller
 // read()s and write()s (D/A clamp and quantisation, held until the next write), then advance()
-// steps the plant with dac(). Noise comes from a seeded Rng: runs are reproducible bit for bit.
+// steps the plant with dac(). Noise comes from a seeded Rng (normals by its ziggurat, drawn in
+// one batch per sample): runs are reproducible bit for bit.
 // Everything is sized in configure(); nothing allocates afterwards.
 #pragma once
 
@@ -97,6 +98,13 @@ class EmulatedIo : public IoCard {
   int nin_ = 0, nout_ = 0, nfaults_ = 0;
   IoParams p_;
   Rng rng_;
+  // Taken from p_ in configure(), so a tick does no per-channel set-up: the channels with
+  // noise (in channel order) and their noise_std; each D/A's code count and LSB.
+  int nnoisy_ = 0;
+  int noisy_[kMaxChannels] = {};
+  double noise_std_[kMaxChannels] = {};
+  double dac_codes_[kMaxChannels] = {};
+  double dac_lsb_[kMaxChannels] = {};
   bool fresh_ = true;
   double raw_[kMaxChannels] = {};
   double y_[kMaxChannels] = {};

@@ -50,7 +50,8 @@ class HydraulicPlant : public Plant {
  private:
   LinearPlant lin_;
   double v_max_[kMaxAxes] = {};
-  double asym_[kMaxAxes] = {};
+  double gain_pos_[kMaxAxes] = {};  // 1 + a, for v > 0
+  double gain_neg_[kMaxAxes] = {};  // 1 - a, for v < 0
 };
 
 }  // namespace lqtrack

@@ -59,7 +59,7 @@ class LinearPlant : public Plant {
   // x <- Ad x + Bd u per axis; u is axis-major (axes * m values).
   void step(const double* u) override;
   void sense(double* y) const override;
-  void true_outputs(double* y) const override;  // D x per axis
+  void true_outputs(double* y) const override;  // D x per axis (formed at most once a step)
   double time() const override { return t0_ + static_cast<double>(k_) * T_; }
 
   void reset();  // back to x0 and step 0
@@ -81,6 +81,11 @@ class LinearPlant : public Plant {
   double D_[kMaxAxes][kMaxOutputs][kMaxStates] = {};
   double x_[kMaxAxes][kMaxStates] = {};
   double x0_[kMaxAxes][kMaxStates] = {};
+  // D x per axis, axis-major, formed on the first read after x changes: a HIL tick reads it
+  // twice (the card's sample and the logged true output), a plant stepped alone never.
+  const double* output_values() const;
+  mutable double y_[kMaxAxes * kMaxOutputs] = {};
+  mutable bool y_valid_ = false;
 };
 
 }  // namespace lqtrack

@@ -59,7 +59,8 @@ class CsvLog : public LogSink {
   CsvLog& operator=(const CsvLog&) = delete;
   ~CsvLog() override { abandon(); }
 
-  // Creates a temp file beside `path` and writes the header.
+  // Creates a temp file beside `path` and writes the header. Refused (nothing created): a path
+  // that is a directory or not a regular file, a missing or unwritable directory.
   Status open(const char* path, const LogLayout& layout, Error& err);
   void append(const double* row) override;
   // Flushes, closes and renames the temp file onto the path.

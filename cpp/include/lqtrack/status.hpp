@@ -69,4 +69,8 @@ struct Error {
       ;
 };
 
+// Shortest text that reads back as v ("0.3", "1e+300", "inf"), for messages that echo a number
+// the user gave; buf needs 32 bytes. Returns buf.
+char* format_shortest(char* buf, double v);
+
 }  // namespace lqtrack

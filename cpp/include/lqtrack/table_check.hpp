@@ -3,14 +3,18 @@
 
 #include <cstdio>
 
+#include "lqtrack/status.hpp"
+#include "lqtrack/table.hpp"
+
 namespace lqtrack {
 
-// Loads path with no controller expectations. On success writes a summary (law, dimensions,
-// period, duration, element type, CRC, provenance) to out and returns 0; otherwise writes one
-// line "PATH: reason" to err and returns 2.
-int run_table_check(const char* path, std::FILE* out, std::FILE* err);
+// The summary of a loaded table (law, dimensions, period, duration, element type, CRC,
+// provenance), starting "PATH: OK".
+void print_table_summary(const char* path, const Table& table, std::FILE* out);
 
-// As above with the reason on stderr.
-int run_table_check(const char* path, std::FILE* out);
+// Loads path with no controller expectations. On success writes a summary (law, dimensions,
+// period, duration, element type, CRC, provenance) to out; otherwise nothing is written and err
+// holds one line "PATH: reason" for the caller to print.
+Status check_table_file(const char* path, std::FILE* out, Error& err);
 
 }  // namespace lqtrack

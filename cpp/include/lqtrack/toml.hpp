@@ -30,6 +30,7 @@ struct Value {
   std::int64_t integer = 0;    // kInteger
   double number = 0.0;         // kFloat
   bool boolean = false;        // kBool
+  std::string text;            // kInteger, kFloat: the token as written, for messages
   std::vector<Value> items;    // kArray elements, kTable members (parallel to keys)
   std::vector<std::string> keys;  // kTable: member names, in file order
   bool array_of_tables = false;   // kArray made by [[...]] headers

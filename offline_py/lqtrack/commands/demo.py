@@ -3,14 +3,14 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..demo import EXPERIMENTS, run_demo
 from ..report import format_table
+from . import output_dir
 
 
 def run(args: argparse.Namespace) -> int:
-    doc = run_demo(args.experiment, Path(args.output))
+    doc = run_demo(args.experiment, output_dir(args.output))
     print(format_table(list(doc["runs"].values())))
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "
           "metrics.json, figures (*.png)")

@@ -13,6 +13,7 @@ import numpy as np
 
 from ..errors import InputError
 from ..tables import ARRAY_SECTIONS, Tables, read_tables, write_atomic
+from . import output_dir
 
 ARM_MODEL_NAMES = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
 PER_SAMPLE = ("r", "u_ff", "h", "x_opt", "y_opt", "u_opt")
@@ -78,12 +79,15 @@ def export_npz(t: Tables, path: Path) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.npz and os.path.isdir(args.npz):
+        raise InputError(f"{args.npz}: --npz names a directory, expected a file name")
     if args.npz and os.path.exists(args.npz) and os.path.samefile(args.npz, args.file):
         raise InputError(f"{args.npz}: --npz names the same file as the table read; "
                          "expected another file name")
+    csv_dir = output_dir(args.csv, "--csv") if args.csv else None
     t = read_tables(args.file)
-    if args.csv:
-        for p in export_csv(t, Path(args.csv)):
+    if csv_dir is not None:
+        for p in export_csv(t, csv_dir):
             print(p)
     else:
         export_npz(t, Path(args.npz))

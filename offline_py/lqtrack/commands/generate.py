@@ -3,15 +3,16 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from ..jobs import load_job
 from ..pipeline import generate
+from . import output_dir
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.output)
     job = load_job(args.job)
-    written = generate(job, Path(args.output), args.run, dtype=args.dtype)
+    written = generate(job, out, args.run, dtype=args.dtype)
     for name, path in written.items():
         print(f"{name}: {path}")
     return 0

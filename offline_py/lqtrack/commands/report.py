@@ -7,14 +7,15 @@ from pathlib import Path
 
 from ..jobs import load_job
 from ..report import format_table, report
+from . import output_dir
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.output)
     job = load_job(args.job) if args.job else None
-    doc = report([Path(p) for p in args.logs], Path(args.output), job=job,
-                 figures=not args.no_figures)
+    doc = report([Path(p) for p in args.logs], out, job=job, figures=not args.no_figures)
     print(format_table(list(doc["runs"].values())))
-    print(f"metrics: {Path(args.output) / 'metrics.json'}")
+    print(f"metrics: {out / 'metrics.json'}")
     return 0
 
 

@@ -4,17 +4,30 @@
 from __future__ import annotations
 
 import argparse
+import math
 from pathlib import Path
 
 from ..jobs import load_job
 from ..pipeline import run as run_job
+from . import output_dir
+
+
+def seconds(text: str) -> float:
+    """argparse type of --duration: a finite number of seconds > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        value = math.nan
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a number of seconds > 0")
+    return value
 
 
 def run(args: argparse.Namespace) -> int:
+    out = output_dir(args.output)
     job = load_job(args.job)
-    logs = run_job(job, Path(args.output),
-                   tables_dir=Path(args.tables) if args.tables else None, only=args.run,
-                   realtime=args.realtime, duration=args.duration)
+    logs = run_job(job, out, tables_dir=Path(args.tables) if args.tables else None,
+                   only=args.run, realtime=args.realtime, duration=args.duration)
     for name, path in logs.items():
         print(f"{name}: {path}")
     return 0
@@ -33,6 +46,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "them into the output directory first)")
     p.add_argument("--run", action="append", metavar="NAME", help="only this run (repeatable)")
     p.add_argument("--realtime", action="store_true", help="pace the ticks at real time")
-    p.add_argument("--duration", type=float, metavar="S",
+    p.add_argument("--duration", type=seconds, metavar="S",
                    help="seconds of controller time (default: the table length)")
     p.set_defaults(func=run)
