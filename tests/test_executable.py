@@ -7,6 +7,7 @@ from __future__ import annotations
 import os
 import stat
 import subprocess
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -321,9 +322,13 @@ def test_log_parent_missing(files):
                                 f"cannot create the log in directory {tmp / 'no'}: No such file")
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root may write into a read-only directory")
-def test_log_directory_read_only(files):
+def test_log_directory_not_writable(files):
     tmp, tables, plant = files
+    if os.geteuid() == 0:  # root writes into any mode; sysfs takes no new file from anyone
+        _log_refused_before_the_run(tmp, tables, plant, Path("/sys/log.csv"),
+                                    "cannot create the log in directory /sys: ")
+        assert not Path("/sys/log.csv").exists()
+        return
     ro = tmp / "ro"
     ro.mkdir()
     ro.chmod(0o555)

@@ -2,6 +2,7 @@
 // Exit status: 0 clean run, 2 refused (flags, configuration, table, files), 3 faulted run.
 #include <charconv>
 #include <cmath>
+#include <cstdint>
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
@@ -39,8 +40,6 @@ const char kUsage[] =
 
 constexpr int kExitRefused = 2;
 constexpr int kExitFault = 3;
-// The HIL run's tick limit (hil.cpp), for --stats-interval.
-constexpr double kMaxTicks = 1099511627776.0;  // 2^40
 
 // Every error of the executable is one stderr line "lqtrack-controller: ...": control characters
 // (a newline in a file name or in a table's provenance) are escaped, not printed.
@@ -208,20 +207,18 @@ int run(const Args& a) {
   char msg[512], rate[32];
   lqtrack::format_shortest(rate, cfg->controller.rate_hz);
   // The flags' messages quote the text as given (the HIL run's own would print the parsed value).
-  if (a.has_duration && hil->ticks_for(a.duration, o.ticks, err) != lqtrack::Status::kOk) {
+  const auto ticks_refused = [&](const char* flag, const char* text) {
     std::snprintf(msg, sizeof msg,
-                  "--duration '%.40s': expected seconds giving 1 to 2^40 ticks at %s Hz (controller.rate_hz in %.100s)",
-                  a.duration_text, rate, a.plant);
+                  "%s '%.40s': expected seconds giving 1 to 2^40 ticks at %s Hz (controller.rate_hz in %.100s)",
+                  flag, text, rate, a.plant);
     return refuse(msg);
+  };
+  if (a.has_duration && hil->ticks_for(a.duration, o.ticks, err) != lqtrack::Status::kOk) {
+    return ticks_refused("--duration", a.duration_text);
   }
-  if (a.has_stats) {
-    const double ticks = std::round(a.stats_interval * cfg->controller.rate_hz);
-    if (!(ticks >= 1.0 && ticks <= kMaxTicks)) {
-      std::snprintf(msg, sizeof msg,
-                    "--stats-interval '%.40s': expected seconds giving 1 to 2^40 ticks at %s Hz (controller.rate_hz in %.100s)",
-                    a.stats_text, rate, a.plant);
-      return refuse(msg);
-    }
+  std::int64_t stats_ticks = 0;
+  if (a.has_stats && hil->ticks_for(a.stats_interval, stats_ticks, err) != lqtrack::Status::kOk) {
+    return ticks_refused("--stats-interval", a.stats_text);
   }
   o.realtime = a.realtime;
   o.stats_interval = a.has_stats ? a.stats_interval : 0.0;

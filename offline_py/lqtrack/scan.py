@@ -37,12 +37,12 @@ MODAL_MIN = 256  # shorter recursions: a plain loop (setting up the modes costs 
 MODAL_COND = 1e3  # largest condition number of the balanced eigenvectors used for the modal form
 
 
-def _block_diagonal(Phi: np.ndarray) -> np.ndarray:
-    """The J decoupled (n, n) matrices as one (J n, J n) block-diagonal matrix."""
-    J, n, _ = Phi.shape
-    out = np.zeros((J * n, J * n))
+def _block_diagonal(M: np.ndarray) -> np.ndarray:
+    """The J decoupled (a, b) matrices as one (J a, J b) block-diagonal matrix."""
+    J, a, b = M.shape
+    out = np.zeros((J * a, J * b))
     for j in range(J):
-        out[j * n : (j + 1) * n, j * n : (j + 1) * n] = Phi[j]
+        out[j * a : (j + 1) * a, j * b : (j + 1) * b] = M[j]
     return out
 
 
@@ -337,19 +337,13 @@ def apply(M: np.ndarray, x: np.ndarray) -> np.ndarray:
         for j in range(J):
             out[:, j] = apply(M[j : j + 1], x[:, j : j + 1])[:, 0]
         return out
-    Mb = np.zeros((J * b, J * a))
-    for j in range(J):
-        Mb[j * b : (j + 1) * b, j * a : (j + 1) * a] = M[j].T
+    Mb = _block_diagonal(np.swapaxes(M, 1, 2))
     xf = x.reshape(L, J * b)  # a copy only if x's axes cannot be merged
     of = out.reshape(L, J * a)
     C = _chunk(J * b * J * a)
     for lo in range(0, L, C):
         np.matmul(xf[lo : lo + C], Mb, out=of[lo : lo + C])
     return out
-
-
-def tr(M: np.ndarray) -> np.ndarray:
-    return np.swapaxes(M, -1, -2)
 
 
 def tv_backward(A: np.ndarray, c: np.ndarray, hL: np.ndarray) -> np.ndarray:

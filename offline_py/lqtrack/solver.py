@@ -347,10 +347,9 @@ def _law(G: np.ndarray, x: np.ndarray, k_const: int = 0) -> np.ndarray:
     """G_k x_k for G (1 or N, J, m, n) and x (N, J, n); G_k = G_0 for k < k_const."""
     if G.shape[0] == 1:
         return scan.apply(G[0], x)
-    if k_const == 0:
-        return np.einsum("kjmn,kjn->kjm", G, x)
     out = np.empty((x.shape[0], *G.shape[1:3]))
-    out[:k_const] = scan.apply(G[0], x[:k_const])
+    if k_const:
+        out[:k_const] = scan.apply(G[0], x[:k_const])
     out[k_const:] = np.einsum("kjmn,kjn->kjm", G[k_const:], x[k_const:])
     return out
 
