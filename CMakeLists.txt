@@ -5,6 +5,7 @@ option(LQTRACK_PYTHON "Build the pybind11 extension module lqtrack._runtime" OFF
 option(LQTRACK_TESTS "Build the C++ unit tests (cpp/tests)" OFF)
 option(LQTRACK_SANITIZE "Build with AddressSanitizer and UndefinedBehaviorSanitizer" OFF)
 option(LQTRACK_WERROR "Treat compiler warnings as errors" OFF)
+option(LQTRACK_CORE_ONLY "Build only the core layer (cpp/core), as a board would" OFF)
 
 if(NOT CMAKE_BUILD_TYPE AND NOT CMAKE_CONFIGURATION_TYPES)
   set(CMAKE_BUILD_TYPE Release CACHE STRING "Build type" FORCE)
@@ -37,18 +38,38 @@ if(LQTRACK_SANITIZE)
   add_link_options(-fsanitize=address,undefined)
 endif()
 
-# The runtime: everything in cpp/src except the executable's main.
-file(GLOB LQTRACK_RUNTIME_SOURCES CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/src/*.cpp)
-list(FILTER LQTRACK_RUNTIME_SOURCES EXCLUDE REGEX ".*/controller_main\\.cpp$")
-add_library(lqtrack_runtime STATIC ${LQTRACK_RUNTIME_SOURCES})
-target_include_directories(lqtrack_runtime PUBLIC
-  $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/include>)
-target_link_libraries(lqtrack_runtime PUBLIC Eigen3::Eigen)
-target_compile_features(lqtrack_runtime PUBLIC cxx_std_17)
-set_target_properties(lqtrack_runtime PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON)
-target_compile_options(lqtrack_runtime PRIVATE ${LQTRACK_WARNINGS})
+# The runtime in three layers (docs/architecture.md); includes point downward only:
+#   core  what a board runs: types, status, I/O interface, table view, controller, arm model
+#   emu   the emulated machine: plants, emulated I/O card, rng          -> core
+#   host  config and TOML, table files, run log, HIL loop, main         -> emu, core
+function(lqtrack_layer name dir)
+  file(GLOB _src CONFIGURE_DEPENDS ${CMAKE_CURRENT_SOURCE_DIR}/cpp/${dir}/src/*.cpp)
+  list(FILTER _src EXCLUDE REGEX ".*/controller_main\\.cpp$")
+  add_library(${name} STATIC ${_src})
+  target_include_directories(${name} PUBLIC
+    $<BUILD_INTERFACE:${CMAKE_CURRENT_SOURCE_DIR}/cpp/${dir}/include>)
+  target_compile_features(${name} PUBLIC cxx_std_17)
+  set_target_properties(${name} PROPERTIES CXX_EXTENSIONS OFF POSITION_INDEPENDENT_CODE ON)
+  target_compile_options(${name} PRIVATE ${LQTRACK_WARNINGS})
+endfunction()
 
-add_executable(lqtrack-controller cpp/src/controller_main.cpp)
+lqtrack_layer(lqtrack_core core)
+target_link_libraries(lqtrack_core PUBLIC Eigen3::Eigen)
+if(LQTRACK_CORE_ONLY)
+  # What a board builds: the core alone (a test builds it with -fno-exceptions -fno-rtti).
+  return()
+endif()
+lqtrack_layer(lqtrack_emu emu)
+target_link_libraries(lqtrack_emu PUBLIC lqtrack_core)
+lqtrack_layer(lqtrack_host host)
+target_link_libraries(lqtrack_host PUBLIC lqtrack_emu lqtrack_core)
+find_package(Threads REQUIRED)
+target_link_libraries(lqtrack_host PUBLIC Threads::Threads)
+# Everything a PC-side program links (the executable, tests, bindings).
+add_library(lqtrack_runtime INTERFACE)
+target_link_libraries(lqtrack_runtime INTERFACE lqtrack_host)
+
+add_executable(lqtrack-controller cpp/host/src/controller_main.cpp)
 target_link_libraries(lqtrack-controller PRIVATE lqtrack_runtime)
 set_target_properties(lqtrack-controller PROPERTIES CXX_EXTENSIONS OFF)
 target_compile_options(lqtrack-controller PRIVATE ${LQTRACK_WARNINGS})
@@ -87,6 +108,7 @@ if(LQTRACK_PYTHON)
 endif()
 
 if(NOT DEFINED SKBUILD_PROJECT_NAME)
-  install(TARGETS lqtrack_runtime lqtrack-controller)
-  install(DIRECTORY cpp/include/lqtrack DESTINATION include)
+  install(TARGETS lqtrack_core lqtrack_emu lqtrack_host lqtrack-controller)
+  install(DIRECTORY cpp/core/include/lqtrack cpp/emu/include/lqtrack cpp/host/include/lqtrack
+          DESTINATION include)
 endif()

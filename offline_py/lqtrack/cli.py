@@ -53,7 +53,7 @@ def main(argv: list[str] | None = None) -> int:
         return 128 + signal.SIGPIPE
     except LqtrackError as exc:
         print(f"lqtrack {args.command}: error: {exc}", file=sys.stderr)
-        return 2
+        return exc.returncode
     except OSError as exc:
         # os.replace(tmp, dest) of an atomic write: name the destination, not the temp file
         name = exc.filename2 or exc.filename

@@ -3,7 +3,7 @@
 Byte layout in docs/table-format.md. The tables encode, per axis at tick k, the control law
 ``u_k = G_k x_k + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k``, i.e. (13) with u_ff = -P^-1 B^T h.
 The writer is atomic; the reader validates in the same order and with the same messages as the
-C++ reader (cpp/src/table.cpp), so a file refused by one is refused by the other.
+C++ reader (cpp/core/src/table.cpp), so a file refused by one is refused by the other.
 """
 
 from __future__ import annotations
@@ -34,7 +34,7 @@ MAX_SECTIONS = 32
 ALIGN = 64
 MAX_TABLE_BYTES = 1 << 32  # lqtrack::kMaxTableBytes
 
-# Limits of cpp/include/lqtrack/types.hpp.
+# Limits of cpp/core/include/lqtrack/types.hpp.
 MAX_AXES, MAX_STATES, MAX_FEEDBACK, MAX_INPUTS, MAX_OUTPUTS = 8, 8, 8, 4, 4
 MAX_MODEL = 64
 MAX_JSON_DEPTH = 64  # lqtrack::kMaxJsonDepth

@@ -12,7 +12,7 @@
 #include <cstdint>
 
 #include "lqtrack/arm_model.hpp"
-#include "lqtrack/config.hpp"
+#include "lqtrack/controller_options.hpp"
 #include "lqtrack/io.hpp"
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"

@@ -734,30 +734,6 @@ Status read_config(const Value& root, const char* file, RunConfig& cfg, Error& e
 
 }  // namespace
 
-const char* reaction_name(Reaction r) {
-  switch (r) {
-    case Reaction::kNone: return "none";
-    case Reaction::kZero: return kReactionNames[0];
-    case Reaction::kHold: return kReactionNames[1];
-    case Reaction::kStop: return kReactionNames[2];
-  }
-  return "unknown";
-}
-
-const char* at_end_name(AtEnd a) {
-  switch (a) {
-    case AtEnd::kHold: return "hold";
-    case AtEnd::kStop: return "stop";
-    case AtEnd::kRepeat: return "repeat";
-  }
-  return "unknown";
-}
-
-ControllerOptions::ControllerOptions() {
-  for (int i = 0; i < kMaxChannels; ++i) u_max[i] = sensor_limit[i] = kInf;
-  for (int j = 0; j < kMaxAxes; ++j) stop_decel[j] = 1.0, watchdog_limit[j] = kInf;
-}
-
 Status load_config_text(const char* text, std::size_t size, const char* name, RunConfig& cfg,
                         Error& err) {
   toml::Value root;
