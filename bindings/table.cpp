@@ -134,6 +134,8 @@ void bind_table(py::module_& m) {
       .def_property_readonly("crc", &Table::crc)
       .def_property_readonly("provenance",
                              [](const Table& t) { return std::string(t.provenance()); })
+      .def_property_readonly("plant_model",
+                             [](const Table& t) { return std::string(t.plant_model()); })
       .def_property_readonly("model_size", &Table::model_size)
       .def_property_readonly("G", [](const Table& t) {
         const std::int64_t ng = t.per_sample_gains() ? t.samples() : 1;

@@ -29,7 +29,7 @@ FIELDS: dict[str, tuple[int, str]] = {
 }
 MAGIC = b"\x89LQT\r\n\x1a\n"
 SECTION_IDS = {"G": 1, "F": 2, "Kv": 3, "r": 4, "u_ff": 5, "h": 6, "x_opt": 7, "y_opt": 8,
-               "u_opt": 9, "model": 10, "provenance": 11}
+               "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12}
 LAW_CODES = {"lq_continuous": 1, "lq_discrete": 2, "p_feedback": 3, "fixed_feedback": 4,
              "computed_torque": 5}
 
@@ -37,7 +37,7 @@ LAW_CODES = {"lq_continuous": 1, "lq_discrete": 2, "p_feedback": 3, "fixed_feedb
 @functools.cache
 def status_codes() -> dict[str, int]:
     """Name -> value of every lqtrack::Status, parsed from status.hpp."""
-    text = (ROOT / "cpp" / "include" / "lqtrack" / "status.hpp").read_text()
+    text = (ROOT / "cpp" / "core" / "include" / "lqtrack" / "status.hpp").read_text()
     body = text[text.index("enum class Status"):]
     body = body[body.index("{") + 1:body.index("};")]
     codes, value = {}, -1

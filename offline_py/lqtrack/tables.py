@@ -25,7 +25,7 @@ from .errors import InputError, TableError
 
 MAGIC = b"\x89LQT\r\n\x1a\n"
 VERSION_MAJOR = 1
-VERSION_MINOR = 0
+VERSION_MINOR = 1  # 1.1 adds the plant_model section; a file without it is written as 1.0
 KNOWN_INCOMPAT_FLAGS = 0  # format 1.0 defines no incompatible feature
 HEADER_SIZE = 128
 CRC_OFFSET = 124
@@ -55,8 +55,9 @@ _NP_DTYPE = {1: np.dtype("<f8"), 2: np.dtype("<f4")}
 # Section ids, in the order they are written (and checked).
 SECTION_IDS: dict[str, int] = {
     "G": 1, "F": 2, "Kv": 3, "r": 4, "u_ff": 5, "h": 6,
-    "x_opt": 7, "y_opt": 8, "u_opt": 9, "model": 10, "provenance": 11,
+    "x_opt": 7, "y_opt": 8, "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12,
 }
+MAX_PLANT_MODEL = 1024  # bytes of the plant_model text
 SECTION_NAMES = {v: k for k, v in SECTION_IDS.items()}
 ARRAY_SECTIONS = ("G", "F", "Kv", "r", "u_ff", "h", "x_opt", "y_opt", "u_opt", "model")
 TRAJECTORY = ("x_opt", "y_opt", "u_opt")
@@ -93,6 +94,9 @@ class Tables:
     u_opt: np.ndarray | None = None
     model: np.ndarray = field(default_factory=lambda: np.zeros(0))
     provenance: dict[str, Any] = field(default_factory=dict)
+    # The canonical description of the plant model the tables were computed for (printable
+    # ASCII, docs/table-format.md); the controller compares it with its PLANT.toml.
+    plant_model: str = ""
 
     @property
     def J(self) -> int:
@@ -392,6 +396,18 @@ def _decode(data: bytes, expect: TableExpect | None) -> TableFile:
         raise _Refused("kTableMissingSection", f"section {present[0]} present without {missing}")
     off, length = found["provenance"]
     provenance = _check_provenance(bytes(data[off:off + length]))
+    plant_model = ""
+    if "plant_model" in found:
+        off, length = found["plant_model"]
+        if length > MAX_PLANT_MODEL:
+            raise _Refused("kTableBadHeader", f"section plant_model length = {length} bytes, "
+                           f"expected <= {MAX_PLANT_MODEL}")
+        raw = bytes(data[off:off + length])
+        bad = next((i for i, c in enumerate(raw) if not 0x20 <= c <= 0x7E), None)
+        if bad is not None:
+            raise _Refused("kTableBadHeader", f"section plant_model byte {bad} = "
+                           f"0x{raw[bad]:02x}, expected printable ASCII")
+        plant_model = raw.decode("ascii")
 
     arrays: dict[str, np.ndarray] = {}
     for name, (off, _length) in sorted(found.items(), key=lambda kv: kv[1][0]):
@@ -402,7 +418,8 @@ def _decode(data: bytes, expect: TableExpect | None) -> TableFile:
         _first_nonfinite(name, raw)
         arrays[name] = raw.astype(np.float64)  # float32 -> float64 is exact
     arrays.setdefault("model", np.zeros(0))
-    tables = Tables(law=law, T=T, t0=t0, provenance=provenance, **arrays)
+    tables = Tables(law=law, T=T, t0=t0, provenance=provenance, plant_model=plant_model,
+                    **arrays)
     if expect is not None:
         _check_expect(tables, expect)
     return TableFile(tables=tables, dtype=DTYPE_NAMES[dtype_code], version=(major, minor),
@@ -512,6 +529,12 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
     except (TypeError, ValueError) as exc:
         raise InputError(f"tables: provenance is not JSON-serialisable: {exc}") from None
     payload.append(("provenance", prov))
+    if tables.plant_model:
+        pm = str(tables.plant_model)
+        if len(pm) > MAX_PLANT_MODEL or not all(0x20 <= ord(c) <= 0x7E for c in pm):
+            raise InputError(f"tables: plant_model must be printable ASCII of at most "
+                             f"{MAX_PLANT_MODEL} characters, got {pm[:60]!r}")
+        payload.append(("plant_model", pm.encode("ascii")))
 
     offset = _align(HEADER_SIZE + len(payload) * DIR_ENTRY_SIZE)
     entries = []
@@ -523,7 +546,8 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
         raise InputError(f"tables: file would have {file_size} bytes, readers accept at most "
                          f"{MAX_TABLE_BYTES}")
     out = bytearray(file_size)
-    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, VERSION_MINOR, 0, 0, DTYPES[dtype],
+    minor = VERSION_MINOR if tables.plant_model else 0
+    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, 0, 0, DTYPES[dtype],
                       LAWS[tables.law], len(payload), dims["J"], dims["n"], dims["nf"], dims["m"],
                       dims["p"], dims["k"], dims["N"], dims["Ng"], T, t0, file_size, 0)
     for i, ((sid, off, length), (_name, blob)) in enumerate(zip(entries, payload, strict=True)):

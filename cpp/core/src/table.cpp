@@ -31,9 +31,14 @@ constexpr std::uint64_t kAlign = 64;
 constexpr std::uint32_t kMaxModel = 64;
 
 // Section ids; the array sections in the order the data_ store holds them.
-enum Sec : int { kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kNumSec };
-const char* const kSecName[kNumSec] = {"", "G", "F", "Kv", "r", "u_ff", "h",
-                                       "x_opt", "y_opt", "u_opt", "model", "provenance"};
+enum Sec : int {
+  kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel, kNumSec
+};
+const char* const kSecName[kNumSec] = {"",      "G",     "F",     "Kv",    "r",
+                                       "u_ff",  "h",     "x_opt", "y_opt", "u_opt",
+                                       "model", "provenance", "plant_model"};
+// Longest plant_model text (the canonical plant description, docs/table-format.md).
+constexpr std::uint64_t kMaxPlantModel = 1024;
 
 std::uint16_t le16(const std::uint8_t* p) {
   return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
@@ -337,7 +342,7 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                      "section %s [%llu, +%llu) extends past the end of the file (%zu bytes)", name,
                      static_cast<ull>(off), static_cast<ull>(len), size);
     }
-    if (known && id != kProvenance) {
+    if (known && id != kProvenance && id != kPlantModel) {
       const std::uint64_t want = section_count(d, static_cast<int>(id)) * item;
       if (len != want) {
         return err.set(Status::kTableSizeMismatch, "section %s length = %llu bytes, expected %llu",
@@ -395,6 +400,23 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
     case JsonCheck::kTooDeep:
       return err.set(Status::kTableBadProvenance, "provenance nests deeper than %d levels",
                      kMaxJsonDepth);
+  }
+
+  // Plant model: printable ASCII, what the tables were computed for (compared by the host).
+  if (present[kPlantModel]) {
+    const std::uint8_t* pm = data + sec_off[kPlantModel];
+    const std::uint64_t pm_len = sec_len[kPlantModel];
+    if (pm_len > kMaxPlantModel) {
+      return err.set(Status::kTableBadHeader, "section plant_model length = %llu bytes, expected <= %llu",
+                     static_cast<ull>(pm_len), static_cast<ull>(kMaxPlantModel));
+    }
+    for (std::uint64_t i = 0; i < pm_len; ++i) {
+      if (pm[i] < 0x20 || pm[i] > 0x7e) {
+        return err.set(Status::kTableBadHeader,
+                       "section plant_model byte %llu = 0x%02x, expected printable ASCII",
+                       static_cast<ull>(i), pm[i]);
+      }
+    }
   }
 
   // Every array section converted to double; the first non-finite value (in file order) refuses.
@@ -474,6 +496,11 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
   const char* prov_text = reinterpret_cast<const char*>(prov);
   provenance_.assign(prov_text, prov_text + prov_len);
   provenance_.push_back('\0');
+  if (present[kPlantModel]) {
+    const char* pm = reinterpret_cast<const char*>(data + sec_off[kPlantModel]);
+    plant_model_.assign(pm, pm + sec_len[kPlantModel]);
+    plant_model_.push_back('\0');
+  }
   data_ = std::move(store);
   off_G_ = store_off[kG];
   off_F_ = store_off[kF];

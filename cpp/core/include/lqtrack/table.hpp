@@ -69,6 +69,9 @@ class Table {
   bool stored_as_float32() const { return float32_; }
   std::uint32_t crc() const { return crc_; }
   const char* provenance() const { return provenance_.data(); }  // JSON, NUL-terminated
+  // The canonical description of the plant model the tables were computed for (section
+  // plant_model, docs/table-format.md), NUL-terminated; "" when the file has none.
+  const char* plant_model() const { return plant_model_.data(); }
 
   // Row accessors: k in [0, samples()); rows are axis-major, row-major inside an axis.
   const double* G(std::int64_t k) const;      // axes * m * nf (k ignored for constant gains)
@@ -94,6 +97,7 @@ class Table {
   bool per_sample_gains_ = false, has_trajectory_ = false, float32_ = false;
   std::uint32_t crc_ = 0;
   std::vector<char> provenance_ = std::vector<char>(1, '\0');
+  std::vector<char> plant_model_ = std::vector<char>(1, '\0');
   // All sections converted to double once at load; offsets index into data_.
   std::vector<double> data_;
   std::size_t off_G_ = 0, off_F_ = 0, off_Kv_ = 0, off_r_ = 0, off_uff_ = 0, off_h_ = 0,
