@@ -2,12 +2,15 @@
 
 A job is read with :func:`load_job`; every key is checked against the schema below (unknown key,
 wrong type or value out of range -> :class:`~lqtrack.errors.InputError` naming the file and the
-key). docs/job-format.md lists every key. The job's content hash (SHA-256 of its canonical JSON
-form plus the bytes of any CSV it reads) goes into the provenance of every table made from it.
+key; an unknown key or value gets the closest valid one as a suggestion). docs/job-format.md
+lists every key. Two hashes go into the provenance of every table made from a job: the job hash
+(its canonical JSON form plus the bytes of any CSV it reads) and the run hash, over only what
+one run depends on (see run_hash), which `lqtrack run --tables` and `lqtrack report` compare.
 """
 
 from __future__ import annotations
 
+import difflib
 import hashlib
 import json
 import math
@@ -19,11 +22,18 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .references import refuse_lone_cr
 
 LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step")
 PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "two_link_arm")
 REFERENCE_KINDS = ("sawtooth", "polyline", "line_arc", "csv")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
+
+
+def did_you_mean(word: str, choices: Any) -> str:
+    """", did you mean 'x'?" for the valid choice closest to a misspelt `word`, else ""."""
+    close = difflib.get_close_matches(word, [str(c) for c in choices], n=1, cutoff=0.6)
+    return f", did you mean {close[0]!r}?" if close else ""
 
 
 # ---- key checkers: each returns the normalised value or raises _Bad(expected) ----------------
@@ -63,7 +73,7 @@ def _str(choices: tuple[str, ...] | None = None, pattern: re.Pattern[str] | None
         if not isinstance(v, str):
             raise _Bad(f"a string, got {type(v).__name__} {v!r}")
         if choices is not None and v not in choices:
-            raise _Bad(f"one of {', '.join(choices)}; got {v!r}")
+            raise _Bad(f"one of {', '.join(choices)}; got {v!r}{did_you_mean(v, choices)}")
         if pattern is not None and not pattern.match(v):
             raise _Bad(f"a name of letters, digits, '_', '-', '.' (at most 64), got {v!r}")
         return v
@@ -92,6 +102,15 @@ def _points(dim_lo: int = 1, dim_hi: int = 8, min_points: int = 2
         if len({len(p) for p in out}) != 1:
             raise _Bad("every point to have the same number of coordinates")
         return out
+    return check
+
+
+def _nonzero(check1: Callable[[Any], float]) -> Callable[[Any], float]:
+    def check(v: Any) -> float:
+        x = check1(v)
+        if x == 0.0:
+            raise _Bad("a non-zero angle, got 0")
+        return x
     return check
 
 
@@ -170,7 +189,7 @@ REFERENCE_KEYS: dict[str, Schema] = {
     "line_arc": {  # angles in degrees
         "start": (_pair(_ANY), [0.0, 0.0]), "heading": (_num(-360.0, 360.0), 0.0),
         "first": (_POS, 0.5), "corner": (_num(-179.0, 179.0), 90.0), "second": (_POS, 0.5),
-        "R": (_POS, 0.5), "arc": (_num(-359.0, 359.0), 90.0), "third": (_NONNEG, 0.5),
+        "R": (_POS, 0.5), "arc": (_nonzero(_num(-359.0, 359.0)), 90.0), "third": (_NONNEG, 0.5),
         "speed": (_POS, 1.0), "t_start": (_NONNEG, 1.0), "t_end": (_POS, None),
     },
     "csv": {"path": (_str(), _REQUIRED)},
@@ -230,13 +249,19 @@ class Job:
     servo: dict[str, Any] | None
     runs: tuple[RunSpec, ...]
     hash: str = field(repr=False)
+    run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
             if r.name == name:
                 return r
-        raise InputError(f"{self.path}: no [[run]] named {name!r} "
-                         f"(have {', '.join(r.name for r in self.runs)})")
+        names = [r.name for r in self.runs]
+        raise InputError(f"{self.path}: no [[run]] named {name!r}{did_you_mean(name, names)} "
+                         f"(have {', '.join(names)})")
+
+    def run_hash(self, run: RunSpec) -> str:
+        """The run hash of `run` (see run_hash): what its table and log were made from."""
+        return self.run_hashes[run.name]
 
     def run_hardware(self, run: RunSpec) -> dict[str, Any]:
         """The [hardware] section with the run's own [run.hardware] overrides applied."""
@@ -255,8 +280,10 @@ def _section(path: Path, where: str, raw: Any, schema: Schema,
         raise InputError(f"{path}: [{where}] must be a table, got {type(raw).__name__}")
     for key in raw:
         if key not in schema and key not in extra:
-            known = ", ".join(sorted([*schema, *extra]))
-            raise InputError(f"{path}: {where}.{key}: unknown key (known: {known})")
+            valid = sorted([*schema, *extra])
+            known = f"known: {', '.join(valid)}" if valid else "this section takes no keys"
+            raise InputError(f"{path}: {where}.{key}: unknown key{did_you_mean(key, valid)} "
+                             f"({known})")
     out: dict[str, Any] = {}
     for key, (check, default) in schema.items():
         if key not in raw:
@@ -291,7 +318,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run"}
     for key in data:
         if key not in top:
-            raise InputError(f"{path}: [{key}]: unknown section (known: {', '.join(sorted(top))})")
+            raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
+                             f"(known: {', '.join(sorted(top))})")
     for req in ("job", "plant", "reference", "run"):
         if req not in data:
             raise InputError(f"{path}: [{req}]: required section missing")
@@ -339,6 +367,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                         "weights": weights, "servo": servo,
                         "runs": [r.__dict__ for r in runs]}, sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
+    depends = {"job": {k: job[k] for k in RUN_HASH_JOB_KEYS}, "plant": plant,
+               "reference": reference, "weights": weights, "servo": servo,
+               "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
+                              if reference["kind"] == "csv" else None)}
+    run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
     u_unit = job["u_unit"] or ("m/s²" if arm else "valve units"
@@ -346,7 +379,38 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
                duration=job["duration"], unit=unit, u_unit=u_unit, plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
-               runs=tuple(runs), hash=digest)
+               runs=tuple(runs), hash=digest, run_hashes=run_hashes)
+
+
+# What a run depends on in [job]: not `description`, which no table or log uses.
+RUN_HASH_JOB_KEYS = ("name", "T", "duration", "unit", "u_unit")
+
+
+def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:
+    """SHA-256 of what one run depends on, as canonical JSON of the validated values (defaults
+    filled in, so comments, key order, number spelling and the other [[run]]s do not change it):
+    `depends` (the [job] keys above, [plant], [reference], the SHA-256 of a CSV reference's
+    bytes, [weights], [servo]), the run's own section, and its [hardware] with the run's
+    overrides applied. docs/job-format.md defines it for users."""
+    own = {k: v for k, v in run.__dict__.items() if k != "hardware"}
+    canon = json.dumps({**depends, "run": own, "hardware": hardware}, sort_keys=True,
+                       ensure_ascii=True, allow_nan=False, separators=(",", ":"))
+    return hashlib.sha256(b"lqtrack run hash 1\n" + canon.encode("ascii")).hexdigest()
+
+
+def check_made_for(job: Job, run: RunSpec, recorded: Any, what: Path | str, why: str,
+                   fix: str) -> None:
+    """Refuse `what` (a table or a log made for `run`) unless the run hash it records is the
+    run's hash in `job` now. `why` says what changed ("the job changed since the run"), `fix`
+    what to do about it."""
+    now = job.run_hash(run)
+    if recorded == now:
+        return
+    if not isinstance(recorded, str) or not recorded:
+        raise InputError(f"{what}: records no run hash for run {run.name!r} of {job.path} (made "
+                         f"before lqtrack recorded one, or not from this job): {fix}")
+    raise InputError(f"{what}: made for run {run.name!r} with run hash {recorded[:12]}, but in "
+                     f"{job.path} that run now hashes to {now[:12]} ({why}): {fix}")
 
 
 _HARDWARE_FOR = {"valve_limit": ("hydraulic",), "valve_asymmetry": ("hydraulic",),
@@ -402,18 +466,37 @@ def load_job(path: str | Path) -> Job:
     """Read and validate a job file; raises InputError naming the file and key on bad input."""
     p = Path(path)
     try:
-        text = p.read_bytes()
+        raw = p.read_bytes()
     except OSError as exc:
         raise InputError(f"{p}: cannot read job file: {exc.strerror or exc}") from None
     try:
-        data = tomllib.loads(text.decode("utf-8"))
+        text = raw.decode("utf-8-sig")  # a BOM, as editors on Windows write it, is not TOML
     except UnicodeDecodeError:
         raise InputError(f"{p}: job file is not UTF-8 text") from None
+    refuse_lone_cr(p, text)
+    try:
+        data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
-        raise InputError(f"{p}: invalid TOML: {exc}") from None
+        raise InputError(f"{p}: {_toml_error(str(exc), text)}") from None
     except RecursionError:
         raise InputError(f"{p}: invalid TOML: arrays or tables nested too deeply") from None
     return parse_job(data, p)
+
+
+_TOML_AT = re.compile(r"^(.*) \((?:at line (\d+), column (\d+)|at end of document)\)$", re.S)
+
+
+def _toml_error(msg: str, text: str) -> str:
+    """tomllib's message with the position first: "line 3, column 5: invalid TOML: ..."."""
+    m = _TOML_AT.match(msg)
+    if m is None:
+        return f"invalid TOML: {msg}"
+    if m.group(2) is None:  # at the end: the position after the last character
+        line = text.count("\n") + 1
+        column = len(text) - (text.rfind("\n") + 1) + 1
+    else:
+        line, column = int(m.group(2)), int(m.group(3))
+    return f"line {line}, column {column}: invalid TOML: {m.group(1)}"
 
 
 def servo_gain(job: Job, run: RunSpec) -> float:

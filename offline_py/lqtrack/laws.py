@@ -59,7 +59,8 @@ def weights(job: Job, run: RunSpec, Kp: float | None = None) -> tuple[float, flo
 
 def provenance(job: Job, run: RunSpec, **extra: Any) -> dict[str, Any]:
     return {"tool": "lqtrack", "version": __version__, "job": job.name,
-            "job_file": job.path.name, "job_hash": job.hash, "run": run.name, "law": run.law,
+            "job_file": job.path.name, "job_hash": job.hash, "run_hash": job.run_hash(run),
+            "run": run.name, "law": run.law,
             "plant": {k: v for k, v in job.plant.items()}, **extra}
 
 

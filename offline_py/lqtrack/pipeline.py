@@ -16,9 +16,9 @@ from typing import Any
 import numpy as np
 
 from . import references
-from .errors import InputError, RuntimeFault, SolverError
-from .jobs import Job, RunSpec, load_job
-from .tables import Tables, write_tables
+from .errors import InputError, RuntimeFault, SolverError, with_context
+from .jobs import Job, RunSpec, check_made_for, load_job
+from .tables import Tables, read_tables, write_tables
 
 
 def write_text_atomic(path: Path, text: str) -> None:
@@ -43,8 +43,6 @@ def _reference(job: Job) -> references.Reference:
         return references.polyline(ref["waypoints"], ref["speed"], T, dwell=ref["dwell"],
                                    t_start=ref["t_start"], t_end=ref["t_end"])
     if kind == "line_arc":
-        if ref["arc"] == 0.0:
-            raise InputError(f"{job.path}: reference.arc: expected a non-zero angle, got 0")
         return references.line_arc_path(
             R=ref["R"], speed=ref["speed"], T=T, t_start=ref["t_start"], start=ref["start"],
             heading=math.radians(ref["heading"]), first=ref["first"],
@@ -62,7 +60,7 @@ def build_reference(job: Job) -> references.Reference:
     except InputError as exc:
         if job.reference["kind"] == "csv":  # from_csv names the CSV file and line itself
             raise
-        raise InputError(f"{job.path}: [reference]: {exc}") from None
+        raise with_context(exc, str(job.path), "[reference]") from None
 
 
 def run_names(job: Job, only: Sequence[str] | None) -> list[RunSpec]:
@@ -94,7 +92,7 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
         try:
             built.append((run, tables_for(job, run, reference)))
         except (InputError, SolverError) as exc:
-            raise type(exc)(f"{job.path}: run {run.name!r}: {exc}") from None
+            raise with_context(exc, str(job.path), f"run {run.name!r}") from None
     out.mkdir(parents=True, exist_ok=True)
     written = {}
     for run, tables in built:
@@ -149,6 +147,9 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         if not tab.is_file():
             raise InputError(f"{tab}: no table file for run {spec.name!r} "
                              f"(run `lqtrack generate {job.path} -o {tables_dir}` first)")
+        check_made_for(job, spec, read_tables(tab).provenance.get("run_hash"), tab,
+                       "the job was edited after `lqtrack generate`",
+                       f"run `lqtrack generate {job.path} -o {tables_dir}` again")
     out.mkdir(parents=True, exist_ok=True)
     logs = {}
     faults = []
@@ -166,8 +167,9 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
                 raise  # refused input: nothing ran
             fault = str(exc)
             faults.append(f"{spec.name}: {fault}")
-        meta = {"job_file": str(job.path.resolve()), "job_hash": job.hash, "job": job.name,
-                "run": spec.name, "law": spec.law, "title": spec.title,
+        meta = {"job_file": str(job.path.resolve()), "job_hash": job.hash,
+                "run_hash": job.run_hash(spec), "job": job.name, "run": spec.name,
+                "law": spec.law, "title": spec.title,
                 "tables": str(tab.resolve()), "plant": str(plant.resolve()), "fault": fault}
         write_text_atomic(log.with_name(f"{stem(job, spec)}.run.json"),
                           json.dumps(meta, indent=1) + "\n")
@@ -204,7 +206,11 @@ def run_meta(log: Path, job: Job | None = None) -> dict[str, Any]:
 def job_for_log(log: Path, meta: dict[str, Any], job: Job | None) -> Job:
     if job is None:
         job = load_job(meta["job_file"])
-    if job.hash != meta.get("job_hash"):
+    if "run_hash" in meta:  # the run's own inputs: other runs added or edited do not matter
+        check_made_for(job, job.run(meta["run"]), meta["run_hash"], log,
+                       "the job changed since the run",
+                       f"rerun it: `lqtrack run {job.path} -o {log.parent}`")
+    elif job.hash != meta.get("job_hash"):  # a log from before run hashes: the whole job
         raise InputError(f"{log}: made from {meta.get('job_file')} with hash "
                          f"{str(meta.get('job_hash'))[:12]}..., but that job now hashes to "
                          f"{job.hash[:12]}... (changed since the run: rerun it)")

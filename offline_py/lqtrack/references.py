@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import itertools
 import math
+import re
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -597,21 +598,68 @@ def samples(r: Any, T: float, *, t0: float = 0.0, rdot: Any = None, rddot: Any =
     return Reference(T=_period(T), t0=float(t0), r=r, rdot=rdot, rddot=rddot, kind="samples")
 
 
+def refuse_lone_cr(path: Path, text: str) -> None:
+    """Refuse a carriage return without a line feed after it (CR-only line endings, as classic
+    Mac OS wrote them): the readers split lines at LF, and CRLF is accepted."""
+    i = text.find("\r")
+    while i != -1 and text.startswith("\r\n", i):
+        i = text.find("\r", i + 2)
+    if i == -1:
+        return
+    if "\n" not in text:
+        raise InputError(f"{path}: the file uses CR-only line endings (classic Mac OS); "
+                         "expected LF or CRLF: convert it, e.g. with tr '\\r' '\\n'")
+    line = text.count("\n", 0, i) + 1
+    raise InputError(f"{path}:{line}: a carriage return (CR) without a line feed; expected "
+                     "LF or CRLF line endings")
+
+
+_DECIMAL_COMMA = re.compile(r"^[+-]?\d+,\d+(?:[eE][+-]?\d+)?$")
+_DELIMITERS = ((";", "';'"), ("\t", "tabs"), ("|", "'|'"))
+
+
+def _layout_hint(*lines: str) -> str:
+    """What CSV lines that lqtrack cannot read seem to use instead of ',' between columns and
+    '.' as decimal point, as the end of a message ("" when they look like neither)."""
+    found = max(_DELIMITERS, key=lambda d: sum(ln.count(d[0]) for ln in lines))
+    if any(found[0] in ln for ln in lines):
+        cells = [c.strip() for ln in lines for c in ln.split(found[0])]
+        what = found[1]
+    else:
+        cells = [c for ln in lines for c in ln.split()]
+        if len(cells) < 2 * len(lines):
+            return ""
+        what = "spaces"
+    comma = next((c for c in cells if _DECIMAL_COMMA.match(c)), None)
+    if comma is not None:
+        return (f"; the file seems to use {what} between columns and a decimal comma "
+                f"(as in {comma}): lqtrack reads ',' between columns and '.' as the decimal "
+                "point")
+    return (f"; the file seems to use {what} between columns: lqtrack reads ',' (and '.' as "
+            "the decimal point)")
+
+
 def from_csv(path: str | Path, T: float) -> Reference:
     """Read a reference from CSV: a time column [s] then one column per axis, comma separated,
     an optional header line, blank lines and lines starting with '#' ignored. Times must
     increase strictly; the samples are resampled onto t = t_first + k T by linear
-    interpolation (k = 0.. while t <= t_last). Every bad input raises InputError naming the
-    file and line.
+    interpolation (k = 0.. while t <= t_last). Lines end in LF or CRLF; a UTF-8 BOM is
+    skipped. Every bad input raises InputError naming the file and line, with a hint when the
+    line seems to use another delimiter or a decimal comma.
     """
     T = _period(T)
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8-sig")
+        text = path.read_bytes().decode("utf-8-sig")  # bytes: no newline translation
     except UnicodeDecodeError as exc:
         raise InputError(f"{path}: not a UTF-8 text file ({exc.reason})") from None
+    refuse_lone_cr(path, text)
+    lines = text.split("\n")
+    if lines and lines[-1] == "":
+        lines.pop()  # the final line feed
+    lines = [ln.removesuffix("\r") for ln in lines]
     rows: list[tuple[int, list[str]]] = []
-    for lineno, cells in enumerate(csv.reader(text.splitlines()), start=1):
+    for lineno, cells in enumerate(csv.reader(lines), start=1):
         cells = [c.strip() for c in cells]
         if not cells or all(c == "" for c in cells) or cells[0].startswith("#"):
             continue
@@ -627,23 +675,32 @@ def from_csv(path: str | Path, T: float) -> Reference:
             return False
         return True
 
+    first = rows[0][0]
     if not any(number(c) for c in rows[0][1]):
         rows = rows[1:]  # a header: no cell is a number (a data line with a bad cell is not)
     if ncol < 2:
+        # the first data line when it has one column too: its numbers can show a decimal comma
+        lineno, count = ((rows[0][0], len(rows[0][1])) if rows and len(rows[0][1]) < 2
+                         else (first, ncol))
+        sample = {lines[n - 1]: None for n in (lineno, *(n for n, _ in rows[:1]))}
         raise InputError(
-            f"{path}:{rows[0][0] if rows else 1}: need a time column and at least one axis "
-            f"column, got {ncol} column"
+            f"{path}:{lineno}: line {lineno} has {count} column, expected a time column and at "
+            f"least one axis column{_layout_hint(*sample)}"
         )
     data = np.empty((len(rows), ncol))
     for i, (lineno, cells) in enumerate(rows):
         if len(cells) != ncol:
-            raise InputError(f"{path}:{lineno}: expected {ncol} columns, got {len(cells)}")
+            hint = _layout_hint(lines[lineno - 1])
+            if not hint and len(cells) > ncol and re.search(r"\d,\d", lines[lineno - 1]):
+                hint = "; a decimal comma (0,5) splits a number in two columns: write 0.5"
+            raise InputError(f"{path}:{lineno}: expected {ncol} columns, got {len(cells)}{hint}")
         for c, cell in enumerate(cells):
             try:
                 v = float(cell)
             except ValueError:
                 raise InputError(
                     f"{path}:{lineno}: column {c + 1} is not a number: {cell!r}"
+                    f"{_layout_hint(lines[lineno - 1])}"
                 ) from None
             if not math.isfinite(v):
                 raise InputError(f"{path}:{lineno}: column {c + 1} is {cell!r} (NaN/Inf)")

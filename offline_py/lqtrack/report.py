@@ -15,7 +15,7 @@ from typing import Any
 import numpy as np
 
 from . import __version__, metrics
-from .errors import InputError
+from .errors import InputError, with_context
 from .jobs import Job, RunSpec, servo_gain
 from .pipeline import arm_initial_q, build_reference, job_for_log, run_meta, write_text_atomic
 
@@ -69,7 +69,8 @@ def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, 
     ramps = metrics.ramp_errors(t, r, y, segs)
     cms = metrics.corner_metrics(t, r, y, corners, segs)
     out: dict[str, Any] = {
-        "job": job.name, "job_hash": job.hash, "run": spec.name, "law": spec.law,
+        "job": job.name, "job_hash": job.hash, "run_hash": job.run_hash(spec), "run": spec.name,
+        "law": spec.law,
         "title": spec.title, "unit": job.unit, "u_unit": job.u_unit, "samples": int(N),
         "T": job.T, "faulted": bool(np.any(status != 0)),
         **metrics.error_stats(t, r, y, u),
@@ -280,18 +281,25 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
     """Metrics (and figures) of every log; writes out/metrics.json; returns its content.
 
     Every log (and its job) is read and measured before `out` is created, so a bad input
-    leaves nothing behind.
+    leaves nothing behind. metrics.json has one entry per job and run: two logs of the same
+    run are refused (which one counts would otherwise depend on the argument order).
     """
     from .runner import read_log
 
     by_job: dict[str, tuple[Job, Any, dict[str, Log]]] = {}
     measured: list[tuple[Job, RunSpec, Any, Log, dict[str, Any]]] = []
+    seen: dict[str, Path] = {}
     for path in logs:
         path = Path(path)
         log = read_log(path)  # the log itself first: a wrong file is named as such
         meta = run_meta(path, job)
         jb = job_for_log(path, meta, job)
         spec = jb.run(meta["run"])
+        key = f"{jb.name}/{spec.name}"
+        if key in seen:
+            raise InputError(f"{seen[key]} and {path}: both are logs of run {key}; expected "
+                             "one log per run (give only the one to measure)")
+        seen[key] = path
         if jb.hash not in by_job:
             by_job[jb.hash] = (jb, build_reference(jb), {})
         _, reference, lg = by_job[jb.hash]
@@ -299,7 +307,7 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
             _columns(log, "r", reference.J)  # the figures plot the reference used
             m = run_metrics(jb, spec, reference, log)
         except InputError as exc:
-            raise InputError(f"{path}: {exc}") from None
+            raise with_context(exc, str(path)) from None
         m["log"] = path.name
         m["fault"] = meta.get("fault")
         lg[spec.name] = log
