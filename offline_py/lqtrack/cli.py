@@ -11,7 +11,7 @@ import sys
 from typing import NoReturn
 
 from . import __version__
-from .errors import LqtrackError
+from .errors import LqtrackError, printable
 
 COMMANDS: tuple[str, ...] = ("inspect", "export", "generate", "run", "report", "demo")
 
@@ -57,7 +57,7 @@ def main(argv: list[str] | None = None) -> int:
     except OSError as exc:
         # os.replace(tmp, dest) of an atomic write: name the destination, not the temp file
         name = exc.filename2 or exc.filename
-        where = f" {name}:" if name else ""
+        where = f" {printable(str(name))}:" if name else ""
         print(f"lqtrack {args.command}: error:{where} {exc.strerror or exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
