@@ -367,29 +367,27 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                         "weights": weights, "servo": servo,
                         "runs": [r.__dict__ for r in runs]}, sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
-    depends = {"job": {k: job[k] for k in RUN_HASH_JOB_KEYS}, "plant": plant,
-               "reference": reference, "weights": weights, "servo": servo,
-               "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
-                              if reference["kind"] == "csv" else None)}
-    run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
     u_unit = job["u_unit"] or ("m/s²" if arm else "valve units"
                                if plant["kind"] == "hydraulic" else "")
+    # [job] as the run uses it: not `description`; the units with their defaults applied
+    depends = {"job": {"name": job["name"], "T": job["T"], "duration": job["duration"],
+                       "unit": unit, "u_unit": u_unit},
+               "plant": plant, "reference": reference, "weights": weights, "servo": servo,
+               "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
+                              if reference["kind"] == "csv" else None)}
+    run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
                duration=job["duration"], unit=unit, u_unit=u_unit, plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes)
 
 
-# What a run depends on in [job]: not `description`, which no table or log uses.
-RUN_HASH_JOB_KEYS = ("name", "T", "duration", "unit", "u_unit")
-
-
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:
     """SHA-256 of what one run depends on, as canonical JSON of the validated values (defaults
     filled in, so comments, key order, number spelling and the other [[run]]s do not change it):
-    `depends` (the [job] keys above, [plant], [reference], the SHA-256 of a CSV reference's
+    `depends` (the [job] keys a run uses, [plant], [reference], the SHA-256 of a CSV reference's
     bytes, [weights], [servo]), the run's own section, and its [hardware] with the run's
     overrides applied. docs/job-format.md defines it for users."""
     own = {k: v for k, v in run.__dict__.items() if k != "hardware"}
