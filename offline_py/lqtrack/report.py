@@ -293,8 +293,11 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
         path = Path(path)
         log = read_log(path)  # the log itself first: a wrong file is named as such
         meta = run_meta(path, job)
-        jb = job_for_log(path, meta, job)
-        spec = jb.run(meta["run"])
+        try:  # the job and run the log names: a refusal says which log led there
+            jb = job_for_log(path, meta, job)
+            spec = jb.run(meta["run"])
+        except InputError as exc:
+            raise with_context(exc, str(path)) from None
         key = f"{jb.name}/{spec.name}"
         if key in seen:
             raise InputError(f"{seen[key]} and {path}: both are logs of run {key}; expected "
