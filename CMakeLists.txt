@@ -104,6 +104,8 @@ if(LQTRACK_PYTHON)
   if(DEFINED SKBUILD_PROJECT_NAME)
     install(TARGETS _runtime DESTINATION lqtrack)
     install(TARGETS lqtrack-controller DESTINATION "${SKBUILD_SCRIPTS_DIR}")
+    # the demo's jobs, kept once in examples/, read with importlib.resources (lqtrack/demo.py)
+    install(FILES examples/tr400.toml examples/arm.toml DESTINATION lqtrack/examples)
   endif()
 endif()
 

@@ -131,11 +131,8 @@ def test_valve_gains_one_sided():
 
 
 @pytest.mark.parametrize("name", EXPERIMENTS)
-def test_shipped_jobs_load_and_match_examples(name):
+def test_shipped_jobs_load(name):
     job = load_job(job_path(name))
-    # examples/ holds the users' copies of the jobs the package ships for the demo
-    examples = Path(__file__).resolve().parents[1] / "examples" / f"{name}.toml"
-    assert examples.read_bytes() == job_path(name).read_bytes()
     ref = build_reference(job)
     for run in job.runs:
         tab = build_tables(job, run, ref)

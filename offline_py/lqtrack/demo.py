@@ -1,23 +1,36 @@
 """The paper's two experiments end to end, into one folder (`lqtrack demo`): the job files
-shipped in lqtrack/demo/ (the same files as examples/), their tables, the controller runs, the
-metrics and the figures."""
+examples/tr400.toml and examples/arm.toml (installed into the package as lqtrack/examples/),
+their tables, the controller runs, the metrics and the figures."""
 
 from __future__ import annotations
 
+import atexit
+import contextlib
+from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .jobs import load_job
-from .pipeline import run
+from .pipeline import load_job, run
 from .report import report
 
-DEMO_DIR = Path(__file__).resolve().parent / "demo"
 EXPERIMENTS = ("tr400", "arm")
+# a source tree (PYTHONPATH=offline_py) has no installed copy: examples/ of the repository
+_SOURCE_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
 
 def job_path(name: str) -> Path:
-    """The shipped job file of experiment `name`."""
-    return DEMO_DIR / f"{name}.toml"
+    """The shipped job file of experiment `name`, as a real file (job files name their CSV
+    relative to themselves, and every message names the file)."""
+    shipped = resources.files(__package__).joinpath("examples", f"{name}.toml")
+    if not shipped.is_file():
+        return _SOURCE_EXAMPLES / f"{name}.toml"
+    if isinstance(shipped, Path):
+        return shipped
+    return _EXTRACTED.enter_context(resources.as_file(shipped))  # a zipped install
+
+
+_EXTRACTED = contextlib.ExitStack()
+atexit.register(_EXTRACTED.close)
 
 
 def run_demo(experiment: str, out: Path) -> dict[str, Any]:

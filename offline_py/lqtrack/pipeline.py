@@ -9,27 +9,50 @@ from __future__ import annotations
 import json
 import math
 import os
+import tomllib
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from . import references
+from . import files, jobs, references
 from .errors import InputError, RuntimeFault, SolverError
-from .jobs import Job, RunSpec, load_job
+from .jobs import Job, RunSpec
 from .tables import Tables, write_tables
 
 
-def write_text_atomic(path: Path, text: str) -> None:
-    """Write text to a temporary file beside `path`, then rename it onto `path`."""
-    tmp = path.with_name(f".{path.name}.{os.getpid()}.tmp")
+def load_job(path: str | os.PathLike[str]) -> Job:
+    """jobs.load_job, after lqtrack.files has checked the job file and its reference CSV: a
+    regular file each, within its size bound (a FIFO, a device or a huge file is refused at
+    once instead of read)."""
+    p = Path(path)
+    raw = files.read_input(p, "job file", files.MAX_JOB_BYTES)
+    csv = _csv_named_in(raw, p)
+    if csv is not None and os.path.lexists(csv):  # a missing CSV: jobs.py names the key
+        try:
+            files.check_input(csv, "reference CSV", files.MAX_CSV_BYTES)
+        except InputError as exc:
+            raise InputError(f"{p}: reference.path: {exc}") from None
+    return jobs.load_job(p)
+
+
+def _csv_named_in(raw: bytes, path: Path) -> Path | None:
+    """The reference CSV a job's bytes name, if they parse (else jobs.py refuses them)."""
     try:
-        tmp.write_text(text, encoding="utf-8")
-        os.replace(tmp, path)
-    finally:
-        if tmp.exists():
-            tmp.unlink()
+        ref = tomllib.loads(raw.decode("utf-8-sig")).get("reference")
+    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
+        return None
+    if not (isinstance(ref, dict) and ref.get("kind") == "csv"
+            and isinstance(ref.get("path"), str)):
+        return None
+    csv = Path(ref["path"])
+    return csv if csv.is_absolute() else path.parent / csv
+
+
+def job_inputs(job: Job) -> list[Path]:
+    """The files a job reads: the job file and its reference CSV."""
+    return [job.path, *([job.csv_path()] if job.csv_path() is not None else [])]
 
 
 def _reference(job: Job) -> references.Reference:
@@ -72,6 +95,11 @@ def run_names(job: Job, only: Sequence[str] | None) -> list[RunSpec]:
 
 
 def stem(job: Job, run: RunSpec) -> str:
+    """`<job>-<run>`, the start of every output file name of a run; a name that is not safe in
+    a file name (a newline, '/', too long) is refused at its key in the job."""
+    files.check_name(job.name, f"{job.path}: job.name", "-reference.png")
+    i = job.runs.index(run) if run in job.runs else 0
+    files.check_name(f"{job.name}-{run.name}", f"{job.path}: run[{i}].name", ".plant.toml")
     return f"{job.name}-{run.name}"
 
 
@@ -85,23 +113,26 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
              dtype: str = "float64") -> dict[str, Path]:
     """Write one table file per run into directory `out`; returns run name -> path.
 
-    Every run is solved before the first file is written, so a run that cannot be solved
-    leaves no tables of the others behind.
+    Every output path is checked, and every run solved, before the first file is written; the
+    tables are staged and renamed together, so a refusal leaves no table of the others behind.
     """
+    runs = run_names(job, only)
+    outs = files.OutputSet(job_inputs(job))
+    paths = {run.name: outs.add(out / f"{stem(job, run)}.lqt", "table file") for run in runs}
     reference = build_reference(job)
     built = []
-    for run in run_names(job, only):
+    for run in runs:
         try:
             built.append((run, tables_for(job, run, reference)))
         except (InputError, SolverError) as exc:
             raise type(exc)(f"{job.path}: run {run.name!r}: {exc}") from None
-    out.mkdir(parents=True, exist_ok=True)
-    written = {}
-    for run, tables in built:
-        path = out / f"{stem(job, run)}.lqt"
-        write_tables(path, tables, dtype=dtype)
-        written[run.name] = path
-    return written
+    with outs:
+        outs.mkdir(out)
+        while built:  # encode and stage one at a time: a table's memory goes once it is staged
+            run, tables = built.pop(0)
+            write_tables(paths[run.name], tables, dtype=dtype)
+            del tables
+    return paths
 
 
 def arm_initial_q(job: Job, p: np.ndarray) -> tuple[float, float]:
@@ -137,18 +168,27 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     q0 = None
     if job.plant["kind"] == "two_link_arm":
         q0 = arm_initial_q(job, np.asarray(reference.r)[0])
+    generating = tables_dir is None
     if tables_dir is None:
-        generate(job, out, [r.name for r in runs])  # solves every run before it writes
         tables_dir = out
     elif not tables_dir.is_dir():
         what = "not a directory" if tables_dir.exists() else "no such directory"
         raise InputError(f"{tables_dir}: --tables: {what}, expected the tables of "
                          f"`lqtrack generate {job.path} -o {tables_dir}`")
-    for spec in runs:
+    outs = files.OutputSet(job_inputs(job))
+    for spec in runs if not generating else ():
         tab = tables_dir / f"{stem(job, spec)}.lqt"
-        if not tab.is_file():
+        if not os.path.lexists(tab):
             raise InputError(f"{tab}: no table file for run {spec.name!r} "
                              f"(run `lqtrack generate {job.path} -o {tables_dir}` first)")
+        files.check_input(tab, "table file", files.MAX_TABLE_BYTES)
+        outs.add_inputs([tab])
+    for spec in runs:  # every output of every run checked before the first run starts
+        for suffix, what in ((".plant.toml", "PLANT.toml"), (".log.csv", "run log"),
+                             (".run.json", "run side file")):
+            outs.add(out / f"{stem(job, spec)}{suffix}", what)
+    if generating:  # the run outputs were checked first; generate solves all, then writes
+        generate(job, out, [r.name for r in runs])
     out.mkdir(parents=True, exist_ok=True)
     logs = {}
     faults = []
@@ -156,7 +196,8 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         tab = tables_dir / f"{stem(job, spec)}.lqt"
         sense = "state" if spec.law == "lq" else "outputs"
         plant = out / f"{stem(job, spec)}.plant.toml"
-        write_text_atomic(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0))
+        files.write_text(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0),
+                         "PLANT.toml")
         log = out / f"{stem(job, spec)}.log.csv"
         fault = None
         try:
@@ -169,8 +210,8 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         meta = {"job_file": str(job.path.resolve()), "job_hash": job.hash, "job": job.name,
                 "run": spec.name, "law": spec.law, "title": spec.title,
                 "tables": str(tab.resolve()), "plant": str(plant.resolve()), "fault": fault}
-        write_text_atomic(log.with_name(f"{stem(job, spec)}.run.json"),
-                          json.dumps(meta, indent=1) + "\n")
+        files.write_text(log.with_name(f"{stem(job, spec)}.run.json"),
+                         json.dumps(meta, indent=1) + "\n", "run side file")
         logs[spec.name] = log
     if faults:
         raise RuntimeFault(f"{len(faults)} run(s) faulted, logs kept in {out}: "
@@ -184,7 +225,10 @@ def run_meta(log: Path, job: Job | None = None) -> dict[str, Any]:
     name = log.name.removesuffix(".log.csv")
     side = log.with_name(f"{name}.run.json")
     try:
-        meta = json.loads(side.read_text(encoding="utf-8"))
+        if not os.path.lexists(side):
+            raise FileNotFoundError(side)
+        meta = json.loads(files.read_input(side, "run side file", files.MAX_SIDE_BYTES)
+                          .decode("utf-8"))
     except FileNotFoundError:
         if job is not None and name.startswith(f"{job.name}-"):
             return {"job_file": str(job.path), "job_hash": job.hash, "job": job.name,
@@ -203,7 +247,7 @@ def run_meta(log: Path, job: Job | None = None) -> dict[str, Any]:
 
 def job_for_log(log: Path, meta: dict[str, Any], job: Job | None) -> Job:
     if job is None:
-        job = load_job(meta["job_file"])
+        job = load_job(meta["job_file"])  # this module's: the job file checked first
     if job.hash != meta.get("job_hash"):
         raise InputError(f"{log}: made from {meta.get('job_file')} with hash "
                          f"{str(meta.get('job_hash'))[:12]}..., but that job now hashes to "

@@ -1,12 +1,11 @@
 """Figures of real runs, rebuilt after the paper's: Fig. 1-3 (§5, task space) and Fig. 4-7 (§6,
 the saw-tooth on TR400 joint 1, each with its tracking error). matplotlib, Agg backend (headless);
-every figure is written atomically (temporary PNG in the same directory, then os.replace).
+every figure is written through lqtrack.files (staged beside its target, renamed at the end).
 """
 
 from __future__ import annotations
 
 import os
-import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -17,32 +16,20 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
+from . import files
+
 Log = Mapping[str, np.ndarray]
 _DPI = 110
 
 
-def _umask() -> int:
-    mask = os.umask(0)
-    os.umask(mask)
-    return mask
-
-
 def save(fig: Figure, path: str | os.PathLike[str]) -> Path:
-    """Write `fig` as PNG atomically and close it."""
-    path = Path(path)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".png", dir=path.parent)
-    os.close(fd)
+    """Write `fig` as PNG through lqtrack.files (staged in the command's output set, or
+    atomically at once) and close it."""
     try:
-        fig.savefig(tmp, dpi=_DPI, format="png")
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; a figure is for everyone
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+        return files.write_with(path, lambda f: fig.savefig(f, dpi=_DPI, format="png"),
+                                "figure")
     finally:
         plt.close(fig)
-    return path
 
 
 def _mark_corners(ax: plt.Axes, corners: Sequence[float]) -> None:

@@ -14,10 +14,10 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, metrics
+from . import __version__, files, metrics
 from .errors import InputError
 from .jobs import Job, RunSpec, servo_gain
-from .pipeline import arm_initial_q, build_reference, job_for_log, run_meta, write_text_atomic
+from .pipeline import arm_initial_q, build_reference, job_for_log, job_inputs, run_meta
 
 
 class _LazyPlots:
@@ -304,15 +304,23 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
         m["fault"] = meta.get("fault")
         lg[spec.name] = log
         measured.append((jb, spec, reference, log, m))
-    out.mkdir(parents=True, exist_ok=True)
-    job_figs: list[str] = []
-    if figures:
-        for jb, spec, reference, log, m in measured:
-            m["figures"] = [p.name for p in run_figures(jb, spec, reference, log, out)]
-        for jb, reference, lg in by_job.values():
-            job_figs += [p.name for p in job_figures(jb, reference, lg, out)]
-    results = [m for *_, m in measured]
-    doc = {"tool": "lqtrack", "version": __version__, "figures": job_figs,
-           "runs": {f"{m['job']}/{m['run']}": m for m in results}}
-    write_text_atomic(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n")
+    # metrics.json and the figures: staged, renamed together once all are written
+    outs = files.OutputSet([p for path in logs for p in (path, Path(path).with_name(
+        Path(path).name.removesuffix(".log.csv") + ".run.json"))])
+    for jb, *_ in by_job.values():
+        outs.add_inputs(job_inputs(jb))
+    outs.add(out / "metrics.json", "metrics")
+    with outs:
+        outs.mkdir(out)
+        job_figs: list[str] = []
+        if figures:
+            for jb, spec, reference, log, m in measured:
+                m["figures"] = [p.name for p in run_figures(jb, spec, reference, log, out)]
+            for jb, reference, lg in by_job.values():
+                job_figs += [p.name for p in job_figures(jb, reference, lg, out)]
+        results = [m for *_, m in measured]
+        doc = {"tool": "lqtrack", "version": __version__, "figures": job_figs,
+               "runs": {f"{m['job']}/{m['run']}": m for m in results}}
+        outs.write_text(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n",
+                        "metrics")
     return doc

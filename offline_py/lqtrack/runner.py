@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from .errors import InputError, RuntimeFault
+from .files import MAX_LOG_BYTES, read_input
 
 EXECUTABLE = "lqtrack-controller"
 INTEGER_COLUMNS = ("tick", "status", "fault")
@@ -92,10 +93,7 @@ def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
     expected for an unreadable, empty, non-ASCII or malformed log.
     """
     p = Path(path)
-    try:
-        raw = p.read_bytes()
-    except OSError as exc:
-        raise InputError(f"{p}: cannot read run log: {exc.strerror or exc}") from None
+    raw = read_input(p, "run log", MAX_LOG_BYTES)  # a regular file, size-bounded
     try:
         text = raw.decode("ascii")
     except UnicodeDecodeError as exc:

@@ -13,7 +13,6 @@ import json
 import math
 import os
 import struct
-import tempfile
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -21,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from . import files
 from .errors import InputError, TableError
 
 MAGIC = b"\x89LQT\r\n\x1a\n"
@@ -532,37 +532,10 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
     return reseal(out)
 
 
-def write_atomic(path: str | os.PathLike[str], data: bytes) -> None:
-    """Write bytes to a temporary file beside `path`, fsync, then rename it over `path`."""
-    path = Path(path)
-    try:
-        fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    except OSError as exc:
-        raise OSError(exc.errno, f"cannot write: {exc.strerror}", str(path)) from None
-    try:
-        os.fchmod(fd, 0o666 & ~_umask())  # mkstemp makes 0600; give the usual permissions
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-
-
-def _umask() -> int:
-    mask = os.umask(0o022)
-    os.umask(mask)
-    return mask
-
-
 def write_tables(path: str | os.PathLike[str], tables: Tables, dtype: str = "float64") -> None:
-    """Write a table file atomically; float32 rounds each value to nearest (ties to even)."""
-    write_atomic(path, encode_tables(tables, dtype))
+    """Write a table file atomically (lqtrack.files: staged in the command's output set, if
+    any); float32 rounds each value to nearest (ties to even)."""
+    files.write_bytes(path, encode_tables(tables, dtype), "table file")
 
 
 def replace(tables: Tables, **changes: Any) -> Tables:

@@ -11,8 +11,9 @@ from pathlib import Path
 
 import numpy as np
 
+from .. import files
 from ..errors import InputError
-from ..tables import ARRAY_SECTIONS, Tables, read_tables, write_atomic
+from ..tables import ARRAY_SECTIONS, Tables, read_tables
 from . import output_dir
 
 ARM_MODEL_NAMES = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
@@ -53,29 +54,31 @@ def section_csv(t: Tables, name: str, a: np.ndarray) -> str:
     return buf.getvalue()
 
 
-def export_csv(t: Tables, out_dir: Path) -> list[Path]:
-    """Write one CSV per section and provenance.json into out_dir, each file atomically."""
-    out_dir.mkdir(parents=True, exist_ok=True)
-    written = []
-    for name, a in _sections(t).items():
-        path = out_dir / f"{name}.csv"
-        write_atomic(path, section_csv(t, name, a).encode("ascii"))
-        written.append(path)
-    path = out_dir / "provenance.json"
-    write_atomic(path, (json.dumps(t.provenance, indent=2, sort_keys=True, ensure_ascii=False)
-                        + "\n").encode("utf-8"))
-    written.append(path)
-    return written
+def export_csv(t: Tables, out_dir: Path, source: str | None = None) -> list[Path]:
+    """Write one CSV per section and provenance.json into out_dir: every path checked first,
+    all staged and renamed together (lqtrack.files), so a refusal leaves none of them."""
+    outs = files.OutputSet([source])
+    sections = _sections(t)
+    paths = {name: outs.add(out_dir / f"{name}.csv", f"section {name} CSV") for name in sections}
+    prov = outs.add(out_dir / "provenance.json", "provenance JSON")
+    with outs:
+        outs.mkdir(out_dir)
+        for name, a in sections.items():
+            outs.write_bytes(paths[name], section_csv(t, name, a).encode("ascii"))
+        outs.write_bytes(prov, (json.dumps(t.provenance, indent=2, sort_keys=True,
+                                           ensure_ascii=False) + "\n").encode("utf-8"))
+    return [*paths.values(), prov]
 
 
-def export_npz(t: Tables, path: Path) -> None:
+def export_npz(t: Tables, path: Path, source: str | None = None) -> None:
     """Write every section, t, T, t0, law and provenance (JSON text) to one .npz, atomically."""
+    outs = files.OutputSet([source])
+    outs.add(path, "--npz file")
     arrays = dict(_sections(t))
     arrays.update(t=t.t, T=np.float64(t.T), t0=np.float64(t.t0), law=np.str_(t.law),
                   provenance=np.str_(json.dumps(t.provenance, sort_keys=True)))
-    buf = io.BytesIO()
-    np.savez(buf, **arrays)
-    write_atomic(path, buf.getvalue())
+    with outs:
+        outs.write_with(path, lambda f: np.savez(f, **arrays), "--npz file")
 
 
 def run(args: argparse.Namespace) -> int:
@@ -85,12 +88,15 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"{args.npz}: --npz names the same file as the table read; "
                          "expected another file name")
     csv_dir = output_dir(args.csv, "--csv") if args.csv else None
+    if args.npz:  # checked before the table is read
+        files.OutputSet([args.file]).add(args.npz, "--npz file")
+    files.check_input(args.file, "table file", files.MAX_TABLE_BYTES)
     t = read_tables(args.file)
     if csv_dir is not None:
-        for p in export_csv(t, csv_dir):
+        for p in export_csv(t, csv_dir, args.file):
             print(p)
     else:
-        export_npz(t, Path(args.npz))
+        export_npz(t, Path(args.npz), args.file)
         print(args.npz)
     return 0
 

@@ -4,8 +4,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..jobs import load_job
-from ..pipeline import generate
+from ..pipeline import generate, load_job
 from . import output_dir
 
 

@@ -6,6 +6,7 @@ import argparse
 import json
 from typing import Any
 
+from .. import files
 from ..tables import TableFile, load_table_file
 
 
@@ -54,6 +55,7 @@ def _text(path: str, s: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
+    files.check_input(args.file, "table file", files.MAX_TABLE_BYTES)  # a FIFO never blocks
     f = load_table_file(args.file)
     s = summary(f)
     print(json.dumps(s, indent=2, sort_keys=True, ensure_ascii=False) if args.json

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..jobs import load_job
+from ..pipeline import load_job
 from ..report import format_table, report
 from . import output_dir
 

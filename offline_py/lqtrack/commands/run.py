@@ -7,7 +7,7 @@ import argparse
 import math
 from pathlib import Path
 
-from ..jobs import load_job
+from ..pipeline import load_job
 from ..pipeline import run as run_job
 from . import output_dir
 
