@@ -85,8 +85,8 @@ def run(args: argparse.Namespace) -> int:
     if args.npz and os.path.isdir(args.npz):
         raise InputError(f"{args.npz}: --npz names a directory, expected a file name")
     if args.npz and os.path.exists(args.npz) and os.path.samefile(args.npz, args.file):
-        raise InputError(f"{args.npz}: --npz names the same file as the table read; "
-                         "expected another file name")
+        raise InputError(f"{args.npz}: --npz names the same file as the table read, "
+                         f"{args.file}; expected another file name")
     csv_dir = output_dir(args.csv, "--csv") if args.csv else None
     if args.npz:  # checked before the table is read
         files.OutputSet([args.file]).add(args.npz, "--npz file")
