@@ -318,6 +318,23 @@ def test_254_character_names_work(base: Path, tmp_path: Path) -> None:
     assert os.listdir(tmp_path / "rep") == ["metrics.json"]
 
 
+def test_disk_full_is_an_io_error_and_leaves_nothing(tmp_path: Path) -> None:
+    # a 64 KiB tmpfs and tables of ~100 kB each: writing the first one fails
+    (tmp_path / "job.toml").write_text(JOB.replace("periods = 1", "periods = 100") + RUNS)
+    small = tmp_path / "small"
+    small.mkdir()
+    if subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(small)],
+                      capture_output=True).returncode != 0:
+        pytest.skip("needs root to mount a small tmpfs")
+    try:
+        p = lqtrack("generate", "job.toml", "-o", "small/out", cwd=tmp_path)
+        assert p.returncode == 4, p.stderr
+        assert "No space left on device" in one_line(p) and "small/out/j-" in p.stderr
+        assert os.listdir(small) == []  # no temporary, and not the directory it made
+    finally:
+        subprocess.run(["umount", str(small)], check=True)
+
+
 # ---- stdout ----------------------------------------------------------------------------------
 
 def test_full_or_closed_stdout_is_an_io_error(base: Path) -> None:
