@@ -1,5 +1,5 @@
 """Paper §5: computed torque in task space on the 2-link arm, run on the compiled
-`lqtrack-controller` (shipped job lqtrack/demo/arm.toml = examples/arm.toml).
+`lqtrack-controller` (shipped job examples/arm.toml).
 
 The independent yardstick is the closed form of the infinite-horizon LQ tracking optimum with
 full preview: for the double integrator (33) and cost q e^2 + p u^2 the optimal output is the

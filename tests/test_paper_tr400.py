@@ -1,6 +1,6 @@
 """Paper §6, TR400 joint 1: the saw-tooth with the four laws of Figs. 4-7, the valve imperfection
 and the two-step baseline, each run on the compiled `lqtrack-controller` against the emulated
-hydraulic joint (the shipped job lqtrack/demo/tr400.toml = examples/tr400.toml). Every number
+hydraulic joint (the shipped job examples/tr400.toml). Every number
 asserted comes from the paper's closed forms or from another law's run, never from a stored run.
 """
 
