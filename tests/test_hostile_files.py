@@ -354,22 +354,23 @@ def test_full_or_closed_stdout_is_an_io_error(base: Path) -> None:
 
 # ---- SIGTERM during generate -----------------------------------------------------------------
 
-def test_sigterm_during_generate_leaves_no_temp_file(tmp_path: Path) -> None:
-    # three tables of ~10 MB each: staged one after another, renamed together at the end
-    job = JOB.replace("T = 0.01", "T = 0.001").replace("periods = 1", "periods = 100")
-    (tmp_path / "job.toml").write_text(job + RUNS)
-    out = tmp_path / "out"
-    proc = subprocess.Popen([LQTRACK, "generate", "job.toml", "-o", "out"], cwd=tmp_path,
+def _generate_and_term(d: Path) -> tuple[int, str, list[str]] | None:
+    """Start generate, stop it as soon as a temporary file exists, SIGTERM it, continue it;
+    None if it finished before a temporary file was seen (the machine was too slow to look)."""
+    out = d / "out"
+    proc = subprocess.Popen([LQTRACK, "generate", "job.toml", "-o", "out"], cwd=d,
                             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     try:
         deadline = time.monotonic() + 120
         while proc.poll() is None and time.monotonic() < deadline:
-            if out.is_dir() and any(n.endswith(".tmp") for n in os.listdir(out)):
+            if out.is_dir() and any(n.startswith(".lqt-") for n in os.listdir(out)):
                 proc.send_signal(signal.SIGSTOP)  # hold it while a temporary file exists
                 break
             time.sleep(0.0005)
-        assert proc.poll() is None, "generate ended before a temporary file was seen"
-        assert [n for n in os.listdir(out) if n.startswith(".lqt-")], os.listdir(out)
+        if proc.poll() is not None or not any(n.startswith(".lqt-") for n in os.listdir(out)):
+            proc.send_signal(signal.SIGCONT)  # renamed just before the stop: try again
+            proc.communicate(timeout=60)
+            return None
         proc.send_signal(signal.SIGTERM)
         proc.send_signal(signal.SIGCONT)
         _, err = proc.communicate(timeout=60)
@@ -377,6 +378,23 @@ def test_sigterm_during_generate_leaves_no_temp_file(tmp_path: Path) -> None:
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    assert proc.returncode == 128 + signal.SIGTERM, err
+    return proc.returncode, err, sorted(os.listdir(out)) if out.exists() else []
+
+
+def test_sigterm_during_generate_leaves_no_temp_file(tmp_path: Path) -> None:
+    # three tables of ~10 MB each: staged one after another, renamed together at the end
+    job = JOB.replace("T = 0.01", "T = 0.001").replace("periods = 1", "periods = 100")
+    for attempt in range(3):
+        d = tmp_path / f"a{attempt}"
+        d.mkdir()
+        (d / "job.toml").write_text(job + RUNS)
+        result = _generate_and_term(d)
+        if result is not None:
+            break
+    assert result is not None, "generate always ended before a temporary file was seen"
+    rc, err, listing = result
+    assert rc == 128 + signal.SIGTERM, err
     assert "terminated" in err and "Traceback" not in err, err
-    assert not out.exists() or os.listdir(out) == []
+    # no temporary file, and no partial set: nothing (or, had the signal come during the
+    # renames, which hold signals back, all three tables)
+    assert listing in ([], ["j-a.lqt", "j-b.lqt", "j-c.lqt"]), listing

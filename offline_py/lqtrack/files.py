@@ -40,6 +40,11 @@ TEMP_PREFIX, TEMP_SUFFIX = ".lqt-", ".tmp"
 
 PathLike = str | os.PathLike[str]
 
+class WriteError(OutputError, OSError):
+    """Writing an output failed (a full disk, an I/O error): exit 4, and still an OSError for
+    callers of the library that catch those."""
+
+
 # errno of an output path that is wrong as given (bad input, exit 2); any other error while
 # writing is an I/O error (exit 4).
 _BAD_PATH = {errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.ENAMETOOLONG, errno.ELOOP}
@@ -97,27 +102,33 @@ def check_input(path: PathLike, what: str, max_bytes: int) -> int:
     return size
 
 
-def read_input(path: PathLike, what: str, max_bytes: int) -> bytes:
-    """The bytes of a regular input file of at most max_bytes; reads at most max_bytes + 1
-    bytes (a file that grows past its bound after the check is refused too)."""
+def read_input(path: PathLike, what: str, max_bytes: int) -> bytearray:
+    """The bytes of a regular input file of at most max_bytes, read into one buffer; reads at
+    most max_bytes + 1 bytes (a file that grows past its bound after the check is refused)."""
     p = os.fspath(path)
     fd, size = _open_input(p, what, max_bytes)
-    chunks, total = [], 0
+    buf = bytearray(min(size, max_bytes) + 1)
+    view, total = memoryview(buf), 0
     try:
-        while total <= max_bytes:
-            chunk = os.read(fd, min(max_bytes + 1 - total, max(size, 1 << 16)))
-            if not chunk:
-                break
-            chunks.append(chunk)
-            total += len(chunk)
+        with os.fdopen(fd, "rb", buffering=0, closefd=True) as f:
+            while total <= max_bytes:
+                if total == len(buf):  # grew since the fstat
+                    view.release()
+                    buf.extend(bytes(min(len(buf), max_bytes + 1 - total)))
+                    view = memoryview(buf)
+                n = f.readinto(view[total:])
+                if not n:
+                    break
+                total += n
     except OSError as exc:
         raise InputError(f"{p}: cannot read {what}: {exc.strerror or exc}") from None
     finally:
-        os.close(fd)
+        view.release()
     if total > max_bytes:
         raise InputError(f"{p}: {what} has more than {max_bytes} bytes, expected at most "
                          f"{max_bytes} bytes")
-    return b"".join(chunks)
+    del buf[total:]
+    return buf
 
 
 # ---- names ----------------------------------------------------------------------------------
@@ -214,7 +225,7 @@ class OutputSet:
         except OSError as exc:
             if exc.errno in _BAD_PATH:
                 raise InputError(f"{p}: cannot write {what}: {exc.strerror}") from None
-            raise OutputError(f"{p}: cannot write {what}: {exc.strerror}") from None
+            raise WriteError(f"{p}: cannot write {what}: {exc.strerror}") from None
         if st is not None:
             kind = kind_of(st.st_mode)
             if kind is not None:
@@ -236,7 +247,7 @@ class OutputSet:
         try:
             p.mkdir(parents=True, exist_ok=True)
         except OSError as exc:
-            err = InputError if exc.errno in _BAD_PATH | {errno.EEXIST} else OutputError
+            err = InputError if exc.errno in _BAD_PATH | {errno.EEXIST} else WriteError
             raise err(f"{p}: cannot make the output directory: {exc.strerror}") from None
         self._made += [str(m) for m in missing]
         return p
@@ -250,7 +261,7 @@ class OutputSet:
         try:
             fd, tmp = tempfile.mkstemp(prefix=TEMP_PREFIX, suffix=TEMP_SUFFIX, dir=parent)
         except OSError as exc:
-            err = InputError if exc.errno in _BAD_PATH else OutputError
+            err = InputError if exc.errno in _BAD_PATH else WriteError
             raise err(f"{final}: cannot write {what}: {exc.strerror}") from None
         old = self._staged.get(key)
         self._staged[key] = (os.fspath(final), tmp)
@@ -263,7 +274,7 @@ class OutputSet:
                 f.flush()
                 os.fsync(f.fileno())
         except OSError as exc:
-            raise OutputError(f"{final}: cannot write {what}: {exc.strerror or exc}") from None
+            raise WriteError(f"{final}: cannot write {what}: {exc.strerror or exc}") from None
         return final
 
     def write_bytes(self, path: PathLike, data: bytes, what: str = "output") -> Path:
@@ -285,7 +296,7 @@ class OutputSet:
                 try:
                     os.replace(tmp, final)
                 except OSError as exc:
-                    raise OutputError(f"{final}: cannot write: {exc.strerror}") from None
+                    raise WriteError(f"{final}: cannot write: {exc.strerror}") from None
                 done.append(Path(final))
             self._staged.clear()
             self._made.clear()
