@@ -6,11 +6,11 @@ from __future__ import annotations
 import dataclasses
 
 import pytest
-from tables_testlib import make_tables, refused, section
 
 from lqtrack import _runtime
 from lqtrack.errors import InputError
 from lqtrack.tables import decode_table_file, encode_tables
+from tables_testlib import make_tables, refused, section
 
 TEXT = "kind=hydraulic;axes=1;omega_h=80;zeta=0.29999999999999999;K=0.80000000000000004"
 
