@@ -82,8 +82,15 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   st_ = ControllerStatus();
   overrun_pending_ = 0;
   cycle_row_ = 0;
+  computed_ = closed_ = target_pending_ = false;
+  good_tick_ = -1;
   const double* r0 = table.r(0);
-  for (int i = 0; i < J * p; ++i) r_prev_[i] = r_prev2_[i] = r_used_[i] = r0[i];
+  for (int i = 0; i < J * p; ++i) {
+    r_prev_[i] = r_prev2_[i] = r_used_[i] = r0[i];
+    y_meas_[i] = last_good_[i] = hold_[i] = stop_vel_[i] = 0.0;
+  }
+  for (double& v : u_axis_) v = 0.0;
+  for (double& v : uff_used_) v = 0.0;
   for (double& v : pending_) v = 0.0;
   for (double& v : out_) v = 0.0;
   return Status::kOk;
@@ -128,6 +135,17 @@ void Controller::form_feedback() {
   }
 }
 
+void Controller::target_from_position() {
+  const int n = J_ * p_;
+  // A sample older than the last tick is not where the axis is (a dropout, a stale run, no
+  // valid sample since tick 0): hold that instead would drive the axis back to it.
+  target_pending_ = good_tick_ < 0 || good_tick_ < st_.tick - 1;
+  for (int i = 0; i < n; ++i) {
+    hold_[i] = target_pending_ ? r_prev_[i] : last_good_[i];
+    stop_vel_[i] = 0.0;
+  }
+}
+
 void Controller::latch(Status s, Reaction r, int channel, double value, double limit) {
   if (st_.fault != Status::kOk) return;
   st_.fault = s;
@@ -138,8 +156,10 @@ void Controller::latch(Status s, Reaction r, int channel, double value, double l
   st_.fault_value = value;
   st_.fault_limit = limit;
   const int n = J_ * p_;
-  if (r == Reaction::kHold) {
-    for (int i = 0; i < n; ++i) hold_[i] = last_good_[i], stop_vel_[i] = 0.0;
+  if (r == Reaction::kHold || (r == Reaction::kStop && !closed_)) {
+    // Before any normal tick the reference has neither tracked value nor velocity to brake
+    // from: the axis is at rest where it is, and stop holds there like hold.
+    target_from_position();
   } else if (r == Reaction::kStop) {
     // From the reference and velocity of the last normally computed tick: this one when the
     // fault comes after the control was computed (saturation, non-finite output, overrun).
@@ -166,17 +186,7 @@ void Controller::latch_pending_overrun() {
   overrun_pending_ = 0;
 }
 
-void Controller::tick() {
-  if (table_ == nullptr) return;
-  const Table& tb = *table_;
-  const std::int64_t k = next_;
-  computed_ = false;
-  st_.tick = k;
-  st_.t = t0_ + static_cast<double>(k) * T_;
-  // A deadline missed after the previous tick: this tick is the first in the safe state.
-  latch_pending_overrun();
-
-  // 1. Sample: dropout and sensor checks.
+bool Controller::sample_and_check() {
   const bool fresh = card_->read(y_);
   st_.fresh = fresh;
   if (!fresh) {
@@ -191,105 +201,118 @@ void Controller::tick() {
   int bad = -1;
   const bool meas_ok = measurement_ok(bad);
   if (!meas_ok) latch(Status::kFaultSensor, opt_.sensor_reaction, bad, y_[bad], opt_.sensor_limit[bad]);
-
-  // 2. Feedback vectors and measured outputs.
   form_feedback();
-  const int np = J_ * p_;
-  if (meas_ok) {
-    for (int i = 0; i < np; ++i) last_good_[i] = y_meas_[i];
+  if (meas_ok && fresh) {
+    for (int i = 0; i < J_ * p_; ++i) last_good_[i] = y_meas_[i];
+    good_tick_ = st_.tick;
   }
+  return meas_ok;
+}
 
-  // 3. Table row for this tick.
-  std::int64_t row = k, prev = k > 0 ? k - 1 : 0;
+Controller::Row Controller::table_row(std::int64_t k) {
+  Row rw{k, k > 0 ? k - 1 : 0};
   const std::int64_t cycle_row = cycle_row_;  // k mod N, kept without a division per tick
   cycle_row_ = cycle_row + 1 == N_ ? 0 : cycle_row + 1;
   st_.beyond_table = false;
   if (k >= N_) {
     if (opt_.at_end == AtEnd::kRepeat) {
-      row = cycle_row;
-      prev = row == 0 ? N_ - 1 : row - 1;
+      rw.row = cycle_row;
+      rw.prev = rw.row == 0 ? N_ - 1 : rw.row - 1;
     } else {
-      row = prev = N_ - 1;
+      rw.row = rw.prev = N_ - 1;
       st_.beyond_table = true;
       if (opt_.at_end == AtEnd::kStop) {
         latch(Status::kFaultEndOfTable, Reaction::kStop, -1, static_cast<double>(N_), 0.0);
       }
     }
   }
+  return rw;
+}
 
-  // 4. Watchdog against the predicted optimal trajectory y_opt.
-  if (opt_.watchdog && st_.fault == Status::kOk && meas_ok) {
-    const double* yo = tb.y_opt(row);
-    for (int j = 0; j < J_ && st_.fault == Status::kOk; ++j) {
-      for (int i = 0; i < p_; ++i) {
-        const double e = y_meas_[j * p_ + i] - yo[j * p_ + i];
-        if (std::fabs(e) > opt_.watchdog_limit[j]) {
-          latch(Status::kFaultWatchdog, opt_.watchdog_reaction, j, e, opt_.watchdog_limit[j]);
-          break;
-        }
+void Controller::watchdog(std::int64_t row, bool meas_ok) {
+  if (!opt_.watchdog || st_.fault != Status::kOk || !meas_ok) return;
+  const double* yo = table_->y_opt(row);
+  for (int j = 0; j < J_; ++j) {
+    for (int i = 0; i < p_; ++i) {
+      const double e = y_meas_[j * p_ + i] - yo[j * p_ + i];
+      if (std::fabs(e) > opt_.watchdog_limit[j]) {
+        latch(Status::kFaultWatchdog, opt_.watchdog_reaction, j, e, opt_.watchdog_limit[j]);
+        return;
       }
     }
   }
+}
 
-  // 5. The control of every axis.
+void Controller::law(const Row& rw) {
+  const Table& tb = *table_;
+  const double* G = tb.G(rw.row);
+  const double* F = tb.F();
+  const double* Kv = tb.Kv();
+  const double* r = tb.r(rw.row);
+  const double* rp = tb.r(rw.prev);
+  const double* uff = tb.u_ff(rw.row);
+  for (int j = 0; j < J_; ++j) {
+    const double* rj = r + j * p_;
+    const double* rpj = rp + j * p_;
+    const double* Gj = G + j * m_ * nf_;
+    const double* Fj = F + j * m_ * p_;
+    const double* Kj = Kv + j * m_ * p_;
+    for (int a = 0; a < m_; ++a) {
+      double s = uff[j * m_ + a];
+      for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * x_[j](c);
+      for (int i = 0; i < p_; ++i) s += Fj[a * p_ + i] * rj[i] + Kj[a * p_ + i] * ((rj[i] - rpj[i]) / T_);
+      u_axis_[j * m_ + a] = s;
+      uff_used_[j * m_ + a] = uff[j * m_ + a];
+    }
+  }
+  for (int i = 0; i < J_ * p_; ++i) r_used_[i] = r[i];
+  computed_ = closed_ = true;
+}
+
+bool Controller::safe_state(bool meas_ok) {
+  const int np = J_ * p_;
   const Reaction mode = st_.reaction;
-  bool force_zero = mode == Reaction::kZero || (mode != Reaction::kNone && !meas_ok);
-  if (mode == Reaction::kNone) {
-    const double* G = tb.G(row);
-    const double* F = tb.F();
-    const double* Kv = tb.Kv();
-    const double* r = tb.r(row);
-    const double* rp = tb.r(prev);
-    const double* uff = tb.u_ff(row);
-    for (int j = 0; j < J_; ++j) {
-      const double* rj = r + j * p_;
-      const double* rpj = rp + j * p_;
-      const double* Gj = G + j * m_ * nf_;
-      const double* Fj = F + j * m_ * p_;
-      const double* Kj = Kv + j * m_ * p_;
-      for (int a = 0; a < m_; ++a) {
-        double s = uff[j * m_ + a];
-        for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * x_[j](c);
-        for (int i = 0; i < p_; ++i) s += Fj[a * p_ + i] * rj[i] + Kj[a * p_ + i] * ((rj[i] - rpj[i]) / T_);
-        u_axis_[j * m_ + a] = s;
-        uff_used_[j * m_ + a] = uff[j * m_ + a];
-      }
-    }
-    for (int i = 0; i < np; ++i) r_used_[i] = r[i];
-    computed_ = true;
-  } else {
-    // Safe state: feedback only with the steady-state gain G_0 (a backward Riccati solution
-    // has converged at the first row), towards the held output or along the stop profile.
-    if (mode == Reaction::kStop) {
-      for (int i = 0; i < np; ++i) {
-        const double decel = opt_.stop_decel[i / p_];
-        const double v = stop_vel_[i];
-        const double speed = std::fabs(v) - decel * T_;
-        stop_vel_[i] = speed > 0.0 ? sign(v) * speed : 0.0;
-        hold_[i] += stop_vel_[i] * T_;
-      }
-    }
-    const double* G = tb.G(0);
-    for (int j = 0; j < J_; ++j) {
-      // x - x_ref with x_ref = D^+ y_target, the state that gives the target output at rest.
-      double e[kMaxFeedback];
-      for (int c = 0; c < nf_; ++c) {
-        double xr = 0.0;
-        for (int i = 0; i < p_; ++i) xr += Dpinv_(c, i) * hold_[j * p_ + i];
-        e[c] = x_[j](c) - xr;
-      }
-      const double* Gj = G + j * m_ * nf_;
-      for (int a = 0; a < m_; ++a) {
-        double s = 0.0;
-        for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * e[c];
-        u_axis_[j * m_ + a] = force_zero ? 0.0 : s;
-        uff_used_[j * m_ + a] = 0.0;
-      }
-    }
-    for (int i = 0; i < np; ++i) r_used_[i] = hold_[i];
+  // Only a valid fresh sample is the axis now: on any other there is nothing to regulate
+  // against, and a target still to be taken waits for one.
+  const bool usable = meas_ok && st_.fresh;
+  if (target_pending_ && usable && mode != Reaction::kZero) {
+    for (int i = 0; i < np; ++i) hold_[i] = last_good_[i];
+    target_pending_ = false;
   }
+  const bool force_zero = mode == Reaction::kZero || !usable || target_pending_;
+  // Feedback only with the steady-state gain G_0 (a backward Riccati solution has converged at
+  // the first row), towards the held output or along the stop profile.
+  if (mode == Reaction::kStop) {
+    for (int i = 0; i < np; ++i) {
+      const double decel = opt_.stop_decel[i / p_];
+      const double v = stop_vel_[i];
+      const double speed = std::fabs(v) - decel * T_;
+      stop_vel_[i] = speed > 0.0 ? sign(v) * speed : 0.0;
+      hold_[i] += stop_vel_[i] * T_;
+    }
+  }
+  const double* G = table_->G(0);
+  for (int j = 0; j < J_; ++j) {
+    // x - x_ref with x_ref = D^+ y_target, the state that gives the target output at rest.
+    double e[kMaxFeedback];
+    for (int c = 0; c < nf_; ++c) {
+      double xr = 0.0;
+      for (int i = 0; i < p_; ++i) xr += Dpinv_(c, i) * hold_[j * p_ + i];
+      e[c] = x_[j](c) - xr;
+    }
+    const double* Gj = G + j * m_ * nf_;
+    for (int a = 0; a < m_; ++a) {
+      double s = 0.0;
+      for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * e[c];
+      u_axis_[j * m_ + a] = force_zero ? 0.0 : s;
+      uff_used_[j * m_ + a] = 0.0;
+    }
+  }
+  for (int i = 0; i < np; ++i) r_used_[i] = hold_[i];
+  return force_zero;
+}
 
-  // 6. Output channels: per-axis u, or the joint torques of computed torque.
+void Controller::output_channels_from_law(bool force_zero) {
   if (arm_) {
     if (force_zero) {
       out_[0] = out_[1] = 0.0;
@@ -305,19 +328,15 @@ void Controller::tick() {
   } else {
     for (int c = 0; c < nout_; ++c) out_[c] = force_zero ? 0.0 : u_axis_[c];
   }
-  if (force_zero && mode != Reaction::kNone) ++st_.zeroed_outputs;
+}
 
-  // 7. Finiteness before anything is committed; then the limits.
-  bool finite = true;
+void Controller::limit_and_check() {
+  // Finiteness before anything is committed; then the limits.
   int nonfinite = -1;
-  for (int c = 0; c < nout_; ++c) {
-    if (!std::isfinite(out_[c])) {
-      finite = false;
-      nonfinite = c;
-      break;
-    }
+  for (int c = 0; c < nout_ && nonfinite < 0; ++c) {
+    if (!std::isfinite(out_[c])) nonfinite = c;
   }
-  if (!finite) {
+  if (nonfinite >= 0) {
     if (st_.fault == Status::kOk) {
       latch(Status::kFaultNonFiniteOutput, Reaction::kZero, nonfinite, out_[nonfinite], 0.0);
     } else {
@@ -346,19 +365,52 @@ void Controller::tick() {
     latch(Status::kFaultSaturation, opt_.saturation_reaction, sat_channel,
           static_cast<double>(st_.saturated_run) * T_, opt_.saturation_time);
   }
+}
 
-  // 8. Commit the reference history and write the card (delayed by one tick if configured).
-  for (int i = 0; i < np; ++i) {
+void Controller::write_outputs(std::int64_t k, bool normal) {
+  for (int i = 0; i < J_ * p_; ++i) {
     r_prev2_[i] = r_prev_[i];
     r_prev_[i] = r_used_[i];
   }
   computed_ = false;  // committed: a later latch (overrun) starts from r_prev_ and r_prev2_
-  if (opt_.delay) {
-    card_->write(pending_);
-    for (int c = 0; c < nout_; ++c) pending_[c] = out_[c];
-  } else {
+  if (!opt_.delay) {
     card_->write(out_);
+    return;
   }
+  // One tick late, except that nothing computed before the fault is written at or after it:
+  // the fault tick writes 0, and this tick's output goes out next only if the safe state made it.
+  const bool fault_now = st_.fault != Status::kOk && st_.fault_tick == k;
+  if (fault_now) {
+    for (int c = 0; c < nout_; ++c) pending_[c] = 0.0;
+  }
+  card_->write(pending_);
+  const bool keep = !(fault_now && normal);
+  for (int c = 0; c < nout_; ++c) pending_[c] = keep ? out_[c] : 0.0;
+}
+
+void Controller::tick() {
+  if (table_ == nullptr) return;
+  const std::int64_t k = next_;
+  computed_ = false;
+  st_.tick = k;
+  st_.t = t0_ + static_cast<double>(k) * T_;
+  // A deadline missed after the previous tick: this tick is the first in the safe state.
+  latch_pending_overrun();
+
+  const bool meas_ok = sample_and_check();
+  const Row rw = table_row(k);
+  watchdog(rw.row, meas_ok);
+  const bool normal = st_.reaction == Reaction::kNone;
+  bool force_zero = false;
+  if (normal) {
+    law(rw);
+  } else {
+    force_zero = safe_state(meas_ok);
+  }
+  output_channels_from_law(force_zero);
+  if (force_zero) ++st_.zeroed_outputs;
+  limit_and_check();
+  write_outputs(k, normal);
   next_ = k + 1;
 }
 

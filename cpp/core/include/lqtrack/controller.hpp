@@ -80,9 +80,27 @@ class Controller {
  private:
   using XVec = VecN<kMaxFeedback>;
 
+  // The row of one tick: `row` for G, r, u_ff, y_opt; `prev` for the Kv term's r_{k-1}.
+  struct Row {
+    std::int64_t row, prev;
+  };
+
   void latch(Status s, Reaction r, int channel, double value, double limit);
+  // The safe state's target where the axis is: the last valid fresh measurement when it is at
+  // most one tick old, else the first one to come (the outputs stay 0 until then).
+  void target_from_position();
+
+  // The steps of one tick, in order.
+  bool sample_and_check();               // read the card; dropout and sensor checks
   void form_feedback();
   bool measurement_ok(int& bad) const;
+  Row table_row(std::int64_t k);         // row index, end of table / repeat / stop
+  void watchdog(std::int64_t row, bool meas_ok);
+  void law(const Row& row);              // u = G x + F r + Kv dr/T + u_ff (per axis)
+  bool safe_state(bool meas_ok);         // zero / hold / stop; true if the outputs are forced to 0
+  void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
+  void limit_and_check();                // finiteness, u_max, saturation check
+  void write_outputs(std::int64_t k, bool normal);  // commit the history; write (or delay)
 
   const Table* table_ = nullptr;
   IoCard* card_ = nullptr;
@@ -94,8 +112,11 @@ class Controller {
   double T_ = 0.0, t0_ = 0.0;
   std::int64_t next_ = 0;  // index of the next tick
   std::int64_t cycle_row_ = 0;  // next_ mod N
-  bool computed_ = false;
-  std::int64_t overrun_pending_ = 0;  // this tick's normal control has been computed (for latch)
+  bool computed_ = false;  // this tick's normal control has been computed (for latch)
+  bool closed_ = false;    // a normal tick has run: the reference has a value and a velocity
+  bool target_pending_ = false;  // hold / stop waits for a valid fresh sample to hold
+  std::int64_t good_tick_ = -1;  // tick of the last valid fresh measurement (-1: none yet)
+  std::int64_t overrun_pending_ = 0;
   ControllerStatus st_;
 
   // Output map D (p x nf) and its pseudo-inverse (nf x p), the same for every axis.
@@ -106,7 +127,7 @@ class Controller {
   double y_[kMaxChannels] = {};        // card samples
   XVec x_[kMaxAxes];                   // feedback vectors
   double y_meas_[kMaxAxes * kMaxOutputs] = {};
-  double last_good_[kMaxAxes * kMaxOutputs] = {};
+  double last_good_[kMaxAxes * kMaxOutputs] = {};  // outputs of the sample at good_tick_
   double r_used_[kMaxAxes * kMaxOutputs] = {};
   double r_prev_[kMaxAxes * kMaxOutputs] = {};  // reference used at the previous tick
   double r_prev2_[kMaxAxes * kMaxOutputs] = {};  // and the one before (stop velocity)
