@@ -34,6 +34,15 @@ inline bool check_close(double got, double want, double tol, const char* what) {
   return ok;
 }
 
+// ok, printing the value behind it and what it was compared with when not.
+inline bool check_value(bool ok, const char* what, double got, double want) {
+  if (!ok) {
+    ++failures();
+    std::fprintf(stderr, "FAIL: %s (got %.17g, expected %.17g)\n", what, got, want);
+  }
+  return ok;
+}
+
 // The error's message contains `part`.
 inline bool check_msg(const Error& err, const char* part, const char* what) {
   const bool ok = std::strstr(err.message, part) != nullptr;

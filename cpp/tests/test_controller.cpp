@@ -20,6 +20,7 @@
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/table.hpp"
 #include "lqtrack/toml.hpp"
+#include "check.hpp"
 #include "table_writer.hpp"
 
 using namespace lqtrack;  // a test's main file, not a header
@@ -27,30 +28,11 @@ using lqtrack::testing::TableSpec;
 
 namespace {
 
-int g_failures = 0;
-
-void check(bool ok, const char* what) {
-  if (!ok) {
-    ++g_failures;
-    std::fprintf(stderr, "FAIL: %s\n", what);
-  }
-}
-
-void check_close(double a, double b, double tol, const char* what) {
-  if (!(std::fabs(a - b) <= tol)) {
-    ++g_failures;
-    std::fprintf(stderr, "FAIL: %s: %.17g vs %.17g (tol %g)\n", what, a, b, tol);
-  }
-}
+using lqtrack::test::check;
+using lqtrack::test::check_close;
+using lqtrack::test::check_msg;
 
 bool contains(const char* s, const char* part) { return std::strstr(s, part) != nullptr; }
-
-void check_msg(const Error& err, const char* part, const char* what) {
-  if (!contains(err.message, part)) {
-    ++g_failures;
-    std::fprintf(stderr, "FAIL: %s: message '%s' lacks '%s'\n", what, err.message, part);
-  }
-}
 
 // A card whose samples the test sets and whose writes it records.
 class ScriptCard : public IoCard {
@@ -495,6 +477,120 @@ void test_faults_zero_hold_stop() {
   }
 }
 
+void test_safe_states_hold_where_the_axis_is() {
+  // Issue 11 A: the safe state's target is the axis' position, never a value not measured.
+  const double T = 0.01, Kp = 5.0;
+  const std::int64_t N = 60;
+  std::vector<double> r = ramp(N, 1, 0.5, T);
+  Table t;
+  check(load(t, lqtrack::testing::p_table(1, N, T, Kp, 0.0, r)), "safe-state table loads");
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (Reaction reaction : {Reaction::kHold, Reaction::kStop}) {
+    // NaN at tick 0, the joint at 0.3 and the reference at 0: nothing valid to hold yet.
+    ScriptCard card(1, 1);
+    ControllerOptions o = channel_options(1, 1, 1, 1);
+    o.sensor_reaction = reaction;
+    o.stop_decel[0] = 1.0;
+    Controller c;
+    Error err;
+    check(c.configure(o, t, card, err) == Status::kOk, "tick-0 configure");
+    card.y_[0] = nan;
+    c.tick();
+    check(c.status().fault == Status::kFaultSensor && c.status().fault_tick == 0 && card.out[0] == 0.0,
+          "tick 0: sensor fault, output 0");
+    card.y_[0] = 0.3;
+    c.tick();
+    check_close(card.out[0], 0.0, 0.0, "tick 0 fault: the first valid sample becomes the target, no drive to r");
+    check_close(c.reference()[0], 0.3, 0.0, "tick 0 fault: the target is where the axis is");
+    card.y_[0] = 0.31;
+    for (int i = 0; i < 5; ++i) c.tick();
+    check_close(card.out[0], -Kp * (0.31 - 0.3), 1e-15, "tick 0 fault: regulation to the axis' position, at rest");
+    check_close(c.reference()[0], 0.3, 0.0, "tick 0 fault: the target does not move (stop has nothing to brake)");
+    check(c.status().zeroed_outputs == 1, "one tick with nothing to regulate against");
+  }
+  {  // Dropout with dropout_limit 2: the last fresh sample is 3 ticks old at the fault.
+    ScriptCard card(1, 1);
+    ControllerOptions o = channel_options(1, 1, 1, 1);
+    o.dropout_limit = 2;
+    o.dropout_reaction = Reaction::kHold;
+    Controller c;
+    Error err;
+    c.configure(o, t, card, err);
+    card.y_[0] = 0.1;
+    for (int k = 0; k < 10; ++k) c.tick();
+    card.fresh = false;
+    for (int k = 0; k < 4; ++k) c.tick();  // ticks 10..13 stale: the fault at 12
+    check(c.status().fault == Status::kFaultDropout && c.status().fault_tick == 12 && card.out[0] == 0.0,
+          "dropout: stale samples in the safe state write 0");
+    card.fresh = true;
+    card.y_[0] = 0.12;  // the joint moved while the card was stale
+    c.tick();
+    check_close(c.reference()[0], 0.12, 0.0, "dropout: hold takes the first fresh sample, not the stale one");
+    check_close(card.out[0], 0.0, 0.0, "dropout: no drive back to the old position");
+  }
+  {  // Stop after a dropout regulates only on fresh samples.
+    ScriptCard card(1, 1);
+    ControllerOptions o = channel_options(1, 1, 1, 1);
+    o.dropout_reaction = Reaction::kStop;
+    o.stop_decel[0] = 100.0;
+    Controller c;
+    Error err;
+    c.configure(o, t, card, err);
+    for (int k = 0; k < 10; ++k) c.tick();
+    card.fresh = false;
+    c.tick();
+    c.tick();
+    check(c.status().fault_tick == 10 && card.out[0] == 0.0, "stop: stale samples write 0");
+    card.fresh = true;
+    c.tick();
+    check_close(card.out[0], -Kp * (0.0 - r[9]), 1e-14, "stop: fresh again, feedback to the profile's rest at r(9)");
+  }
+  {  // delay: nothing computed before the fault is written at or after it.
+    ScriptCard card(1, 1);
+    ControllerOptions o = channel_options(1, 1, 1, 1);
+    o.delay = true;
+    o.sensor_limit[0] = 1.0;
+    o.sensor_reaction = Reaction::kHold;
+    Controller c;
+    Error err;
+    c.configure(o, t, card, err);
+    card.y_[0] = -0.2;  // u = Kp (r + 0.2) != 0 every normal tick
+    for (int k = 0; k < 10; ++k) c.tick();
+    check_close(card.out[0], Kp * (r[8] + 0.2), 1e-14, "delay: the card gets the previous tick's output");
+    card.y_[0] = 5.0;
+    c.tick();
+    check(c.status().fault_tick == 10 && card.out[0] == 0.0, "delay: the fault tick writes 0, not the pending output");
+    card.y_[0] = -0.19;
+    c.tick();
+    check_close(card.out[0], 0.0, 0.0, "delay: then the safe output of the fault tick (0: its sample was bad)");
+    c.tick();
+    check_close(card.out[0], -Kp * (-0.19 + 0.2), 1e-14, "delay: then hold's output, one tick late");
+  }
+  {  // delay with a fault latched after the law (saturation): that tick's output is never written.
+    ScriptCard card(1, 1);
+    ControllerOptions o = channel_options(1, 1, 1, 1);
+    o.delay = true;
+    o.u_max[0] = 0.1;
+    o.saturation_check = true;
+    o.saturation_time = 0.025;  // the third limited tick faults
+    o.saturation_reaction = Reaction::kHold;
+    Controller c;
+    Error err;
+    c.configure(o, t, card, err);
+    card.y_[0] = -1.0;
+    c.tick();
+    c.tick();
+    check_close(card.out[0], 0.1, 0.0, "delay: limited output one tick late");
+    c.tick();
+    check(c.status().fault == Status::kFaultSaturation && c.status().fault_tick == 2 && card.out[0] == 0.0,
+          "delay: the saturation tick writes 0");
+    c.tick();
+    check_close(card.out[0], 0.0, 0.0, "delay: the saturated output of the fault tick is dropped");
+    c.tick();
+    check_close(card.out[0], 0.0, 0.0, "delay: hold at the fault tick's sample, at rest there");
+  }
+}
+
 void test_watchdog_saturation_nonfinite() {
   const double T = 0.01;
   const std::int64_t N = 50;
@@ -722,14 +818,10 @@ int main() {
   test_delay_limits_repeat();
   test_state_feedback_with_uff_and_per_sample_gains();
   test_faults_zero_hold_stop();
+  test_safe_states_hold_where_the_axis_is();
   test_watchdog_saturation_nonfinite();
   test_computed_torque();
   test_log_format();
   test_hil_p_loop_ramp_error();
-  if (g_failures) {
-    std::fprintf(stderr, "test_controller: %d failure(s)\n", g_failures);
-    return 1;
-  }
-  std::printf("test_controller: ok\n");
-  return 0;
+  return lqtrack::test::finish("test_controller");
 }

@@ -20,6 +20,7 @@
 #include "lqtrack/config.hpp"
 #include "lqtrack/hil.hpp"
 #include "lqtrack/run_log.hpp"
+#include "check.hpp"
 #include "table_writer.hpp"
 
 #if defined(__SANITIZE_ADDRESS__)
@@ -105,12 +106,13 @@ using lqtrack::testing::TableSpec;
 
 namespace {
 
-int g_failures = 0;
+using lqtrack::test::check;
 
 struct Case {
   const char* name;
   TableSpec table;
   std::string toml;
+  std::int64_t fault_tick = -1;  // where the injected fault must latch (-1: not checked)
 };
 
 std::vector<double> wave(std::int64_t N, int J, double T) {
@@ -124,29 +126,23 @@ std::vector<double> wave(std::int64_t N, int J, double T) {
 }
 
 void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
+  char what[sizeof(lqtrack::Error::message) + 200];
   const std::string tpath = dir + "/" + c.name + ".lqt";
-  if (!lqtrack::testing::write_file(tpath, lqtrack::testing::encode_table(c.table))) {
-    std::fprintf(stderr, "FAIL %s: cannot write the table\n", c.name);
-    ++g_failures;
-    return;
-  }
+  std::snprintf(what, sizeof what, "%s: the table is written", c.name);
+  if (!check(lqtrack::testing::write_file(tpath, lqtrack::testing::encode_table(c.table)), what)) return;
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   lqtrack::Error err;
   auto hil = std::make_unique<lqtrack::HilRun>();
-  if (lqtrack::load_config_text(c.toml.data(), c.toml.size(), c.name, *cfg, err) != lqtrack::Status::kOk ||
-      hil->setup(*cfg, tpath.c_str(), err) != lqtrack::Status::kOk) {
-    std::fprintf(stderr, "FAIL %s: setup: %s\n", c.name, err.message);
-    ++g_failures;
-    return;
-  }
+  const bool set_up = lqtrack::load_config_text(c.toml.data(), c.toml.size(), c.name, *cfg, err) == lqtrack::Status::kOk &&
+                      hil->setup(*cfg, tpath.c_str(), err) == lqtrack::Status::kOk;
+  std::snprintf(what, sizeof what, "%s: setup: %s", c.name, err.message);
+  if (!check(set_up, what)) return;
   lqtrack::MemoryLog memory(hil->layout(), ticks);
   lqtrack::CsvLog csv;
   const std::string lpath = dir + "/" + c.name + ".csv";
-  if (csv.open(lpath.c_str(), hil->layout(), err) != lqtrack::Status::kOk) {
-    std::fprintf(stderr, "FAIL %s: log: %s\n", c.name, err.message);
-    ++g_failures;
-    return;
-  }
+  const bool opened = csv.open(lpath.c_str(), hil->layout(), err) == lqtrack::Status::kOk;
+  std::snprintf(what, sizeof what, "%s: log: %s", c.name, err.message);
+  if (!check(opened, what)) return;
   lqtrack::TeeLog tee(&memory, &csv);
   lqtrack::HilOptions o;
   o.ticks = ticks;
@@ -154,26 +150,25 @@ void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
   const long before = g_allocs.load();
   const lqtrack::Status st = hil->run(o, &tee, res, err);
   const long after = g_allocs.load();
-  if (st != lqtrack::Status::kOk || res.ticks < 1000) {
-    std::fprintf(stderr, "FAIL %s: run: %s (%lld ticks)\n", c.name, err.message, static_cast<long long>(res.ticks));
-    ++g_failures;
-  }
-  if (after != before) {
-    std::fprintf(stderr, "FAIL %s: %ld heap allocations or frees in %lld ticks\n", c.name, after - before,
-                 static_cast<long long>(res.ticks));
-    ++g_failures;
-  } else {
+  std::snprintf(what, sizeof what, "%s: run: %s (%lld ticks)", c.name, err.message, static_cast<long long>(res.ticks));
+  check(st == lqtrack::Status::kOk && res.ticks >= 1000, what);
+  std::snprintf(what, sizeof what, "%s: %ld heap allocations or frees in %lld ticks", c.name, after - before,
+                static_cast<long long>(res.ticks));
+  if (check(after == before, what)) {
     std::printf("%-28s %7lld ticks, fault %3d, 0 allocations\n", c.name, static_cast<long long>(res.ticks),
                 static_cast<int>(res.status.fault));
+  }
+  if (c.fault_tick >= 0) {
+    std::snprintf(what, sizeof what, "%s: the fault at tick %lld (got %lld)", c.name,
+                  static_cast<long long>(c.fault_tick), static_cast<long long>(res.status.fault_tick));
+    check(res.status.fault_tick == c.fault_tick, what);
   }
   csv.commit(err);
   // And stepping tick by tick (the bindings' path).
   const long b2 = g_allocs.load();
   for (int i = 0; i < 1000; ++i) hil->step();
-  if (g_allocs.load() != b2) {
-    std::fprintf(stderr, "FAIL %s: allocation in step()\n", c.name);
-    ++g_failures;
-  }
+  std::snprintf(what, sizeof what, "%s: allocation in step()", c.name);
+  check(g_allocs.load() == b2, what);
 }
 
 }  // namespace
@@ -264,13 +259,31 @@ int main() {
                      "[plant]\nkind = \"hydraulic\"\naxes = 2\n[controller]\nrate_hz = 100\nu_max = 0.05\n"
                      "[faults]\nsaturation_time = 0.5\nreaction = \"zero\"\npost_fault_time = 100.0\n"});
   }
+  // The safe states' own paths: a target still to be taken (tick 0, after a dropout, after a
+  // stale run), stale samples in the safe state, and the delayed output dropped at the fault.
+  {
+    TableSpec s = lqtrack::testing::p_table(2, N, T, 8.0, 0.0, wave(N, 2, T));
+    const std::string plant = "[plant]\nkind = \"hydraulic\"\naxes = 2\nx0 = [0.3, 0.0, 0.0]\n";
+    for (const char* reaction : {"hold", "stop"}) {
+      const std::string faults = std::string("[faults]\nreaction = \"") + reaction + "\"\npost_fault_time = 100.0\n";
+      const bool hold = reaction[0] == 'h';
+      cases.push_back({hold ? "hold_nan_at_tick_0_delay" : "stop_nan_at_tick_0_delay", s,
+                       plant + "[[card.fault]]\nkind = \"nan\"\ntick = 0\nticks = 3\n"
+                       "[controller]\nrate_hz = 100\ndelay = true\n" + faults, 0});
+      cases.push_back({hold ? "hold_after_dropout_delay" : "stop_after_dropout_delay", s,
+                       plant + "[[card.fault]]\nkind = \"stale\"\ntick = 800\nticks = 6\n"
+                       "[controller]\nrate_hz = 100\ndelay = true\n" + faults + "dropout_limit = 2\n", 802});
+      cases.push_back({hold ? "hold_after_stale_run" : "stop_after_stale_run", s,
+                       plant + "[[card.fault]]\nkind = \"stale\"\ntick = 800\nticks = 3\n"
+                       "[[card.fault]]\nkind = \"inf\"\ntick = 803\n"
+                       "[controller]\nrate_hz = 100\n" + faults + "dropout_limit = 3\n", 803});
+    }
+    cases.push_back({"saturation_hold_delay", s,
+                     plant + "[controller]\nrate_hz = 100\ndelay = true\nu_max = 0.05\n"
+                     "[faults]\nsaturation_time = 0.5\nreaction = \"hold\"\npost_fault_time = 100.0\n"});
+  }
   for (const Case& c : cases) run_case(c, dir, ticks);
   const std::string cmd = "rm -rf " + dir;
-  if (std::system(cmd.c_str()) != 0) ++g_failures;
-  if (g_failures) {
-    std::fprintf(stderr, "test_no_alloc: %d failure(s)\n", g_failures);
-    return 1;
-  }
-  std::printf("test_no_alloc: ok\n");
-  return 0;
+  check(std::system(cmd.c_str()) == 0, "the temporary directory is removed");
+  return lqtrack::test::finish("test_no_alloc");
 }

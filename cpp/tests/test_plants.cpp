@@ -10,29 +10,16 @@
 #include <new>
 
 #include "lqtrack/hardware.hpp"
+#include "check.hpp"
 
 namespace {
 
+using lqtrack::test::check;
+using lqtrack::test::check_close;
+using lqtrack::test::check_value;
+
 // Counting global allocator: the tick loop must not touch the heap.
 std::uint64_t g_allocations = 0;
-
-int g_failures = 0;
-
-void check(bool ok, const char* what, double got = 0.0, double want = 0.0) {
-  if (!ok) {
-    ++g_failures;
-    std::printf("FAIL: %s (got %.17g, expected %.17g)\n", what, got, want);
-  }
-}
-
-void check_close(double got, double want, double tol, const char* what) {
-  const bool ok = std::fabs(got - want) <= tol;
-  if (!ok) {
-    ++g_failures;
-    std::printf("FAIL: %s: got %.17g, expected %.17g (|diff| %.3g > %.3g)\n", what, got, want,
-                std::fabs(got - want), tol);
-  }
-}
 
 using namespace lqtrack;
 
@@ -68,7 +55,7 @@ void test_hydraulic_ramp() {
     worst = std::fmax(worst, std::fmax(std::fabs(y[0] - want), std::fabs(y[1] + want)));
   }
   // Exact ZOH: only rounding separates the two (|z1| reaches 2 rad over 300 steps).
-  check(worst <= 1e-12, "hydraulic ramp matches the closed form to 1e-12", worst, 1e-12);
+  check_value(worst <= 1e-12, "hydraulic ramp matches the closed form to 1e-12", worst, 1e-12);
   check_close(plant.time(), 300 * T, 0.0, "time() = t0 + k T");
 }
 
@@ -182,7 +169,7 @@ void test_arm_inertia() {
     }
     check(symmetric, "M(q) symmetric on a 25x25 grid");
     check(spd, "M(q) positive definite on a 25x25 grid");
-    check(worst < 1e-8, "q'^T M q' / 2 = link-by-link kinetic energy", worst, 1e-8);
+    check_value(worst < 1e-8, "q'^T M q' / 2 = link-by-link kinetic energy", worst, 1e-8);
   }
 }
 
@@ -206,9 +193,9 @@ void test_arm_kinematics() {
     const Vec2 fd = (arm_jacobian(a, q + h * qd) - arm_jacobian(a, q - h * qd)) / (2 * h) * qd;
     worst_Jd = std::fmax(worst_Jd, (fd - arm_jdot_qdot(a, q, qd)).cwiseAbs().maxCoeff());
   }
-  check(worst_J < 1e-8, "Jacobian = finite differences of the tip", worst_J, 1e-8);
-  check(worst_Jd < 1e-8, "Jdot qdot = finite differences of J qdot", worst_Jd, 1e-8);
-  check(worst_g < 1e-7, "gravity torque = dV/dq (finite differences)", worst_g, 1e-7);
+  check_value(worst_J < 1e-8, "Jacobian = finite differences of the tip", worst_J, 1e-8);
+  check_value(worst_Jd < 1e-8, "Jdot qdot = finite differences of J qdot", worst_Jd, 1e-8);
+  check_value(worst_g < 1e-7, "gravity torque = dV/dq (finite differences)", worst_g, 1e-7);
 }
 
 double arm_energy_drift(double g) {
@@ -236,9 +223,9 @@ double arm_energy_drift(double g) {
 
 void test_arm_energy_and_limits() {
   const double d0 = arm_energy_drift(0.0);
-  check(d0 < 1e-6, "energy conserved to 1e-6 over 10 s, tau = 0, no gravity, no friction", d0, 1e-6);
+  check_value(d0 < 1e-6, "energy conserved to 1e-6 over 10 s, tau = 0, no gravity, no friction", d0, 1e-6);
   const double dg = arm_energy_drift(9.81);
-  check(dg < 1e-6, "energy conserved to 1e-6 over 10 s with gravity (conservative)", dg, 1e-6);
+  check_value(dg < 1e-6, "energy conserved to 1e-6 over 10 s with gravity (conservative)", dg, 1e-6);
 
   // Friction only removes energy; torque limits clamp.
   ArmPlantParams p;
@@ -308,6 +295,36 @@ void test_quantisation_and_dac() {
   const double z[3] = {0.0, -0.0, std::numeric_limits<double>::quiet_NaN()};
   card.write(z);
   check(card.dac()[0] == 0.0 && card.dac()[1] == 0.0 && card.dac()[2] == 0.0, "zero and NaN -> 0 V exactly");
+  check(card.rejected_writes() == 1, "the NaN is counted, zeros are not");
+  // No non-finite value reaches the plant: +-Inf get the zero output too, not the clamped
+  // full-scale one (a fully open valve), on a quantising and on a plain D/A.
+  const double big[3] = {3.3, 11.0, -11.0};
+  card.write(big);
+  const double inf = std::numeric_limits<double>::infinity();
+  const double w[3] = {inf, -inf, 2.0};
+  card.write(w);
+  check(card.dac()[0] == 0.0 && card.dac()[1] == 0.0, "D/A: +Inf and -Inf -> 0 V, not the last value or a rail");
+  check_close(card.dac()[2], -10.0 + 2458.0 * 20.0 / 4096.0, 0.0, "D/A: the finite channel converts as usual");
+  check(card.rejected_writes() == 3, "every non-finite value counted");
+  {
+    IoParams plain;  // infinite range, no codes: a clamp cannot turn Inf into a number
+    EmulatedIo c2;
+    check(c2.configure(plant, plain, err) == Status::kOk, err.message);
+    const double v[3] = {inf, -std::numeric_limits<double>::quiet_NaN(), -1e300};
+    c2.write(v);
+    check(c2.dac()[0] == 0.0 && c2.dac()[1] == 0.0 && c2.dac()[2] == -1e300 && c2.rejected_writes() == 2,
+          "plain D/A: Inf and NaN -> 0, finite values pass");
+    c2.reset();
+    check(c2.rejected_writes() == 0, "reset() clears the count");
+  }
+  {
+    IoParams wide;  // (1e308 - -1e308) / 2^12 overflows: refused at configuration, not NaN later
+    for (int i = 0; i < 3; ++i) wide.out[i] = {-1e308, 1e308, 12};
+    EmulatedIo c3;
+    check(c3.configure(plant, wide, err) == Status::kConfigRange, "an overflowing D/A range is refused");
+    lqtrack::test::check_msg(err, "card.dac_min[0], dac_max[0] = -1e+308, 1e+308 with dac_bits[0] = 12", "message names the keys");
+    lqtrack::test::check_msg(err, "= inf, expected a finite normal number", "message says why");
+  }
   card.advance();
   check(plant.steps() == 1, "advance() steps the plant once");
 }
@@ -344,10 +361,10 @@ void test_noise() {
   // mean within 5 standard errors; std within 5 standard errors of the sample std (sigma/sqrt(2N))
   const double m0 = s0 / N, sd0 = std::sqrt(ss0 / N - m0 * m0);
   const double m2 = s2 / N, sd2 = std::sqrt(ss2 / N - m2 * m2);
-  check(std::fabs(m0) < 5 * 0.5 / std::sqrt(N), "noise mean 0 (std 0.5)", m0, 0.0);
-  check(std::fabs(sd0 - 0.5) < 5 * 0.5 / std::sqrt(2.0 * N), "noise std 0.5", sd0, 0.5);
-  check(std::fabs(m2) < 5 * 0.02 / std::sqrt(N), "noise mean 0 (std 0.02)", m2, 0.0);
-  check(std::fabs(sd2 - 0.02) < 5 * 0.02 / std::sqrt(2.0 * N), "noise std 0.02", sd2, 0.02);
+  check_value(std::fabs(m0) < 5 * 0.5 / std::sqrt(N), "noise mean 0 (std 0.5)", m0, 0.0);
+  check_value(std::fabs(sd0 - 0.5) < 5 * 0.5 / std::sqrt(2.0 * N), "noise std 0.5", sd0, 0.5);
+  check_value(std::fabs(m2) < 5 * 0.02 / std::sqrt(N), "noise mean 0 (std 0.02)", m2, 0.0);
+  check_value(std::fabs(sd2 - 0.02) < 5 * 0.02 / std::sqrt(2.0 * N), "noise std 0.02", sd2, 0.02);
 
   // The noise is noise_std times the generator's ziggurat normals (their distribution:
   // test_rng.cpp), one per noisy channel in channel order, every tick, stale or not.
@@ -406,10 +423,10 @@ void test_faults() {
       const bool ok = std::isnan(want) ? std::isnan(y[c]) : y[c] == want;
       if (!ok) {
         std::printf("  tick %d channel %d\n", k, c);
-        check(false, "fault on the right tick and channel", y[c], want);
+        check_value(false, "fault on the right tick and channel", y[c], want);
       }
     }
-    check(fresh == !(k == 13 || k == 14), "stale ticks read() false, others true", fresh, k);
+    check_value(fresh == !(k == 13 || k == 14), "stale ticks read() false, others true", fresh, k);
   }
 
   // Stale keeps the previous value of that channel while the others stay fresh.
@@ -430,7 +447,7 @@ void test_faults() {
     const double t = 0.01 * k;
     check_close(y[0], t, 1e-15, "fresh channel follows the plant");
     if (k == 3 || k == 4) {
-      check(!fresh && y[1] == last1, "stale channel keeps its old value", y[1], last1);
+      check_value(!fresh && y[1] == last1, "stale channel keeps its old value", y[1], last1);
     } else {
       check(fresh, "fresh");
       check_close(y[1], t, 1e-15, "channel 1 after the dropout");
@@ -477,7 +494,7 @@ void test_no_allocation_in_ticks() {
       h->plant().true_outputs(y);
     }
   }
-  check(g_allocations == before, "no heap allocation in sample/read/write/advance",
+  check_value(g_allocations == before, "no heap allocation in sample/read/write/advance",
         static_cast<double>(g_allocations - before), 0.0);
 
   // reset() repeats a run bit for bit (noise reseeded, plant at its initial state).
@@ -524,10 +541,5 @@ int main() {
   test_noise();
   test_faults();
   test_no_allocation_in_ticks();
-  if (g_failures) {
-    std::printf("test_plants: %d failure(s)\n", g_failures);
-    return 1;
-  }
-  std::printf("test_plants: all passed\n");
-  return 0;
+  return lqtrack::test::finish("test_plants");
 }

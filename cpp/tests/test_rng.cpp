@@ -13,17 +13,13 @@
 #include <vector>
 
 #include "lqtrack/rng.hpp"
+#include "check.hpp"
 
 namespace {
 
-int g_failures = 0;
-
-void check(bool ok, const char* what, double got = 0.0, double bound = 0.0) {
-  if (!ok) {
-    ++g_failures;
-    std::printf("FAIL: %s (got %.17g, bound %.17g)\n", what, got, bound);
-  }
-}
+using lqtrack::test::check;
+using lqtrack::test::check_close;
+using lqtrack::test::check_value;
 
 using lqtrack::Rng;
 using lqtrack::ZigguratLayers;
@@ -36,8 +32,8 @@ void test_layers() {
   const int C = ZigguratLayers::kLayers;
   // Marsaglia and Tsang (2000) publish r = 3.6541528853610088 and v = 0.00492867323399 for 256
   // layers (v good to about 11 digits).
-  check(std::fabs(z.R - 3.6541528853610088) < 1e-15, "ziggurat R", z.R, 3.6541528853610088);
-  check(std::fabs(z.V - 0.00492867323399) < 5e-14, "ziggurat V", z.V, 0.00492867323399);
+  check_value(std::fabs(z.R - 3.6541528853610088) < 1e-15, "ziggurat R", z.R, 3.6541528853610088);
+  check_value(std::fabs(z.V - 0.00492867323399) < 5e-14, "ziggurat V", z.V, 0.00492867323399);
   // The base layer, width x[0] = V / f(R), has area V: the rectangle [0, R] x [0, f(R)] plus the
   // tail integral of f beyond R (composite Simpson over [R, R + 12], 2^14 intervals).
   const int n = 1 << 14;
@@ -49,7 +45,7 @@ void test_layers() {
   }
   tail *= h / 3.0;
   const double fR = std::exp(-0.5 * z.R * z.R);
-  check(std::fabs(z.x[0] * fR - (z.R * fR + tail)) < 1e-15, "base layer area = V",
+  check_value(std::fabs(z.x[0] * fR - (z.R * fR + tail)) < 1e-15, "base layer area = V",
         z.x[0] * fR, z.R * fR + tail);
   bool decreasing = true, heights = true, areas = true;
   for (int i = 1; i < C; ++i) {
@@ -68,7 +64,7 @@ void test_layers() {
   check(areas, "every layer has area V (top layer included)");
   for (int i = 0; i < C; ++i) {
     if (z.ratio[i] != z.x[i + 1] / z.x[i]) {
-      check(false, "ratio[i] = x[i + 1] / x[i]", i, 0);
+      check_value(false, "ratio[i] = x[i + 1] / x[i]", i, 0);
       break;
     }
   }
@@ -89,7 +85,7 @@ void check_moments(const std::vector<double>& x) {
     const double se = std::sqrt((exact[2 * k] - exact[k] * exact[k]) / N);
     char what[64];
     std::snprintf(what, sizeof what, "moment E X^%d = %g within 5 standard errors", k, exact[k]);
-    check(std::fabs(est - exact[k]) < 5.0 * se, what, est, exact[k] + 5.0 * se);
+    check_value(std::fabs(est - exact[k]) < 5.0 * se, what, est, exact[k] + 5.0 * se);
   }
 }
 
@@ -106,7 +102,7 @@ void check_tails(const std::vector<double>& x, double R) {
       const double sd = std::sqrt(N * p * (1.0 - p));
       char what[80];
       std::snprintf(what, sizeof what, "P(%sX > %g) = %.6g within 5 sd", side ? "-" : "", t, p);
-      check(std::fabs(count - N * p) < 5.0 * sd + 1.0, what, count, N * p);
+      check_value(std::fabs(count - N * p) < 5.0 * sd + 1.0, what, count, N * p);
     }
   }
 }
@@ -134,8 +130,8 @@ void check_bins(const std::vector<double>& x) {
   }
   const double df = bins - 1;
   const double z = (std::cbrt(chi2 / df) - (1.0 - 2.0 / (9.0 * df))) / std::sqrt(2.0 / (9.0 * df));
-  check(min_expected > 30.0, "chi-square bins all expect > 30 counts", min_expected, 30.0);
-  check(z < 5.0, "chi-square (81 df) Wilson-Hilferty score < 5", z, 5.0);
+  check_value(min_expected > 30.0, "chi-square bins all expect > 30 counts", min_expected, 30.0);
+  check_value(z < 5.0, "chi-square (81 df) Wilson-Hilferty score < 5", z, 5.0);
 }
 
 // Kolmogorov distance to the normal CDF: by the Dvoretzky-Kiefer-Wolfowitz inequality (Massart's
@@ -149,7 +145,7 @@ void check_ks(std::vector<double> x) {
     D = std::max(D, std::max(F - static_cast<double>(i) / N, static_cast<double>(i + 1) / N - F));
   }
   const double eps = std::sqrt(std::log(2.0 / 1e-6) / (2.0 * N));
-  check(D < eps, "Kolmogorov distance below the DKW bound (false alarm 1e-6)", D, eps);
+  check_value(D < eps, "Kolmogorov distance below the DKW bound (false alarm 1e-6)", D, eps);
 }
 
 // Successive draws uncorrelated, and their squares too (the layer index and the value come
@@ -162,8 +158,8 @@ void check_serial(const std::vector<double>& x) {
     xy += x[i] * x[i + 1];
     x2y2 += x[i] * x[i] * x[i + 1] * x[i + 1];
   }
-  check(std::fabs(xy / N) < 5.0 / std::sqrt(N), "lag-1 E[X Y] = 0", xy / N, 5.0 / std::sqrt(N));
-  check(std::fabs(x2y2 / N - 1.0) < 5.0 * std::sqrt(8.0 / N), "lag-1 E[X^2 Y^2] = 1", x2y2 / N,
+  check_value(std::fabs(xy / N) < 5.0 / std::sqrt(N), "lag-1 E[X Y] = 0", xy / N, 5.0 / std::sqrt(N));
+  check_value(std::fabs(x2y2 / N - 1.0) < 5.0 * std::sqrt(8.0 / N), "lag-1 E[X^2 Y^2] = 1", x2y2 / N,
         1.0 + 5.0 * std::sqrt(8.0 / N));
 }
 
@@ -200,14 +196,14 @@ void test_ziggurat_tail() {
   }
   const double Q = upper(R), n = static_cast<double>(tail.size());
   const double p = 2.0 * Q, sd = std::sqrt(N * p * (1.0 - p));
-  check(std::fabs(n - N * p) < 5.0 * sd, "P(|X| > R) = 2 Q(R) within 5 sd", n, N * p);
+  check_value(std::fabs(n - N * p) < 5.0 * sd, "P(|X| > R) = 2 Q(R) within 5 sd", n, N * p);
   const double lambda = std::exp(-0.5 * R * R) / std::sqrt(2.0 * std::acos(-1.0)) / Q;
   const double var = 1.0 + R * lambda - lambda * lambda;
   double sum = 0.0, sum2 = 0.0;
   for (double v : tail) sum += v;
   const double mean = sum / n;
   for (double v : tail) sum2 += (v - lambda) * (v - lambda);
-  check(std::fabs(mean - lambda) < 5.0 * std::sqrt(var / n), "E[X | X > R] (Mills' ratio)", mean,
+  check_value(std::fabs(mean - lambda) < 5.0 * std::sqrt(var / n), "E[X | X > R] (Mills' ratio)", mean,
         lambda);
   // Its raw moments m_k = R^{k-1} lambda + (k - 1) m_{k-2} (integration by parts) give the fourth
   // central moment, and so the standard error of the variance estimate.
@@ -216,7 +212,7 @@ void test_ziggurat_tail() {
   const double l = lambda;
   const double mu4 = m[4] - 4 * l * m[3] + 6 * l * l * m[2] - 3 * l * l * l * l;
   check(std::fabs(m[2] - lambda * lambda - var) < 1e-12, "truncated normal moments agree");
-  check(std::fabs(sum2 / n - var) < 5.0 * std::sqrt((mu4 - var * var) / n), "Var[X | X > R]",
+  check_value(std::fabs(sum2 / n - var) < 5.0 * std::sqrt((mu4 - var * var) / n), "Var[X | X > R]",
         sum2 / n, var);
   std::sort(tail.begin(), tail.end());
   double D = 0.0;
@@ -225,7 +221,7 @@ void test_ziggurat_tail() {
     D = std::max(D, std::max(F - static_cast<double>(i) / n, static_cast<double>(i + 1) / n - F));
   }
   const double eps = std::sqrt(std::log(2.0 / 1e-6) / (2.0 * n));
-  check(D < eps, "tail Kolmogorov distance below the DKW bound (false alarm 1e-6)", D, eps);
+  check_value(D < eps, "tail Kolmogorov distance below the DKW bound (false alarm 1e-6)", D, eps);
 }
 
 void test_determinism() {
@@ -269,10 +265,5 @@ int main() {
   test_ziggurat_tail();
   test_determinism();
   test_box_muller_distribution();
-  if (g_failures) {
-    std::printf("test_rng: %d failure(s)\n", g_failures);
-    return 1;
-  }
-  std::printf("test_rng: all passed\n");
-  return 0;
+  return lqtrack::test::finish("test_rng");
 }

@@ -145,6 +145,22 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
     dac_codes_[i] = i < nout && c.bits > 0 ? std::ldexp(1.0, c.bits) : 0.0;
     dac_lsb_[i] = i < nout && c.bits > 0 ? (c.max - c.min) / dac_codes_[i] : 0.0;
   }
+  for (int i = 0; i < nout; ++i) {
+    // The range can overflow (dac_min/max = -+1e308): its code step and zero code must be numbers.
+    if (p.out[i].bits > 0 && !std::isnormal(dac_lsb_[i])) {
+      plant_ = nullptr;
+      return err.set(Status::kConfigRange,
+                     "%s.dac_min[%d], dac_max[%d] = %.15g, %.15g with dac_bits[%d] = %d: the code step "
+                     "(dac_max - dac_min) / 2^%d = %.15g, expected a finite normal number",
+                     prefix, i, i, p.out[i].min, p.out[i].max, i, p.out[i].bits, p.out[i].bits, dac_lsb_[i]);
+    }
+    dac_zero_[i] = dac_convert(p.out[i], dac_codes_[i], dac_lsb_[i], 0.0);
+    if (!std::isfinite(dac_zero_[i])) {
+      plant_ = nullptr;
+      return err.set(Status::kConfigRange, "%s.dac_min[%d], dac_max[%d] = %.15g, %.15g give no finite zero output",
+                     prefix, i, i, p.out[i].min, p.out[i].max);
+    }
+  }
   ziggurat_layers();  // the generator's tables are built now, never inside a tick
   reset();
   return Status::kOk;
@@ -153,6 +169,7 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
 void EmulatedIo::reset() {
   rng_.reseed(p_.seed);
   fresh_ = true;
+  rejected_ = 0;
   for (int i = 0; i < kMaxChannels; ++i) {
     raw_[i] = 0.0;
     y_[i] = 0.0;
@@ -169,9 +186,19 @@ double EmulatedIo::convert_input(int channel, double y) const {
   return adc_convert(p_.in[channel], y);
 }
 
+// The last line before the plant (like PX4_ISFINITE on an actuator output): a NaN or +-Inf
+// never reaches the D/A. The channel gets its zero output instead (valve closed, no torque),
+// not its last value, which may be a fully open valve; each such value is counted.
 void EmulatedIo::write(const double* u) {
   for (int i = 0; i < nout_; ++i) {
-    dac_[i] = dac_convert(p_.out[i], dac_codes_[i], dac_lsb_[i], u[i]);
+    const double v = std::isfinite(u[i]) ? dac_convert(p_.out[i], dac_codes_[i], dac_lsb_[i], u[i])
+                                         : std::numeric_limits<double>::quiet_NaN();
+    if (std::isfinite(v)) {
+      dac_[i] = v;
+    } else {
+      dac_[i] = dac_zero_[i];
+      ++rejected_;
+    }
   }
 }
 

@@ -79,14 +79,16 @@ class EmulatedIo : public IoCard {
   int input_channels() const override { return nin_; }
   int output_channels() const override { return nout_; }
   bool read(double* y) override;          // the sample of the last sample(); false if stale
-  void write(const double* u) override;   // D/A: clamp, quantise, hold
+  void write(const double* u) override;   // D/A: clamp, quantise, hold (non-finite: zero output)
 
   void sample(std::int64_t tick);  // before the controller reads, at tick k
   void advance();                  // plant.step(dac()): the plant moves over one period
   const double* dac() const { return dac_; }  // what the plant gets
   bool fresh() const { return fresh_; }
+  // Non-finite values write() refused (and replaced by the channel's zero output) since reset().
+  std::int64_t rejected_writes() const { return rejected_; }
   const double* sampled() const { return y_; }  // last sample, as read() would return it
-  void reset();                    // reseed the noise, D/A to its zero output, samples to 0
+  void reset();                    // reseed the noise, D/A to its zero output, samples and count to 0
   Plant& plant() const { return *plant_; }
 
   // The D/A and A/D conversion of one channel (what write() and sample() apply).
@@ -105,6 +107,8 @@ class EmulatedIo : public IoCard {
   double noise_std_[kMaxChannels] = {};
   double dac_codes_[kMaxChannels] = {};
   double dac_lsb_[kMaxChannels] = {};
+  double dac_zero_[kMaxChannels] = {};  // each D/A's output for 0 (what a non-finite value gets)
+  std::int64_t rejected_ = 0;
   bool fresh_ = true;
   double raw_[kMaxChannels] = {};
   double y_[kMaxChannels] = {};
