@@ -2,8 +2,9 @@
 
 Byte layout in docs/table-format.md. The tables encode, per axis at tick k, the control law
 ``u_k = G_k x_k + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k``, i.e. (13) with u_ff = -P^-1 B^T h.
-The writer is atomic; the reader validates in the same order and with the same messages as the
-C++ reader (cpp/core/src/table.cpp), so a file refused by one is refused by the other.
+The writer is atomic; the reader is the compiled one (cpp/core/src/table.cpp through the
+bindings), so Python, `lqtrack inspect` and the controller refuse a file with the same check and
+message by construction.
 """
 
 from __future__ import annotations
@@ -13,6 +14,7 @@ import json
 import math
 import os
 import struct
+import sys
 import tempfile
 import zlib
 from dataclasses import dataclass, field
@@ -234,47 +236,6 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
                                f"{name} = {d[key]}, law computed_torque expects {want}")
 
 
-def _check_provenance(raw: bytes) -> dict[str, Any]:
-    try:
-        text = raw.decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise _Refused("kTableBadProvenance",
-                       f"provenance is not UTF-8 (byte {exc.start})") from None
-    if "\x00" in text:
-        raise _Refused("kTableBadProvenance", "provenance holds a NUL byte")
-    too_deep = False
-    try:
-        value = json.loads(text, parse_constant=_reject_constant)
-    except (json.JSONDecodeError, _NotJson):
-        raise _Refused("kTableBadProvenance", "provenance is not valid JSON") from None
-    except RecursionError:
-        too_deep = True
-    if too_deep or _depth(value) > MAX_JSON_DEPTH:
-        raise _Refused("kTableBadProvenance",
-                       f"provenance nests deeper than {MAX_JSON_DEPTH} levels")
-    if not isinstance(value, dict):
-        raise _Refused("kTableBadProvenance", "provenance is not a JSON object")
-    return value
-
-
-class _NotJson(Exception):
-    pass
-
-
-def _reject_constant(name: str) -> Any:
-    """NaN and Infinity are Python extensions, not JSON (RFC 8259)."""
-    raise _NotJson(name)
-
-
-def _depth(value: Any) -> int:
-    """Nesting depth of arrays/objects (the C++ validator stops at kMaxJsonDepth)."""
-    if isinstance(value, dict):
-        return 1 + max((_depth(v) for v in value.values()), default=0)
-    if isinstance(value, list):
-        return 1 + max((_depth(v) for v in value), default=0)
-    return 0
-
-
 def _first_nonfinite(name: str, a: np.ndarray) -> None:
     bad = ~np.isfinite(a)
     if bad.any():
@@ -284,180 +245,99 @@ def _first_nonfinite(name: str, a: np.ndarray) -> None:
                        f"section {name} element [{where}] = {_g(float(a[idx]))}")
 
 
-def _check_expect(t: Tables, expect: TableExpect) -> None:
-    for key, have, want in (("axes", t.J, expect.axes), ("feedback", t.nf, expect.feedback),
-                            ("inputs", t.m, expect.inputs), ("outputs", t.p, expect.outputs)):
-        if want and have != want:
-            raise _Refused("kTableExpectMismatch",
-                           f"{key} = {have}, controller configured for {want}")
-    if expect.period and not abs(t.T - expect.period) <= 1e-9 * abs(expect.period):
-        raise _Refused("kTablePeriodMismatch",
-                       f"T = {_g(t.T, 17)} s, controller period {_g(expect.period, 17)} s "
-                       f"({_g(1.0 / expect.period)} Hz)")
-    if expect.need_trajectory and not t.has_trajectory:
-        raise _Refused("kTableMissingSection",
-                       "controller needs the predicted trajectory (y_opt), table has none")
-
-
 # ---------------------------------------------------------------------------------------------
 # Reading
 
 
-def _decode(data: bytes, expect: TableExpect | None) -> TableFile:
-    size = len(data)
-    if size < HEADER_SIZE:
-        raise _Refused("kTableTooSmall",
-                       f"file has {size} bytes, the fixed header needs {HEADER_SIZE}")
-    if size > MAX_TABLE_BYTES:
-        raise _Refused("kTableTooLarge",
-                       f"file has {size} bytes, this reader accepts at most {MAX_TABLE_BYTES}")
-    (magic, major, minor, incompat, compat, dtype_code, law_code, nsec, J, n, nf, m, p, k,
-     N, Ng, T, t0, declared, crc) = _HEADER.unpack_from(data, 0)
-    if magic != MAGIC:
-        raise _Refused("kTableBadMagic",
-                       f"magic = {magic.hex(' ')}, expected {MAGIC.hex(' ')}")
-    if major != VERSION_MAJOR:
-        raise _Refused("kTableVersion",
-                       f"format version = {major}.{minor}, this reader reads {VERSION_MAJOR}.x")
-    if incompat & ~KNOWN_INCOMPAT_FLAGS:
-        raise _Refused("kTableIncompatibleFlags",
-                       f"incompatible_flags = 0x{incompat:08x}, unknown bits "
-                       f"0x{incompat & ~KNOWN_INCOMPAT_FLAGS:08x}")
-    if size < declared:
-        raise _Refused("kTableTruncated", f"file has {size} bytes, header says {declared}")
-    if size > declared:
-        raise _Refused("kTableSizeMismatch", f"file has {size} bytes, header says {declared}")
-    computed = crc32_of(data)
-    if computed != crc:
-        raise _Refused("kTableCrc", f"CRC-32 = 0x{crc:08x}, computed 0x{computed:08x}")
-    if dtype_code not in DTYPE_NAMES:
-        raise _Refused("kTableBadDtype",
-                       f"dtype = {dtype_code}, expected 1 (float64) or 2 (float32)")
-    if law_code not in LAW_NAMES:
-        raise _Refused("kTableBadLaw", f"law = {law_code}, expected 1..5")
-    law = LAW_NAMES[law_code]
-    if not (math.isfinite(T) and T > 0):
-        raise _Refused("kTableBadHeader", f"T = {_g(T)}, expected finite and > 0")
-    if not math.isfinite(t0):
-        raise _Refused("kTableBadHeader", f"t0 = {_g(t0)}, expected finite")
-    dims = {"J": J, "n": n, "nf": nf, "m": m, "p": p, "k": k, "N": N, "Ng": Ng}
-    _check_dims(law, dims, size)
-    if not 1 <= nsec <= MAX_SECTIONS:
-        raise _Refused("kTableBadHeader", f"section_count = {nsec}, expected 1..{MAX_SECTIONS}")
-    dir_end = HEADER_SIZE + nsec * DIR_ENTRY_SIZE
-    if dir_end > size:
-        raise _Refused("kTableTruncated",
-                       f"section directory ends at byte {dir_end}, file has {size} bytes")
+def _table_error(message: str, status: str) -> TableError:
+    err = TableError(message)
+    err.status = status  # type: ignore[attr-defined]
+    return err
 
-    itemsize = _NP_DTYPE[dtype_code].itemsize
-    shapes = _shapes(dims)
-    found: dict[str, tuple[int, int]] = {}
-    prev_end = dir_end
-    for i in range(nsec):
-        sid, reserved, off, length = _DIR.unpack_from(data, HEADER_SIZE + i * DIR_ENTRY_SIZE)
-        name = SECTION_NAMES.get(sid, f"#{sid}")
-        if sid == 0 or reserved != 0:
-            raise _Refused("kTableBadHeader",
-                           f"directory entry {i}: id = {sid}, reserved = {reserved}, "
-                           f"expected id >= 1 and reserved = 0")
-        if name in found:
-            raise _Refused("kTableBadHeader", f"section {name} appears twice")
-        if off % ALIGN:
-            raise _Refused("kTableMisaligned",
-                           f"section {name} offset = {off}, expected a multiple of {ALIGN}")
-        if off < prev_end:
-            raise _Refused("kTableBadHeader",
-                           f"section {name} offset = {off}, expected >= {prev_end} "
-                           f"(after the {'previous section' if i else 'directory'})")
-        if off > size or length > size - off:
-            raise _Refused("kTableTruncated",
-                           f"section {name} [{off}, +{length}) extends past the end of the "
-                           f"file ({size} bytes)")
-        if name in shapes:
-            want = math.prod(shapes[name]) * itemsize
-            if length != want:
-                raise _Refused("kTableSizeMismatch",
-                               f"section {name} length = {length} bytes, expected {want}")
-        found.setdefault(name, (off, length))
-        prev_end = off + length
-    if prev_end != size:
-        raise _Refused("kTableSizeMismatch",
-                       f"sections end at byte {prev_end}, file has {size} bytes")
-    for name in ("G", "F", "Kv", "r", "u_ff", "h", "provenance"):
-        if name not in found:
-            raise _Refused("kTableMissingSection", f"section {name} absent")
-    if ("model" in found) != (k > 0):
-        raise _Refused("kTableMissingSection",
-                       f"section model {'present' if 'model' in found else 'absent'} "
-                       f"with model_size = {k}")
-    present = [s for s in TRAJECTORY if s in found]
-    if present and len(present) != len(TRAJECTORY):
-        missing = next(s for s in TRAJECTORY if s not in found)
-        raise _Refused("kTableMissingSection", f"section {present[0]} present without {missing}")
-    off, length = found["provenance"]
-    provenance = _check_provenance(bytes(data[off:off + length]))
-    plant_model = ""
-    if "plant_model" in found:
-        off, length = found["plant_model"]
-        if length > MAX_PLANT_MODEL:
-            raise _Refused("kTableBadHeader", f"section plant_model length = {length} bytes, "
-                           f"expected <= {MAX_PLANT_MODEL}")
-        raw = bytes(data[off:off + length])
-        bad = next((i for i, c in enumerate(raw) if not 0x20 <= c <= 0x7E), None)
-        if bad is not None:
-            raise _Refused("kTableBadHeader", f"section plant_model byte {bad} = "
-                           f"0x{raw[bad]:02x}, expected printable ASCII")
-        plant_model = raw.decode("ascii")
 
-    arrays: dict[str, np.ndarray] = {}
-    for name, (off, _length) in sorted(found.items(), key=lambda kv: kv[1][0]):
-        if name not in shapes:
-            continue
-        raw = np.frombuffer(data, dtype=_NP_DTYPE[dtype_code], count=math.prod(shapes[name]),
-                            offset=off).reshape(shapes[name])
-        _first_nonfinite(name, raw)
-        arrays[name] = raw.astype(np.float64)  # float32 -> float64 is exact
-    arrays.setdefault("model", np.zeros(0))
-    tables = Tables(law=law, T=T, t0=t0, provenance=provenance, plant_model=plant_model,
-                    **arrays)
-    if expect is not None:
-        _check_expect(tables, expect)
-    return TableFile(tables=tables, dtype=DTYPE_NAMES[dtype_code], version=(major, minor),
-                     compat_flags=compat, crc=crc, size=size)
+def _c_expect(expect: TableExpect | None) -> Any:
+    from . import _runtime
+
+    e = expect or TableExpect()
+    return _runtime.TableExpect(axes=e.axes, feedback=e.feedback, inputs=e.inputs,
+                                outputs=e.outputs, period=e.period,
+                                need_trajectory=e.need_trajectory)
+
+
+def _refused(exc: Exception, prefix: str) -> TableError:
+    """The C++ reader's refusal as a TableError with the status's name."""
+    from . import _runtime
+
+    status = _runtime.TABLE_STATUS_NAMES.get(getattr(exc, "status", 0), "kTableIo")
+    return _table_error(f"{prefix}{exc}", status)
+
+
+def _reject_float(text: str) -> float:
+    value = float(text)
+    if not math.isfinite(value):
+        raise _Unreadable(f"provenance holds the number {text[:40]}, outside the float64 range")
+    return value
+
+
+class _Unreadable(ValueError):
+    pass
+
+
+def _provenance(text: str, source: str) -> dict[str, Any]:
+    """The provenance object the C++ reader validated as JSON, decoded by Python. What Python
+    cannot represent faithfully -- an integer over its digit limit, a number that overflows
+    float64 -- is refused here, so `inspect --json` never prints Infinity."""
+    try:
+        value = json.loads(text, parse_float=_reject_float)
+    except _Unreadable as exc:
+        raise _table_error(f"{source}: {exc}", "kTableBadProvenance") from None
+    except ValueError:  # int-string conversion limit (sys.get_int_max_str_digits)
+        raise _table_error(f"{source}: provenance holds an integer of more than "
+                           f"{sys.get_int_max_str_digits()} digits, which Python does not "
+                           f"read", "kTableBadProvenance") from None
+    return value
+
+
+def _from_view(t: Any, source: str) -> TableFile:
+    """Tables (numpy copies of the sections, float64) built from a validated C++ view."""
+    tables = Tables(law=t.law, T=t.period, t0=t.t0, G=t.G, F=t.F, Kv=t.Kv, r=t.r, u_ff=t.u_ff,
+                    h=t.h, x_opt=t.x_opt, y_opt=t.y_opt, u_opt=t.u_opt,
+                    model=t.model if t.model_size else np.zeros(0),
+                    provenance=_provenance(t.provenance, source), plant_model=t.plant_model)
+    return TableFile(tables=tables, dtype="float32" if t.stored_as_float32 else "float64",
+                     version=tuple(t.version), compat_flags=t.compat_flags, crc=t.crc,
+                     size=t.size)
 
 
 def decode_table_file(data: bytes, source: str = "<bytes>",
                       expect: TableExpect | None = None) -> TableFile:
-    """Validate and decode the bytes of a table file; TableError names `source` and the field."""
+    """Validate and decode the bytes of a table file with the C++ reader (lqtrack::Table);
+    TableError names `source` and the field, with the check's status name in `.status`."""
+    from . import _runtime
+
     try:
-        return _decode(bytes(data), expect)
-    except _Refused as exc:
-        err = TableError(f"{source}: {exc}")
-        err.status = exc.status  # type: ignore[attr-defined]
-        raise err from None
+        view = _runtime.load_table_bytes(bytes(data), _c_expect(expect))
+    except _runtime.TableLoadError as exc:
+        raise _refused(exc, f"{source}: ") from None
+    return _from_view(view, source)
 
 
 def load_table_file(path: str | os.PathLike[str],
                     expect: TableExpect | None = None) -> TableFile:
-    """Read and validate a table file (size limit checked before reading it)."""
-    path = Path(path)
+    """Map and validate a table file with the C++ reader (lqtrack::TableFile): a regular file
+    of at most MAX_TABLE_BYTES, refused from its header before the rest is read."""
+    from . import _runtime
+
+    source = str(Path(path))
     try:
-        size = path.stat().st_size
-        if size > MAX_TABLE_BYTES:
-            err = TableError(f"{path}: file has {size} bytes, this reader accepts at most "
-                             f"{MAX_TABLE_BYTES}")
-            err.status = "kTableTooLarge"  # type: ignore[attr-defined]
-            raise err
-        data = path.read_bytes()
-    except OSError as exc:
-        err = TableError(f"{path}: cannot read: {exc.strerror or exc}")
-        err.status = "kTableIo"  # type: ignore[attr-defined]
-        raise err from None
-    return decode_table_file(data, str(path), expect)
+        view = _runtime.load_table(source, _c_expect(expect))
+    except _runtime.TableLoadError as exc:
+        raise _refused(exc, "") from None  # the C++ message starts with the path
+    return _from_view(view, source)
 
 
 def read_tables(path: str | os.PathLike[str], expect: TableExpect | None = None) -> Tables:
-    """Read a table file, validating it like the C++ reader; raises TableError."""
+    """Read a table file, validated by the C++ reader; raises TableError."""
     return load_table_file(path, expect).tables
 
 

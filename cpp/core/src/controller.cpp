@@ -53,7 +53,7 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   opt_ = opt;
   arm_ = arm;
   if (arm) {
-    const double* md = table.model();
+    const TableRow md = table.model();
     model_ = ArmParams();
     model_.l1 = md[0], model_.l2 = md[1], model_.m1 = md[2], model_.m2 = md[3];
     model_.lc1 = md[4], model_.lc2 = md[5], model_.I1 = md[6], model_.I2 = md[7], model_.g = md[8];
@@ -82,7 +82,7 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   st_ = ControllerStatus();
   overrun_pending_ = 0;
   cycle_row_ = 0;
-  const double* r0 = table.r(0);
+  const TableRow r0 = table.r(0);
   for (int i = 0; i < J * p; ++i) r_prev_[i] = r_prev2_[i] = r_used_[i] = r0[i];
   for (double& v : pending_) v = 0.0;
   for (double& v : out_) v = 0.0;
@@ -219,7 +219,7 @@ void Controller::tick() {
 
   // 4. Watchdog against the predicted optimal trajectory y_opt.
   if (opt_.watchdog && st_.fault == Status::kOk && meas_ok) {
-    const double* yo = tb.y_opt(row);
+    const TableRow yo = tb.y_opt(row);
     for (int j = 0; j < J_ && st_.fault == Status::kOk; ++j) {
       for (int i = 0; i < p_; ++i) {
         const double e = y_meas_[j * p_ + i] - yo[j * p_ + i];
@@ -235,18 +235,18 @@ void Controller::tick() {
   const Reaction mode = st_.reaction;
   bool force_zero = mode == Reaction::kZero || (mode != Reaction::kNone && !meas_ok);
   if (mode == Reaction::kNone) {
-    const double* G = tb.G(row);
-    const double* F = tb.F();
-    const double* Kv = tb.Kv();
-    const double* r = tb.r(row);
-    const double* rp = tb.r(prev);
-    const double* uff = tb.u_ff(row);
+    const TableRow G = tb.G(row);
+    const TableRow F = tb.F();
+    const TableRow Kv = tb.Kv();
+    const TableRow r = tb.r(row);
+    const TableRow rp = tb.r(prev);
+    const TableRow uff = tb.u_ff(row);
     for (int j = 0; j < J_; ++j) {
-      const double* rj = r + j * p_;
-      const double* rpj = rp + j * p_;
-      const double* Gj = G + j * m_ * nf_;
-      const double* Fj = F + j * m_ * p_;
-      const double* Kj = Kv + j * m_ * p_;
+      const TableRow rj = r + j * p_;
+      const TableRow rpj = rp + j * p_;
+      const TableRow Gj = G + j * m_ * nf_;
+      const TableRow Fj = F + j * m_ * p_;
+      const TableRow Kj = Kv + j * m_ * p_;
       for (int a = 0; a < m_; ++a) {
         double s = uff[j * m_ + a];
         for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * x_[j](c);
@@ -269,7 +269,7 @@ void Controller::tick() {
         hold_[i] += stop_vel_[i] * T_;
       }
     }
-    const double* G = tb.G(0);
+    const TableRow G = tb.G(0);
     for (int j = 0; j < J_; ++j) {
       // x - x_ref with x_ref = D^+ y_target, the state that gives the target output at rest.
       double e[kMaxFeedback];
@@ -278,7 +278,7 @@ void Controller::tick() {
         for (int i = 0; i < p_; ++i) xr += Dpinv_(c, i) * hold_[j * p_ + i];
         e[c] = x_[j](c) - xr;
       }
-      const double* Gj = G + j * m_ * nf_;
+      const TableRow Gj = G + j * m_ * nf_;
       for (int a = 0; a < m_; ++a) {
         double s = 0.0;
         for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * e[c];

@@ -48,7 +48,10 @@ class Scanner {
   JsonCheck run() {
     skip_ws();
     if (i_ < n_ && s_[i_] != '{') object_ = false;
-    if (!value(0)) return too_deep_ ? JsonCheck::kTooDeep : JsonCheck::kNotJson;
+    if (!value(0)) {
+      if (lone_at_ != kNone) return JsonCheck::kLoneSurrogate;
+      return too_deep_ ? JsonCheck::kTooDeep : JsonCheck::kNotJson;
+    }
     skip_ws();
     if (i_ != n_) return JsonCheck::kNotJson;
     return object_ ? JsonCheck::kObject : JsonCheck::kNotObject;
@@ -92,6 +95,17 @@ class Scanner {
     }
     return true;
   }
+  // The code unit of the escape \uXXXX starting at i_ (the backslash), or -1.
+  long escape_at(std::size_t i) const {
+    if (i + 6 > n_ || s_[i] != '\\' || s_[i + 1] != 'u') return -1;
+    long v = 0;
+    for (std::size_t k = i + 2; k < i + 6; ++k) {
+      const char c = s_[k];
+      if (!hex(c)) return -1;
+      v = v * 16 + (digit(c) ? c - '0' : (c | 0x20) - 'a' + 10);
+    }
+    return v;
+  }
   bool string() {
     if (!at('"')) return false;
     ++i_;
@@ -107,6 +121,15 @@ class Scanner {
         if (i_ >= n_) return false;
         const char e = s_[i_];
         if (e == 'u') {
+          const long unit = escape_at(i_ - 1);
+          if (unit >= 0xD800 && unit <= 0xDFFF) {
+            const long low = unit <= 0xDBFF ? escape_at(i_ + 5) : -1;
+            if (!(low >= 0xDC00 && low <= 0xDFFF)) {
+              lone_at_ = i_ - 1;
+              return false;
+            }
+            i_ += 6;  // the low half; its four digits are checked below like any escape
+          }
           for (int k = 0; k < 4; ++k) {
             ++i_;
             if (i_ >= n_ || !hex(s_[i_])) return false;
@@ -166,10 +189,19 @@ class Scanner {
   std::size_t i_ = 0;
   bool too_deep_ = false;
   bool object_ = true;
+
+ public:
+  static constexpr std::size_t kNone = ~std::size_t{0};
+  std::size_t lone_at_ = kNone;
 };
 
 }  // namespace
 
-JsonCheck json_check(const char* text, std::size_t size) { return Scanner(text, size).run(); }
+JsonCheck json_check(const char* text, std::size_t size, std::size_t* where) {
+  Scanner scan(text, size);
+  const JsonCheck c = scan.run();
+  if (where && c == JsonCheck::kLoneSurrogate) *where = scan.lone_at_;
+  return c;
+}
 
 }  // namespace lqtrack

@@ -1,17 +1,14 @@
-// The table reader (docs/table-format.md). Checks run in the documented order, each with its
-// own Status and a message naming the field, the value found and the value expected; the
-// messages are the same text as offline_py/lqtrack/tables.py produces.
+// The table reader (docs/table-format.md), the only one: the controller, `lqtrack-controller
+// --check` and Python (through the bindings) all validate with it. Checks run in the documented
+// order -- header, directory, sections -- each with its own Status and a message naming the
+// field, the value found and the value expected. The header is checked before the CRC pass
+// reads the rest of the buffer, so a mapped file with a bad magic costs one page.
 #include "lqtrack/table.hpp"
 
-#include <cerrno>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
-#include <filesystem>
 #include <initializer_list>
-#include <memory>
-#include <new>
-#include <utility>
 
 #include "lqtrack/crc32.hpp"
 #include "lqtrack/json_check.hpp"
@@ -30,10 +27,10 @@ constexpr std::uint32_t kMaxSections = 32;
 constexpr std::uint64_t kAlign = 64;
 constexpr std::uint32_t kMaxModel = 64;
 
-// Section ids; the array sections in the order the data_ store holds them.
-enum Sec : int {
-  kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel, kNumSec
-};
+constexpr int kG = Table::kG, kF = Table::kF, kKv = Table::kKv, kR = Table::kR,
+              kUff = Table::kUff, kH = Table::kH, kX = Table::kX, kY = Table::kY,
+              kU = Table::kU, kModel = Table::kModel, kProvenance = Table::kProvenance,
+              kPlantModel = Table::kPlantModel, kNumSec = Table::kNumSections;
 const char* const kSecName[kNumSec] = {"",      "G",     "F",     "Kv",    "r",
                                        "u_ff",  "h",     "x_opt", "y_opt", "u_opt",
                                        "model", "provenance", "plant_model"};
@@ -49,18 +46,6 @@ std::uint32_t le32(const std::uint8_t* p) {
 }
 std::uint64_t le64(const std::uint8_t* p) {
   return static_cast<std::uint64_t>(le32(p)) | (static_cast<std::uint64_t>(le32(p + 4)) << 32);
-}
-double f64(const std::uint8_t* p) {
-  const std::uint64_t bits = le64(p);
-  double v;
-  std::memcpy(&v, &bits, sizeof v);
-  return v;
-}
-double f32(const std::uint8_t* p) {
-  const std::uint32_t bits = le32(p);
-  float v;
-  std::memcpy(&v, &bits, sizeof v);
-  return static_cast<double>(v);  // exact
 }
 
 // %.9g (or %.17g) as Python formats it (no "-nan").
@@ -169,66 +154,101 @@ const char* law_name(Law law) {
   return "unknown";
 }
 
-Status Table::load_file(const char* path, const TableExpect& expect, Error& err) {
-  *this = Table();
-  err = Error();
-  std::error_code ec;
-  if (std::filesystem::is_directory(path, ec)) {
-    return err.set(Status::kTableIo, "%s: is a directory, expected a table file", path);
+// The fixed header's fields once checks #1-#12 have passed.
+struct Table::Header {
+  Law law = Law::kPFeedback;
+  std::uint8_t dtype = 0;
+  std::uint16_t major = 0, minor = 0;
+  std::uint32_t compat = 0, nsec = 0, crc = 0;
+  double T = 0.0, t0 = 0.0;
+  Dims d{};
+  std::size_t item() const { return dtype == 1 ? 8 : 4; }
+};
+
+// Where each known section lies, once checks #13-#16 have passed.
+struct Table::Directory {
+  std::uint64_t off[kNumSec] = {0}, len[kNumSec] = {0};
+  bool present[kNumSec] = {false};
+  std::uint32_t ids[kMaxSections] = {0};  // in directory (== file) order
+  int ntraj = 0;
+};
+
+namespace {
+
+// Checks #18: the first non-finite value of a section, with its index, refuses.
+Status check_finite(const std::uint8_t* src, bool f32, const Dims& d, int id, Error& err) {
+  const std::uint64_t count = section_count(d, id);
+  std::uint64_t e = 0;
+  double v = 0.0;
+  for (; e < count; ++e) {
+    v = f32 ? static_cast<double>(load_le_f32(src + e * 4)) : load_le_f64(src + e * 8);
+    if (!std::isfinite(v)) break;
   }
-  std::FILE* f = std::fopen(path, "rb");
-  if (!f) return err.set(Status::kTableIo, "%s: cannot open: %s", path, std::strerror(errno));
-  struct Closer {
-    std::FILE* f;
-    ~Closer() { std::fclose(f); }
-  } closer{f};
-  // A directory opens but cannot be read: say so, rather than report its "size".
-  if (std::fgetc(f) == EOF && std::ferror(f)) {
-    return err.set(Status::kTableIo, "%s: cannot read: %s", path, std::strerror(errno));
+  if (e == count) return Status::kOk;
+  std::uint64_t shape[4];
+  int rank = 0;
+  section_shape(d, id, shape, rank);
+  std::uint64_t idx[4];
+  std::uint64_t rest = e;
+  for (int r = rank - 1; r >= 0; --r) {
+    idx[r] = rest % shape[r];
+    rest /= shape[r];
   }
-  // Size first, so an oversized file is refused before anything is allocated.
-  if (std::fseek(f, 0, SEEK_END) != 0) {
-    return err.set(Status::kTableIo, "%s: cannot seek: %s", path, std::strerror(errno));
+  char where[96] = {0};
+  int used = 0;
+  for (int r = 0; r < rank; ++r) {
+    used += std::snprintf(where + used, sizeof where - static_cast<std::size_t>(used),
+                          r ? ", %llu" : "%llu", static_cast<ull>(idx[r]));
   }
-  const long end = std::ftell(f);
-  if (end < 0 || std::fseek(f, 0, SEEK_SET) != 0) {
-    return err.set(Status::kTableIo, "%s: cannot determine size", path);
-  }
-  const std::uint64_t size = static_cast<std::uint64_t>(end);
-  if (size > kMaxTableBytes) {
-    return err.set(Status::kTableTooLarge,
-                   "%s: file has %llu bytes, this reader accepts at most %llu",
-                   path, static_cast<ull>(size), static_cast<ull>(kMaxTableBytes));
-  }
-  std::unique_ptr<std::uint8_t[]> buf(new (std::nothrow) std::uint8_t[size ? size : 1]);
-  if (!buf) {
-    return err.set(Status::kTableIo, "%s: cannot allocate %llu bytes", path,
-                   static_cast<ull>(size));
-  }
-  if (size && std::fread(buf.get(), 1, size, f) != size) {
-    return err.set(Status::kTableIo, "%s: read error", path);
-  }
-  const Status s = load_buffer(buf.get(), static_cast<std::size_t>(size), expect, err);
-  if (s != Status::kOk) {
-    char detail[sizeof err.message];
-    std::memcpy(detail, err.message, sizeof detail);
-    err.set(s, "%s: %s", path, detail);
-  }
-  return s;
+  return err.set(Status::kTableNonFinite, "section %s element [%s] = %s", kSecName[id], where,
+                 Num(v).s);
 }
 
-Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const TableExpect& expect,
-                          Error& err) {
-  *this = Table();
-  err = Error();
-  Table t;
-  const Status s = t.parse(data, size, expect, err);
-  if (s == Status::kOk) *this = std::move(t);
-  return s;
+Status check_provenance(const std::uint8_t* prov, std::size_t len, Error& err) {
+  std::size_t bad_at = 0;
+  if (!utf8_valid(prov, len, bad_at)) {
+    return err.set(Status::kTableBadProvenance, "provenance is not UTF-8 (byte %zu)", bad_at);
+  }
+  if (std::memchr(prov, 0, len)) {
+    return err.set(Status::kTableBadProvenance, "provenance holds a NUL byte");
+  }
+  switch (json_check(reinterpret_cast<const char*>(prov), len, &bad_at)) {
+    case JsonCheck::kObject: return Status::kOk;
+    case JsonCheck::kNotJson:
+      return err.set(Status::kTableBadProvenance, "provenance is not valid JSON");
+    case JsonCheck::kNotObject:
+      return err.set(Status::kTableBadProvenance, "provenance is not a JSON object");
+    case JsonCheck::kTooDeep:
+      return err.set(Status::kTableBadProvenance, "provenance nests deeper than %d levels",
+                     kMaxJsonDepth);
+    case JsonCheck::kLoneSurrogate:
+      return err.set(Status::kTableBadProvenance,
+                     "provenance has a lone UTF-16 surrogate escape at byte %zu", bad_at);
+  }
+  return Status::kOk;
 }
 
-Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpect& expect,
-                    Error& err) {
+Status check_plant_model(const std::uint8_t* pm, std::uint64_t len, Error& err) {
+  if (len > kMaxPlantModel) {
+    return err.set(Status::kTableBadHeader,
+                   "section plant_model length = %llu bytes, expected <= %llu",
+                   static_cast<ull>(len), static_cast<ull>(kMaxPlantModel));
+  }
+  for (std::uint64_t i = 0; i < len; ++i) {
+    if (pm[i] < 0x20 || pm[i] > 0x7e) {
+      return err.set(Status::kTableBadHeader,
+                     "section plant_model byte %llu = 0x%02x, expected printable ASCII",
+                     static_cast<ull>(i), pm[i]);
+    }
+  }
+  return Status::kOk;
+}
+
+}  // namespace
+
+// Checks #1-#12: sizes, identification, CRC (the one pass over the whole buffer, run only once
+// the identification is good), then the header's values.
+Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h, Error& err) {
   if (size < kHeaderSize) {
     return err.set(Status::kTableTooSmall, "file has %zu bytes, the fixed header needs %zu", size,
                    kHeaderSize);
@@ -243,10 +263,11 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                    "89 4c 51 54 0d 0a 1a 0a",
                    data[0], data[1], data[2], data[3], data[4], data[5], data[6], data[7]);
   }
-  const std::uint16_t major = le16(data + 8), minor = le16(data + 10);
-  if (major != kVersionMajor) {
+  h.major = le16(data + 8);
+  h.minor = le16(data + 10);
+  if (h.major != kVersionMajor) {
     return err.set(Status::kTableVersion, "format version = %u.%u, this reader reads %u.x",
-                   major, minor, kVersionMajor);
+                   h.major, h.minor, kVersionMajor);
   }
   const std::uint32_t incompat = le32(data + 12);
   if (incompat & ~kKnownIncompatFlags) {
@@ -255,58 +276,57 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                    incompat & ~kKnownIncompatFlags);
   }
   const std::uint64_t declared = le64(data + 80);
-  if (size < declared) {
-    return err.set(Status::kTableTruncated, "file has %zu bytes, header says %llu", size,
-                   static_cast<ull>(declared));
-  }
-  if (size > declared) {
-    return err.set(Status::kTableSizeMismatch, "file has %zu bytes, header says %llu", size,
-                   static_cast<ull>(declared));
+  if (size != declared) {
+    return err.set(size < declared ? Status::kTableTruncated : Status::kTableSizeMismatch,
+                   "file has %zu bytes, header says %llu", size, static_cast<ull>(declared));
   }
   const std::uint32_t stored_crc = le32(data + kCrcOffset);
-  const std::uint32_t crc = crc32_update(crc32_update(0, data, kCrcOffset), data + kHeaderSize,
-                                         size - kHeaderSize);
-  if (crc != stored_crc) {
-    return err.set(Status::kTableCrc, "CRC-32 = 0x%08x, computed 0x%08x", stored_crc, crc);
+  h.crc = crc32_update(crc32_update(0, data, kCrcOffset), data + kHeaderSize,
+                       size - kHeaderSize);
+  if (h.crc != stored_crc) {
+    return err.set(Status::kTableCrc, "CRC-32 = 0x%08x, computed 0x%08x", stored_crc, h.crc);
   }
-  const std::uint8_t dtype = data[20], law_code = data[21];
-  if (dtype != 1 && dtype != 2) {
+  h.compat = le32(data + 16);
+  h.dtype = data[20];
+  const std::uint8_t law_code = data[21];
+  if (h.dtype != 1 && h.dtype != 2) {
     return err.set(Status::kTableBadDtype, "dtype = %u, expected 1 (float64) or 2 (float32)",
-                   dtype);
+                   h.dtype);
   }
   if (law_code < 1 || law_code > 5) {
     return err.set(Status::kTableBadLaw, "law = %u, expected 1..5", law_code);
   }
-  const Law law = static_cast<Law>(law_code);
-  const double T = f64(data + 64), t0 = f64(data + 72);
-  if (!(std::isfinite(T) && T > 0)) {
-    return err.set(Status::kTableBadHeader, "T = %s, expected finite and > 0", Num(T).s);
+  h.law = static_cast<Law>(law_code);
+  h.T = load_le_f64(data + 64);
+  h.t0 = load_le_f64(data + 72);
+  if (!(std::isfinite(h.T) && h.T > 0)) {
+    return err.set(Status::kTableBadHeader, "T = %s, expected finite and > 0", Num(h.T).s);
   }
-  if (!std::isfinite(t0)) {
-    return err.set(Status::kTableBadHeader, "t0 = %s, expected finite", Num(t0).s);
+  if (!std::isfinite(h.t0)) {
+    return err.set(Status::kTableBadHeader, "t0 = %s, expected finite", Num(h.t0).s);
   }
-  const Dims d{le32(data + 24), le32(data + 28), le32(data + 32), le32(data + 36),
-               le32(data + 40), le32(data + 44), le64(data + 48), le64(data + 56)};
-  if (check_dims(law, d, size, err) != Status::kOk) return err.status;
-  const std::uint32_t nsec = le16(data + 22);
-  if (nsec < 1 || nsec > kMaxSections) {
-    return err.set(Status::kTableBadHeader, "section_count = %u, expected 1..%u", nsec,
+  h.d = Dims{le32(data + 24), le32(data + 28), le32(data + 32), le32(data + 36),
+             le32(data + 40), le32(data + 44), le64(data + 48), le64(data + 56)};
+  if (check_dims(h.law, h.d, size, err) != Status::kOk) return err.status;
+  h.nsec = le16(data + 22);
+  return Status::kOk;
+}
+
+// Checks #13-#16: the directory's extent, each entry, and which sections are present.
+Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const Header& h,
+                              Directory& dir, Error& err) {
+  if (h.nsec < 1 || h.nsec > kMaxSections) {
+    return err.set(Status::kTableBadHeader, "section_count = %u, expected 1..%u", h.nsec,
                    kMaxSections);
   }
-  const std::uint64_t dir_end = kHeaderSize + std::uint64_t{nsec} * kDirEntrySize;
+  const std::uint64_t dir_end = kHeaderSize + std::uint64_t{h.nsec} * kDirEntrySize;
   if (dir_end > size) {
     return err.set(Status::kTableTruncated,
                    "section directory ends at byte %llu, file has %zu bytes",
                    static_cast<ull>(dir_end), size);
   }
-
-  // The directory: known sections located, unknown ones (a newer minor version) skipped.
-  const std::size_t item = dtype == 1 ? 8 : 4;
-  std::uint64_t sec_off[kNumSec] = {0}, sec_len[kNumSec] = {0};
-  bool present[kNumSec] = {false};
-  std::uint32_t seen_ids[kMaxSections];
   std::uint64_t prev_end = dir_end;
-  for (std::uint32_t i = 0; i < nsec; ++i) {
+  for (std::uint32_t i = 0; i < h.nsec; ++i) {
     const std::uint8_t* e = data + kHeaderSize + i * kDirEntrySize;
     const std::uint32_t id = le32(e), reserved = le32(e + 4);
     const std::uint64_t off = le64(e + 8), len = le64(e + 16);
@@ -321,11 +341,9 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                      i, id, reserved);
     }
     for (std::uint32_t j = 0; j < i; ++j) {
-      if (seen_ids[j] == id) {
-        return err.set(Status::kTableBadHeader, "section %s appears twice", name);
-      }
+      if (dir.ids[j] == id) return err.set(Status::kTableBadHeader, "section %s appears twice", name);
     }
-    seen_ids[i] = id;
+    dir.ids[i] = id;
     if (off % kAlign) {
       return err.set(Status::kTableMisaligned,
                      "section %s offset = %llu, expected a multiple of %llu",
@@ -343,16 +361,16 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                      static_cast<ull>(off), static_cast<ull>(len), size);
     }
     if (known && id != kProvenance && id != kPlantModel) {
-      const std::uint64_t want = section_count(d, static_cast<int>(id)) * item;
+      const std::uint64_t want = section_count(h.d, static_cast<int>(id)) * h.item();
       if (len != want) {
         return err.set(Status::kTableSizeMismatch, "section %s length = %llu bytes, expected %llu",
                        name, static_cast<ull>(len), static_cast<ull>(want));
       }
     }
     if (known) {
-      present[id] = true;
-      sec_off[id] = off;
-      sec_len[id] = len;
+      dir.present[id] = true;
+      dir.off[id] = off;
+      dir.len[id] = len;
     }
     prev_end = off + len;
   }
@@ -361,184 +379,127 @@ Status Table::parse(const std::uint8_t* data, std::size_t size, const TableExpec
                    static_cast<ull>(prev_end), size);
   }
   for (int id : {kG, kF, kKv, kR, kUff, kH, kProvenance}) {
-    if (!present[id]) {
+    if (!dir.present[id]) {
       return err.set(Status::kTableMissingSection, "section %s absent", kSecName[id]);
     }
   }
-  if (present[kModel] != (d.k > 0)) {
+  if (dir.present[kModel] != (h.d.k > 0)) {
     return err.set(Status::kTableMissingSection, "section model %s with model_size = %u",
-                   present[kModel] ? "present" : "absent", d.k);
+                   dir.present[kModel] ? "present" : "absent", h.d.k);
   }
-  const int traj[3] = {kX, kY, kU};
-  const int ntraj = present[kX] + present[kY] + present[kU];
-  if (ntraj != 0 && ntraj != 3) {
+  dir.ntraj = dir.present[kX] + dir.present[kY] + dir.present[kU];
+  if (dir.ntraj != 0 && dir.ntraj != 3) {
     int first = 0, missing = 0;
-    for (int id : traj) {
-      if (present[id] && !first) first = id;
-      if (!present[id] && !missing) missing = id;
+    for (int id : {kX, kY, kU}) {
+      if (dir.present[id] && !first) first = id;
+      if (!dir.present[id] && !missing) missing = id;
     }
     return err.set(Status::kTableMissingSection, "section %s present without %s", kSecName[first],
                    kSecName[missing]);
   }
-
-  // Provenance: UTF-8, no NUL, one JSON object.
-  const std::uint8_t* prov = data + sec_off[kProvenance];
-  const std::size_t prov_len = static_cast<std::size_t>(sec_len[kProvenance]);
-  std::size_t bad_at = 0;
-  if (!utf8_valid(prov, prov_len, bad_at)) {
-    return err.set(Status::kTableBadProvenance, "provenance is not UTF-8 (byte %zu)", bad_at);
-  }
-  if (std::memchr(prov, 0, prov_len)) {
-    return err.set(Status::kTableBadProvenance, "provenance holds a NUL byte");
-  }
-  switch (json_check(reinterpret_cast<const char*>(prov), prov_len)) {
-    case JsonCheck::kObject: break;
-    case JsonCheck::kNotJson:
-      return err.set(Status::kTableBadProvenance, "provenance is not valid JSON");
-    case JsonCheck::kNotObject:
-      return err.set(Status::kTableBadProvenance, "provenance is not a JSON object");
-    case JsonCheck::kTooDeep:
-      return err.set(Status::kTableBadProvenance, "provenance nests deeper than %d levels",
-                     kMaxJsonDepth);
-  }
-
-  // Plant model: printable ASCII, what the tables were computed for (compared by the host).
-  if (present[kPlantModel]) {
-    const std::uint8_t* pm = data + sec_off[kPlantModel];
-    const std::uint64_t pm_len = sec_len[kPlantModel];
-    if (pm_len > kMaxPlantModel) {
-      return err.set(Status::kTableBadHeader, "section plant_model length = %llu bytes, expected <= %llu",
-                     static_cast<ull>(pm_len), static_cast<ull>(kMaxPlantModel));
-    }
-    for (std::uint64_t i = 0; i < pm_len; ++i) {
-      if (pm[i] < 0x20 || pm[i] > 0x7e) {
-        return err.set(Status::kTableBadHeader,
-                       "section plant_model byte %llu = 0x%02x, expected printable ASCII",
-                       static_cast<ull>(i), pm[i]);
-      }
-    }
-  }
-
-  // Every array section converted to double; the first non-finite value (in file order) refuses.
-  std::uint64_t total = 0;
-  std::size_t store_off[kNumSec] = {0};
-  for (int id = kG; id <= kModel; ++id) {
-    if (!present[id]) continue;
-    store_off[id] = static_cast<std::size_t>(total);
-    total += section_count(d, id);
-  }
-  std::vector<double> store(static_cast<std::size_t>(total));
-  for (std::uint32_t i = 0; i < nsec; ++i) {  // directory order == file order
-    const std::uint32_t id = seen_ids[i];
-    if (id < kG || id > kModel) continue;
-    const std::uint64_t count = section_count(d, static_cast<int>(id));
-    const std::uint8_t* src = data + sec_off[id];
-    double* dst = store.data() + store_off[id];
-    for (std::uint64_t e = 0; e < count; ++e) {
-      const double v = item == 8 ? f64(src + e * 8) : f32(src + e * 4);
-      if (!std::isfinite(v)) {
-        std::uint64_t shape[4];
-        int rank = 0;
-        section_shape(d, static_cast<int>(id), shape, rank);
-        std::uint64_t idx[4];
-        std::uint64_t rest = e;
-        for (int r = rank - 1; r >= 0; --r) {
-          idx[r] = rest % shape[r];
-          rest /= shape[r];
-        }
-        char where[96] = {0};
-        int used = 0;
-        for (int r = 0; r < rank; ++r) {
-          used += std::snprintf(where + used, sizeof where - static_cast<std::size_t>(used),
-                                r ? ", %llu" : "%llu", static_cast<ull>(idx[r]));
-        }
-        return err.set(Status::kTableNonFinite, "section %s element [%s] = %s", kSecName[id],
-                       where, Num(v).s);
-      }
-      dst[e] = v;
-    }
-  }
-
-  // What the controller is configured for.
-  const struct { const char* key; std::uint32_t have; int want; } ex[] = {
-      {"axes", d.J, expect.axes}, {"feedback", d.nf, expect.feedback},
-      {"inputs", d.m, expect.inputs}, {"outputs", d.p, expect.outputs}};
-  for (const auto& c : ex) {
-    if (c.want != 0 && static_cast<std::int64_t>(c.have) != c.want) {
-      return err.set(Status::kTableExpectMismatch, "%s = %u, controller configured for %d", c.key,
-                     c.have, c.want);
-    }
-  }
-  if (expect.period != 0.0 && !(std::fabs(T - expect.period) <= 1e-9 * std::fabs(expect.period))) {
-    return err.set(Status::kTablePeriodMismatch, "T = %s s, controller period %s s (%s Hz)",
-                   Num(T, 17).s, Num(expect.period, 17).s, Num(1.0 / expect.period).s);
-  }
-  if (expect.need_trajectory && ntraj == 0) {
-    return err.set(Status::kTableMissingSection,
-                   "controller needs the predicted trajectory (y_opt), table has none");
-  }
-
-  // Keep.
-  law_ = law;
-  axes_ = static_cast<int>(d.J);
-  states_ = static_cast<int>(d.n);
-  feedback_ = static_cast<int>(d.nf);
-  inputs_ = static_cast<int>(d.m);
-  outputs_ = static_cast<int>(d.p);
-  model_size_ = static_cast<int>(d.k);
-  samples_ = static_cast<std::int64_t>(d.N);
-  period_ = T;
-  t0_ = t0;
-  per_sample_gains_ = d.Ng > 1;
-  has_trajectory_ = ntraj == 3;
-  float32_ = dtype == 2;
-  crc_ = crc;
-  const char* prov_text = reinterpret_cast<const char*>(prov);
-  provenance_.assign(prov_text, prov_text + prov_len);
-  provenance_.push_back('\0');
-  if (present[kPlantModel]) {
-    const char* pm = reinterpret_cast<const char*>(data + sec_off[kPlantModel]);
-    plant_model_.assign(pm, pm + sec_len[kPlantModel]);
-    plant_model_.push_back('\0');
-  }
-  data_ = std::move(store);
-  off_G_ = store_off[kG];
-  off_F_ = store_off[kF];
-  off_Kv_ = store_off[kKv];
-  off_r_ = store_off[kR];
-  off_uff_ = store_off[kUff];
-  off_h_ = store_off[kH];
-  off_x_ = store_off[kX];
-  off_y_ = store_off[kY];
-  off_u_ = store_off[kU];
-  off_model_ = store_off[kModel];
   return Status::kOk;
 }
 
-const double* Table::G(std::int64_t k) const {
-  const std::size_t row = static_cast<std::size_t>(axes_ * inputs_ * feedback_);
-  return data_.data() + off_G_ + (per_sample_gains_ ? static_cast<std::size_t>(k) * row : 0);
+// Checks #17-#18: provenance, plant model, then every value's finiteness in file order. The
+// values are read in place; nothing is converted or kept.
+Status Table::check_sections(const std::uint8_t* data, const Header& h, const Directory& dir,
+                             Error& err) {
+  if (check_provenance(data + dir.off[kProvenance],
+                       static_cast<std::size_t>(dir.len[kProvenance]), err) != Status::kOk) {
+    return err.status;
+  }
+  if (dir.present[kPlantModel] &&
+      check_plant_model(data + dir.off[kPlantModel], dir.len[kPlantModel], err) != Status::kOk) {
+    return err.status;
+  }
+  for (std::uint32_t i = 0; i < h.nsec; ++i) {
+    const std::uint32_t id = dir.ids[i];
+    if (id < static_cast<std::uint32_t>(kG) || id > static_cast<std::uint32_t>(kModel)) continue;
+    if (check_finite(data + dir.off[id], h.dtype == 2, h.d, static_cast<int>(id), err) !=
+        Status::kOk) {
+      return err.status;
+    }
+  }
+  return Status::kOk;
 }
-const double* Table::F() const { return data_.data() + off_F_; }
-const double* Table::Kv() const { return data_.data() + off_Kv_; }
-const double* Table::r(std::int64_t k) const {
-  return data_.data() + off_r_ + static_cast<std::size_t>(k * axes_ * outputs_);
+
+Status Table::check_expect(const TableExpect& expect, Error& err) const {
+  const struct { const char* key; int have; int want; } ex[] = {
+      {"axes", axes_, expect.axes}, {"feedback", feedback_, expect.feedback},
+      {"inputs", inputs_, expect.inputs}, {"outputs", outputs_, expect.outputs}};
+  for (const auto& c : ex) {
+    if (c.want != 0 && c.have != c.want) {
+      return err.set(Status::kTableExpectMismatch, "%s = %d, controller configured for %d", c.key,
+                     c.have, c.want);
+    }
+  }
+  if (expect.period != 0.0 &&
+      !(std::fabs(period_ - expect.period) <= 1e-9 * std::fabs(expect.period))) {
+    return err.set(Status::kTablePeriodMismatch, "T = %s s, controller period %s s (%s Hz)",
+                   Num(period_, 17).s, Num(expect.period, 17).s, Num(1.0 / expect.period).s);
+  }
+  if (expect.need_trajectory && !has_trajectory_) {
+    return err.set(Status::kTableMissingSection,
+                   "controller needs the predicted trajectory (y_opt), table has none");
+  }
+  return Status::kOk;
 }
-const double* Table::u_ff(std::int64_t k) const {
-  return data_.data() + off_uff_ + static_cast<std::size_t>(k * axes_ * inputs_);
+
+Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const TableExpect& expect,
+                          Error& err) {
+  *this = Table();
+  err = Error();
+  Header h;
+  Directory dir;
+  if (parse_header(data, size, h, err) != Status::kOk ||
+      parse_directory(data, size, h, dir, err) != Status::kOk ||
+      check_sections(data, h, dir, err) != Status::kOk) {
+    return err.status;
+  }
+  Table t;
+  t.law_ = h.law;
+  t.axes_ = static_cast<int>(h.d.J);
+  t.states_ = static_cast<int>(h.d.n);
+  t.feedback_ = static_cast<int>(h.d.nf);
+  t.inputs_ = static_cast<int>(h.d.m);
+  t.outputs_ = static_cast<int>(h.d.p);
+  t.model_size_ = static_cast<int>(h.d.k);
+  t.samples_ = static_cast<std::int64_t>(h.d.N);
+  t.period_ = h.T;
+  t.t0_ = h.t0;
+  t.per_sample_gains_ = h.d.Ng > 1;
+  t.has_trajectory_ = dir.ntraj == 3;
+  t.float32_ = h.dtype == 2;
+  t.crc_ = h.crc;
+  t.compat_flags_ = h.compat;
+  t.version_major_ = h.major;
+  t.version_minor_ = h.minor;
+  t.size_ = size;
+  const char* text = reinterpret_cast<const char*>(data);
+  t.provenance_ = std::string_view(text + dir.off[kProvenance],
+                                   static_cast<std::size_t>(dir.len[kProvenance]));
+  if (dir.present[kPlantModel]) {
+    t.plant_model_ = std::string_view(text + dir.off[kPlantModel],
+                                      static_cast<std::size_t>(dir.len[kPlantModel]));
+  }
+  t.data_ = data;
+  for (int id = 0; id < kNumSec; ++id) t.off_[id] = static_cast<std::size_t>(dir.off[id]);
+  if (t.check_expect(expect, err) != Status::kOk) return err.status;
+  *this = t;
+  return Status::kOk;
 }
-const double* Table::h(std::int64_t k) const {
-  return data_.data() + off_h_ + static_cast<std::size_t>(k * axes_ * states_);
+
+TableRow Table::G(std::int64_t k) const {
+  return row(kG, per_sample_gains_ ? k : 0, std::int64_t{axes_} * inputs_ * feedback_);
 }
-const double* Table::x_opt(std::int64_t k) const {
-  return data_.data() + off_x_ + static_cast<std::size_t>(k * axes_ * states_);
-}
-const double* Table::y_opt(std::int64_t k) const {
-  return data_.data() + off_y_ + static_cast<std::size_t>(k * axes_ * outputs_);
-}
-const double* Table::u_opt(std::int64_t k) const {
-  return data_.data() + off_u_ + static_cast<std::size_t>(k * axes_ * inputs_);
-}
-const double* Table::model() const { return data_.data() + off_model_; }
+TableRow Table::F() const { return row(kF, 0, 0); }
+TableRow Table::Kv() const { return row(kKv, 0, 0); }
+TableRow Table::r(std::int64_t k) const { return row(kR, k, std::int64_t{axes_} * outputs_); }
+TableRow Table::u_ff(std::int64_t k) const { return row(kUff, k, std::int64_t{axes_} * inputs_); }
+TableRow Table::h(std::int64_t k) const { return row(kH, k, std::int64_t{axes_} * states_); }
+TableRow Table::x_opt(std::int64_t k) const { return row(kX, k, std::int64_t{axes_} * states_); }
+TableRow Table::y_opt(std::int64_t k) const { return row(kY, k, std::int64_t{axes_} * outputs_); }
+TableRow Table::u_opt(std::int64_t k) const { return row(kU, k, std::int64_t{axes_} * inputs_); }
+TableRow Table::model() const { return row(kModel, 0, 0); }
 
 }  // namespace lqtrack

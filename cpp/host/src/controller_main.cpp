@@ -176,24 +176,9 @@ int parse_args(int argc, char** argv, Args& a) {
 // The summary is printed only once every check has passed: never "OK" and then a refusal.
 int check(const Args& a) {
   lqtrack::Error err;
-  lqtrack::Table table;
-  if (table.load_file(a.check, lqtrack::TableExpect{}, err) != lqtrack::Status::kOk) {
+  if (lqtrack::check_table_file(a.check, a.plant, stdout, err) != lqtrack::Status::kOk) {
     return refuse(err.message);
   }
-  if (a.plant == nullptr) {
-    lqtrack::print_table_summary(a.check, table, stdout);
-    return 0;
-  }
-  auto cfg = std::make_unique<lqtrack::RunConfig>();
-  if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
-  if (table.load_file(a.check, lqtrack::table_expect(*cfg), err) != lqtrack::Status::kOk ||
-      lqtrack::check_table(*cfg, table, a.check, err) != lqtrack::Status::kOk) {
-    return refuse(err.message);
-  }
-  lqtrack::print_table_summary(a.check, table, stdout);
-  char rate[32];
-  std::fprintf(stdout, "%s: runs on %s (%s, %d axes, %s Hz)\n", a.check, a.plant, cfg->kind.c_str(),
-               cfg->axes, lqtrack::format_shortest(rate, cfg->controller.rate_hz));
   return 0;
 }
 

@@ -86,7 +86,7 @@ struct Stats {
 Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
   cfg_ = cfg;
   k_ = 0;
-  if (table_.load_file(table_path, table_expect(cfg_), err) != Status::kOk) return err.status;
+  if (table_file_.load(table_path, table_expect(cfg_), err) != Status::kOk) return err.status;
   if (check_table(cfg_, table_, table_path, err) != Status::kOk) return err.status;
   HardwareParams& hw = cfg_.hardware;
   const double T = table_.period(), t0 = table_.t0();

@@ -1,5 +1,7 @@
-// The table file (docs/table-format.md), as the controller sees it: validated once at
-// load time, then read through const accessors that never allocate.
+// The table file (docs/table-format.md), as the controller sees it: a validated view over one
+// caller-owned byte buffer (a read-only file mapping on the host, flash or RAM on a board),
+// checked once at load time, then read through const accessors that never allocate or copy.
+// Sections stay in their stored element type: a float32 table stays float32 in memory.
 //
 // Control law the tables encode, per axis j at tick k (x the controller's feedback vector:
 // the full model state for state-feedback laws, the measured outputs for P laws):
@@ -11,7 +13,8 @@
 
 #include <cstddef>
 #include <cstdint>
-#include <vector>
+#include <cstring>
+#include <string_view>
 
 #include "lqtrack/status.hpp"
 
@@ -43,16 +46,65 @@ struct TableExpect {
   bool need_trajectory = false;  // the watchdog needs y_opt
 };
 
-// Largest table file the reader accepts; anything larger is refused before allocating.
+// Largest table file the reader accepts; the host refuses anything larger before mapping it.
 constexpr std::uint64_t kMaxTableBytes = std::uint64_t{1} << 32;
+
+// Little-endian element loads through memcpy: no alignment requirement (a Python bytes buffer
+// is only 8-byte aligned at best) and, on a big-endian board, the byte order of the file.
+inline double load_le_f64(const std::uint8_t* p) {
+  std::uint64_t bits;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+  std::memcpy(&bits, p, sizeof bits);
+#else
+  bits = 0;
+  for (int i = 7; i >= 0; --i) bits = (bits << 8) | p[i];
+#endif
+  double v;
+  std::memcpy(&v, &bits, sizeof v);
+  return v;
+}
+inline float load_le_f32(const std::uint8_t* p) {
+  std::uint32_t bits;
+#if defined(__BYTE_ORDER__) && __BYTE_ORDER__ == __ORDER_LITTLE_ENDIAN__
+  std::memcpy(&bits, p, sizeof bits);
+#else
+  bits = 0;
+  for (int i = 3; i >= 0; --i) bits = (bits << 8) | p[i];
+#endif
+  float v;
+  std::memcpy(&v, &bits, sizeof v);
+  return v;
+}
+
+// Consecutive elements of one section in the file's element type, read as double (float32
+// widens exactly). Indexing and offsetting work like a const double*, so the tick's loops
+// read the stored values directly.
+class TableRow {
+ public:
+  TableRow() = default;
+  TableRow(const std::uint8_t* bytes, bool float32) : p_(bytes), f32_(float32) {}
+  double operator[](std::ptrdiff_t i) const {
+    return f32_ ? static_cast<double>(load_le_f32(p_ + i * 4)) : load_le_f64(p_ + i * 8);
+  }
+  TableRow operator+(std::ptrdiff_t i) const { return TableRow(p_ + i * (f32_ ? 4 : 8), f32_); }
+  const std::uint8_t* bytes() const { return p_; }
+  bool float32() const { return f32_; }
+
+ private:
+  const std::uint8_t* p_ = nullptr;
+  bool f32_ = false;
+};
 
 class Table {
  public:
-  // Validates everything (size, magic, version, flags, dimensions, expectations, CRC,
-  // finiteness) before keeping anything; on failure the table stays empty.
-  Status load_file(const char* path, const TableExpect& expect, Error& err);
+  // Validates everything (size, magic, version, flags, CRC, dimensions, directory, sections,
+  // finiteness, expectations) before keeping anything; on failure the table stays empty.
+  // The view keeps pointers into data: the buffer must stay valid and unchanged while the
+  // table (or a controller configured with it) is used. Nothing is copied or allocated.
   Status load_buffer(const std::uint8_t* data, std::size_t size, const TableExpect& expect,
                      Error& err);
+  // The expectation checks alone (#19-#21 of docs/table-format.md), on a loaded table.
+  Status check_expect(const TableExpect& expect, Error& err) const;
 
   bool loaded() const { return samples_ > 0; }
   Law law() const { return law_; }
@@ -68,40 +120,60 @@ class Table {
   bool has_trajectory() const { return has_trajectory_; }
   bool stored_as_float32() const { return float32_; }
   std::uint32_t crc() const { return crc_; }
-  const char* provenance() const { return provenance_.data(); }  // JSON, NUL-terminated
+  int version_major() const { return version_major_; }
+  int version_minor() const { return version_minor_; }
+  std::uint32_t compat_flags() const { return compat_flags_; }
+  std::size_t size() const { return size_; }  // bytes of the file
+  // The provenance JSON object (validated UTF-8, no NUL), not NUL-terminated.
+  std::string_view provenance() const { return provenance_; }
   // The canonical description of the plant model the tables were computed for (section
-  // plant_model, docs/table-format.md), NUL-terminated; "" when the file has none.
-  const char* plant_model() const { return plant_model_.data(); }
+  // plant_model, docs/table-format.md); empty when the file has none.
+  std::string_view plant_model() const { return plant_model_; }
 
   // Row accessors: k in [0, samples()); rows are axis-major, row-major inside an axis.
-  const double* G(std::int64_t k) const;      // axes * m * nf (k ignored for constant gains)
-  const double* F() const;                    // axes * m * p
-  const double* Kv() const;                   // axes * m * p
-  const double* r(std::int64_t k) const;      // axes * p
-  const double* u_ff(std::int64_t k) const;   // axes * m
-  const double* h(std::int64_t k) const;      // axes * n
-  const double* x_opt(std::int64_t k) const;  // axes * n, only if has_trajectory()
-  const double* y_opt(std::int64_t k) const;  // axes * p, only if has_trajectory()
-  const double* u_opt(std::int64_t k) const;  // axes * m, only if has_trajectory()
-  const double* model() const;                // model_size() values, law-specific
+  TableRow G(std::int64_t k) const;      // axes * m * nf (k ignored for constant gains)
+  TableRow F() const;                    // axes * m * p
+  TableRow Kv() const;                   // axes * m * p
+  TableRow r(std::int64_t k) const;      // axes * p
+  TableRow u_ff(std::int64_t k) const;   // axes * m
+  TableRow h(std::int64_t k) const;      // axes * n
+  TableRow x_opt(std::int64_t k) const;  // axes * n, only if has_trajectory()
+  TableRow y_opt(std::int64_t k) const;  // axes * p, only if has_trajectory()
+  TableRow u_opt(std::int64_t k) const;  // axes * m, only if has_trajectory()
+  TableRow model() const;                // model_size() values, law-specific
   int model_size() const { return model_size_; }
 
+  // Section ids of docs/table-format.md; the array sections are kG..kModel.
+  enum Section : int {
+    kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel, kNumSections
+  };
+
  private:
-  // All checks, on a fresh Table; load_buffer keeps the result only on success.
-  Status parse(const std::uint8_t* data, std::size_t size, const TableExpect& expect, Error& err);
+  struct Header;
+  struct Directory;
+  // The three stages of the checks, in the documented order; load_buffer keeps the result
+  // only when all pass.
+  static Status parse_header(const std::uint8_t* data, std::size_t size, Header& h, Error& err);
+  static Status parse_directory(const std::uint8_t* data, std::size_t size, const Header& h,
+                                Directory& dir, Error& err);
+  static Status check_sections(const std::uint8_t* data, const Header& h, const Directory& dir,
+                               Error& err);
+  TableRow row(int section, std::int64_t k, std::int64_t width) const {
+    return TableRow(data_ + off_[section], float32_) + static_cast<std::ptrdiff_t>(k * width);
+  }
 
   Law law_ = Law::kPFeedback;
   int axes_ = 0, states_ = 0, feedback_ = 0, inputs_ = 0, outputs_ = 0, model_size_ = 0;
   std::int64_t samples_ = 0;
   double period_ = 0.0, t0_ = 0.0;
   bool per_sample_gains_ = false, has_trajectory_ = false, float32_ = false;
-  std::uint32_t crc_ = 0;
-  std::vector<char> provenance_ = std::vector<char>(1, '\0');
-  std::vector<char> plant_model_ = std::vector<char>(1, '\0');
-  // All sections converted to double once at load; offsets index into data_.
-  std::vector<double> data_;
-  std::size_t off_G_ = 0, off_F_ = 0, off_Kv_ = 0, off_r_ = 0, off_uff_ = 0, off_h_ = 0,
-              off_x_ = 0, off_y_ = 0, off_u_ = 0, off_model_ = 0;
+  std::uint32_t crc_ = 0, compat_flags_ = 0;
+  int version_major_ = 0, version_minor_ = 0;
+  std::size_t size_ = 0;
+  std::string_view provenance_, plant_model_;
+  // The caller's buffer and each section's byte offset in it (0 when absent).
+  const std::uint8_t* data_ = nullptr;
+  std::size_t off_[kNumSections] = {};
 };
 
 }  // namespace lqtrack

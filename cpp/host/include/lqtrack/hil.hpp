@@ -15,6 +15,7 @@
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"
+#include "lqtrack/table_file.hpp"
 
 namespace lqtrack {
 
@@ -75,7 +76,8 @@ class HilRun {
   void fill_row();
 
   RunConfig cfg_;
-  Table table_;
+  TableFile table_file_;                     // the mapped table file
+  const Table& table_ = table_file_.table();  // its view, which the controller reads
   EmulatedHardware hw_;
   Controller ctl_;
   LogLayout layout_;
