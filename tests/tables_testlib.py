@@ -163,3 +163,14 @@ def refused(data: bytes, status: str, expect: TableExpect | None = None) -> str:
     assert c_err.value.status == status_codes()[status], str(c_err.value)
     assert str(py_err.value) == f"t.lqt: {c_err.value}"
     return str(c_err.value)
+
+
+def with_provenance(raw: bytes, *, T: float = 0.01) -> bytes:
+    """A small valid p_feedback file whose provenance section is exactly `raw` (assembled by
+    the documented rules, so bytes the writer would never produce can be tried)."""
+    t = make_tables("p_feedback", J=1, n=1, N=3, per_sample=False, trajectory=False)
+    sections = [(i + 1, np.asarray(getattr(t, name), "<f8").tobytes())
+                for i, name in enumerate(("G", "F", "Kv", "r", "u_ff", "h"))] + [(11, raw)]
+    header = {"dtype": 1, "law": 3, "J": 1, "n": 1, "nf": 1, "m": 1, "p": 1, "model_size": 0,
+              "N": 3, "Ng": 1, "T": T, "t0": 0.0}
+    return build(header, sections)

@@ -1,5 +1,6 @@
 // libFuzzer entry point for the table reader: whatever the bytes, load_buffer must return a
-// status without reading outside the buffer, and a loaded table must be readable end to end.
+// status without reading outside the buffer, and a loaded table -- a view into those bytes --
+// must be readable end to end.
 #include <cstddef>
 #include <cstdint>
 #include <cstdlib>
@@ -32,7 +33,9 @@ double touch(const lqtrack::Table& t) {
   }
   for (std::int64_t i = 0; i < J * m * p; ++i) sum += t.F()[i] + t.Kv()[i];
   for (int i = 0; i < t.model_size(); ++i) sum += t.model()[i];
-  sum += static_cast<double>(std::strlen(t.provenance()));
+  // The text sections are views into the input too: read every byte.
+  for (char c : t.provenance()) sum += static_cast<unsigned char>(c);
+  for (char c : t.plant_model()) sum += static_cast<unsigned char>(c);
   return sum;
 }
 

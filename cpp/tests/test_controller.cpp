@@ -8,6 +8,7 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
+#include <deque>
 #include <limits>
 #include <memory>
 #include <string>
@@ -88,7 +89,9 @@ ControllerOptions channel_options(int J, int nf, int m, int p) {
 }
 
 bool load(Table& t, const TableSpec& s) {
-  const std::vector<std::uint8_t> b = lqtrack::testing::encode_table(s);
+  // The table is a view: its bytes live as long as the test program.
+  static std::deque<std::vector<std::uint8_t>> buffers;
+  const std::vector<std::uint8_t>& b = buffers.emplace_back(lqtrack::testing::encode_table(s));
   Error err;
   if (t.load_buffer(b.data(), b.size(), TableExpect{}, err) != Status::kOk) {
     std::fprintf(stderr, "table refused: %s\n", err.message);

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 from typing import Any
 
+from ..errors import TableError
 from ..tables import TableFile, load_table_file
 
 
@@ -27,6 +29,7 @@ def summary(f: TableFile) -> dict[str, Any]:
         "trajectory": t.has_trajectory,
         "model": t.model.tolist(),
         "provenance": t.provenance,
+        "plant_model": t.plant_model,
     }
 
 
@@ -43,6 +46,7 @@ def _text(path: str, s: dict[str, Any]) -> str:
         f"  time        t0 = {s['t0']:.9g} s, duration N T = {s['duration']:.9g} s",
         f"  trajectory  {'x_opt, y_opt, u_opt' if s['trajectory'] else 'none'}",
         f"  model       {', '.join(f'{v:.9g}' for v in s['model']) or 'none'}",
+        f"  plant model {s['plant_model'] or '(none)'}",
         "  provenance",
     ]
     prov = s["provenance"]
@@ -53,11 +57,23 @@ def _text(path: str, s: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _json(path: str, s: dict[str, Any]) -> str:
+    """RFC 8259 JSON: a value with no JSON form (1/T overflowing for a subnormal T) refuses the
+    file with one line rather than printing Infinity."""
+    for key in ("T", "rate_hz", "t0", "duration"):
+        if not math.isfinite(s[key]):
+            raise TableError(f"{path}: {key} = {s[key]}, which JSON cannot represent "
+                             f"(T = {s['T']:.17g} s)")
+    try:
+        return json.dumps(s, indent=2, sort_keys=True, ensure_ascii=False, allow_nan=False)
+    except ValueError as exc:
+        raise TableError(f"{path}: summary is not representable as JSON: {exc}") from None
+
+
 def run(args: argparse.Namespace) -> int:
     f = load_table_file(args.file)
     s = summary(f)
-    print(json.dumps(s, indent=2, sort_keys=True, ensure_ascii=False) if args.json
-          else _text(args.file, s))
+    print(_json(args.file, s) if args.json else _text(args.file, s))
     return 0
 
 
