@@ -152,7 +152,9 @@ def c_expect(expect: TableExpect | None) -> _runtime.TableExpect:
 
 
 def refused(data: bytes, status: str, expect: TableExpect | None = None) -> str:
-    """Both readers refuse `data` with `status` and the same message; returns the message."""
+    """The one reader refuses `data` with `status`, seen from Python (TableError with the
+    status name and the file-name prefix) and from the bindings directly (TableLoadError with
+    the numeric status), leaving the table empty; returns the message."""
     with pytest.raises(TableError) as py_err:
         decode_table_file(data, "t.lqt", expect)
     table = _runtime.Table()

@@ -1,5 +1,6 @@
-"""Every kind of damage to a table file is refused by both readers with its own status and the
-same message, never a crash or a partial load; `lqtrack inspect` and `lqtrack-controller
+"""Every kind of damage to a table file is refused by the one reader (lqtrack::Table, also
+behind Python's decode_table_file) with its own status and documented message, never a crash
+or a partial load; `lqtrack inspect` and `lqtrack-controller
 --check` exit non-zero with that one line."""
 
 from __future__ import annotations
