@@ -5,8 +5,11 @@ log left behind."""
 from __future__ import annotations
 
 import os
+import shutil
+import signal
 import stat
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -337,3 +340,193 @@ def test_log_directory_not_writable(files):
         assert list(ro.iterdir()) == []
     finally:
         ro.chmod(0o755)
+
+
+# ------------------------------------------------------------------ outputs that fail, signals
+
+LONG = "1e5"  # s: 10^7 ticks, minutes of work; every run below must stop long before
+
+
+def long_plant(tmp, faults: str = "", card: str = "") -> Path:
+    return plant_file(tmp / "plant.toml", hydraulic_toml(
+        controller='at_end = "hold"', faults=faults, card=card))
+
+
+def leftovers(d: Path) -> list[str]:
+    """Temporary files of a log writer (docs/runtime-config.md: .LOG.lqtrack-tmp.PID.N)."""
+    return sorted(p.name for p in d.iterdir() if ".lqtrack-tmp." in p.name)
+
+
+def _file_size_limit(limit: int):
+    def setup():
+        import resource
+        signal.signal(signal.SIGXFSZ, signal.SIG_IGN)  # then write() fails with EFBIG
+        resource.setrlimit(resource.RLIMIT_FSIZE, (limit, limit))
+    return setup
+
+
+@pytest.fixture(params=["disk-full", "file-size-limit"])
+def small_device(request, tmp_path):
+    """A directory where the log's first large write fails: a 64 KiB tmpfs (a full disk,
+    ENOSPC; needs root) or RLIMIT_FSIZE (EFBIG, for anyone). Yields (dir, preexec, errno text)."""
+    if request.param == "file-size-limit":
+        yield tmp_path, _file_size_limit(65536), "File too large"
+        return
+    if os.geteuid() != 0:
+        pytest.skip("mounting a tmpfs needs root; the file-size-limit case covers the path")
+    d = tmp_path / "mnt"
+    d.mkdir()
+    mount = subprocess.run(["mount", "-t", "tmpfs", "-o", "size=64k", "tmpfs", str(d)],
+                           capture_output=True, text=True, check=False)
+    if mount.returncode != 0:
+        pytest.skip(f"cannot mount a tmpfs here: {mount.stderr.strip()}")
+    try:
+        yield d, None, "No space left on device"
+    finally:
+        subprocess.run(["umount", str(d)], check=True)
+
+
+def test_a_failed_log_write_stops_the_run_with_exit_4(files, small_device):
+    tmp, tables, _ = files
+    d, preexec, reason = small_device
+    plant = long_plant(tmp)
+    log = d / "log.csv"
+    proc = subprocess.run([EXE, "--tables", tables, "--plant", plant, "--log", log,
+                           "--duration", LONG], capture_output=True, text=True, check=False,
+                          preexec_fn=preexec, timeout=60)
+    assert proc.returncode == 4, proc.stderr
+    assert proc.stderr == f"lqtrack-controller: {log}: cannot write the log: {reason}\n"
+    assert not log.exists() and leftovers(d) == []
+
+
+def test_a_fault_before_a_failed_log_write_is_still_reported(files, small_device):
+    """The fault line comes last (what `lqtrack run` shows), the exit is 3, not 4."""
+    tmp, tables, _ = files
+    d, preexec, reason = small_device
+    plant = long_plant(tmp, faults='reaction = "zero"\npost_fault_time = 1e5',
+                       card='[[card.fault]]\nkind = "nan"\ntick = 5\nchannel = 0\n')
+    log = d / "log.csv"
+    proc = subprocess.run([EXE, "--tables", tables, "--plant", plant, "--log", log,
+                           "--duration", LONG], capture_output=True, text=True, check=False,
+                          preexec_fn=preexec, timeout=60)
+    assert proc.returncode == 3, proc.stderr
+    io_line, fault_line = proc.stderr.splitlines()
+    assert io_line == f"lqtrack-controller: {log}: cannot write the log: {reason}"
+    assert fault_line.startswith("lqtrack-controller: fault at tick 5 (t = 0.050000 s): sensor")
+    assert fault_line.endswith("; reaction: zero")
+    assert not log.exists() and leftovers(d) == []
+
+
+def wait_for(predicate, what: str, timeout: float = 20.0):
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        got = predicate()
+        if got:
+            return got
+        time.sleep(0.01)
+    raise AssertionError(f"timed out waiting for {what}")
+
+
+def start_realtime(tables, plant, log, duration: str = "60"):
+    """A paced run (60 s by default); returns once its temp log exists (the run is under way)."""
+    proc = subprocess.Popen([EXE, "--tables", tables, "--plant", plant, "--log", log,
+                             "--realtime", "--duration", duration],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_for(lambda: leftovers(Path(log).parent), "the run's temp log")
+    return proc
+
+
+def test_log_directory_removed_under_the_run(files):
+    tmp, tables, _ = files
+    d = tmp / "logs"
+    d.mkdir()
+    plant = long_plant(tmp)
+    proc = start_realtime(tables, plant, d / "log.csv", "0.5")
+    shutil.rmtree(d)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 4, err
+    assert err.splitlines()[-1] == (f"lqtrack-controller: {d / 'log.csv'}: cannot write the "
+                                    "log: No such file or directory")
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGHUP"])
+def test_signal_ends_the_run_with_a_truncated_log(files, sig):
+    tmp, tables, _ = files
+    number = int(getattr(signal, sig))
+    log = tmp / "log.csv"
+    proc = start_realtime(tables, long_plant(tmp), log)
+    time.sleep(0.2)  # paced at 100 Hz: about 20 ticks
+    proc.send_signal(number)
+    _, err = proc.communicate(timeout=30)
+    assert proc.returncode == 128 + number, err
+    got = read_log(log)
+    ticks = len(got["tick"])
+    assert 0 < ticks < 6000 and np.array_equal(got["tick"], np.arange(ticks))
+    assert got.truncated == f"{sig} (signal {number}) after {ticks} ticks"
+    assert log.read_text().endswith(f"\n# truncated: {got.truncated}\n")
+    assert err.splitlines()[-1] == (f"lqtrack-controller: stopped by {sig} after {ticks} ticks; "
+                                    f"the log {log} ends with '# truncated'")
+    assert leftovers(tmp) == []
+
+
+def test_after_sigkill_the_next_run_removes_the_stale_temp_log(files):
+    tmp, tables, plant = files
+    log = tmp / "log.csv"
+    proc = start_realtime(tables, plant, log)
+    proc.send_signal(signal.SIGKILL)
+    proc.communicate(timeout=30)
+    stale = leftovers(tmp)
+    assert stale == [f".log.csv.lqtrack-tmp.{proc.pid}.0"]
+    live = tmp / f".log.csv.lqtrack-tmp.{os.getpid()}.0"  # this test's pid: alive
+    live.write_text("not ours to remove\n")
+    other = tmp / f".other.csv.lqtrack-tmp.{proc.pid}.0"   # another output's: not this run's
+    other.write_text("x\n")
+    run_controller(tables, plant, log)
+    assert leftovers(tmp) == sorted([live.name, other.name])
+    assert len(read_log(log)["t"]) == 50 and read_log(log).truncated is None
+
+
+@pytest.mark.parametrize("argv", [["--check", "{t}"], ["--check", "{t}", "--plant", "{p}"],
+                                  ["--help"]])
+def test_stdout_full_or_closed_is_an_io_error(files, argv):
+    _, tables, plant = files
+    args = [a.format(t=tables, p=plant) for a in argv]
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([EXE, *args], stdout=full, stderr=subprocess.PIPE, text=True,
+                              check=False)
+    assert proc.returncode == 4
+    assert proc.stderr == "lqtrack-controller: cannot write to stdout: No space left on device\n"
+    closed = subprocess.run(f'"{EXE}" {" ".join(args)} >&-', shell=True, capture_output=True,
+                            text=True, check=False)
+    assert closed.returncode == 4
+    assert closed.stderr == "lqtrack-controller: cannot write to stdout: it is closed\n"
+
+
+def test_stats_to_a_full_or_closed_stdout_is_an_io_error(files):
+    tmp, tables, plant = files
+    log = tmp / "log.csv"
+    run = [EXE, "--tables", str(tables), "--plant", str(plant), "--duration", LONG,
+           "--stats-interval", "0.01"]
+    with open("/dev/full", "w") as full:
+        proc = subprocess.run([*run, "--log", log], stdout=full, stderr=subprocess.PIPE,
+                              text=True, check=False, timeout=60)
+    assert proc.returncode == 4
+    assert proc.stderr == ("lqtrack-controller: cannot write the statistics to stdout: "
+                           "No space left on device\n")
+    assert not log.exists() and leftovers(tmp) == []
+    closed = subprocess.run(" ".join(f'"{a}"' for a in run) + " >&-", shell=True,
+                            capture_output=True, text=True, check=False, timeout=60)
+    assert closed.returncode == 4
+    assert closed.stderr == ("lqtrack-controller: --stats-interval: cannot write the statistics "
+                             "to stdout: it is closed\n")
+
+
+def test_overrun_fault_names_its_key(files):
+    tmp, tables, _ = files
+    plant = plant_file(tmp / "plant.toml", hydraulic_toml(
+        card="[[card.stall]]\ntick = 10\nseconds = 0.05\n", faults="post_fault_time = 0.05"))
+    with pytest.raises(RuntimeFault) as info:
+        run_controller(tables, plant, tmp / "log.csv", realtime=True)
+    assert info.value.returncode == 3
+    assert str(info.value).endswith(f"; faults.overrun_limit = 0 in {plant} sets the missed "
+                                    "deadlines tolerated")

@@ -28,7 +28,7 @@ def test_p_servo_ramp_error_is_rdot_over_K_Kp(tmp_path, delay):
     # Steady state of the sampled loop, whatever the delay: the valve signal settles at
     # rdot / K, so e = rdot / (K Kp)  (45).
     assert e[-1] == pytest.approx(slope / (K * Kp), rel=1e-9)
-    assert np.all(log["status"] == 0)
+    assert np.all(log["fault_code"] == 0)
 
 
 def test_velocity_feedforward_removes_the_ramp_error(tmp_path):
@@ -66,7 +66,7 @@ def test_hold_at_end_settles_on_the_last_reference(tmp_path):
     assert np.all(log["r0"][300:] == r[-1])
     # The integrating plant under P feedback has no error on a constant reference.
     assert abs(log["ytrue0"][-1] - r[-1]) < 1e-9
-    assert np.all(log["status"] == 0)
+    assert np.all(log["fault_code"] == 0)
 
 
 @pytest.mark.parametrize("fault", [False, True])
@@ -166,3 +166,73 @@ def test_realtime_paces_the_ticks(tmp_path):
     report = json.loads(proc.stderr.strip().splitlines()[-1])["realtime"]
     assert report["ticks"] == 25 and report["missed_deadlines"] >= 0
     assert len(read_log(tmp_path / "rt.csv")["t"]) == 25
+
+
+# ------------------------------------------------------------------ --realtime: the writer thread
+
+F_SETPIPE_SZ = 1031  # fcntl.F_SETPIPE_SZ (Linux), named in Python 3.10+ only on some builds
+
+
+def slow_stdout_run(tmp_path, *flags: str, hold: float = 1.0):
+    """--realtime, 2 s, a statistics line per tick to a 4 KiB pipe nobody reads for `hold`
+    seconds (it fills after ~25 lines, then every write of the writer blocks), then drained.
+    Returns (exit code, stdout lines, stderr lines, log path)."""
+    import fcntl
+    import os
+    import subprocess
+    import time
+
+    from lqtrack.runner import find_controller
+
+    tables = write(tmp_path / "p.lqt", p_tables(ramp(200, 0.5), 8.0))
+    plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(faults="overrun_limit = 1000"))
+    log = tmp_path / "rt.csv"
+    r, w = os.pipe()
+    fcntl.fcntl(w, F_SETPIPE_SZ, 4096)
+    def realtime_priority():
+        # As a deployed controller runs (where permitted): the other processes of a loaded
+        # test machine then cannot take its deadlines, only the writer could.
+        try:
+            os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(10))
+        except OSError:
+            pass
+
+    with open(tmp_path / "stderr.txt", "w") as err:
+        proc = subprocess.Popen([str(find_controller()), "--tables", str(tables), "--plant",
+                                 str(plant), "--log", str(log), "--realtime",
+                                 "--stats-interval", "0.01", *flags], stdout=w, stderr=err,
+                                preexec_fn=realtime_priority)
+    os.close(w)
+    time.sleep(hold)
+    with os.fdopen(r, "rb") as out:
+        data = out.read()
+    proc.wait(timeout=30)
+    return (proc.returncode, data.decode().splitlines(),
+            (tmp_path / "stderr.txt").read_text().splitlines(), log)
+
+
+def test_a_slow_stdout_does_not_delay_the_deadlines(tmp_path):
+    code, lines, err, log = slow_stdout_run(tmp_path)
+    assert code == 0, err
+    report = json.loads(err[-1])["realtime"]
+    # The writer was blocked for ~0.75 s (75 ticks) while the control thread went on.
+    assert report["writer_backlog_max"] >= 50, report
+    assert report["missed_deadlines"] == 0, report
+    assert report["ticks"] == 200
+    stats = [json.loads(s) for s in lines]
+    assert [s["ticks"] for s in stats] == [1] * 200
+    assert [s["t_start"] for s in stats] == [k * T for k in range(200)]
+    got = read_log(log)
+    assert np.array_equal(got["tick"], np.arange(200)) and got.truncated is None
+
+
+def test_a_full_ring_ends_the_run_as_an_io_error(tmp_path):
+    # --log-buffer 0.1: 10 rows; the writer is stuck far longer than that.
+    code, _, err, log = slow_stdout_run(tmp_path, "--log-buffer", "0.1")
+    assert code == 4, err
+    assert json.loads(err[0])["realtime"]["ticks"] < 200
+    assert len(err) == 2 and err[1].startswith(
+        "lqtrack-controller: the log writer fell more than 10 rows behind at tick "), err
+    assert err[1].endswith(" (--log-buffer): the log or stdout cannot keep up; run stopped")
+    assert not log.exists()
+    assert [p.name for p in tmp_path.iterdir() if ".lqtrack-tmp." in p.name] == []

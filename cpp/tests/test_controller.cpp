@@ -648,7 +648,7 @@ void test_log_format() {
   std::FILE* f = std::fopen(path.c_str(), "r");
   char line[512] = {0};
   check(f && std::fgets(line, sizeof line, f) &&
-            std::strcmp(line, "tick,t,status,fault,r0,y0,ytrue0,u0,uff0,r1,y1,ytrue1,u1,uff1\n") == 0,
+            std::strcmp(line, "tick,t,fault_code,reaction,r0,y0,ytrue0,u0,uff0,r1,y1,ytrue1,u1,uff1\n") == 0,
         "log header");
   check(f && std::fgets(line, sizeof line, f) &&
             std::strncmp(line, "3,0.029999999999999999,0,0,0.10000000000000001,", 47) == 0,

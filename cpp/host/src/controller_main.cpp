@@ -1,5 +1,11 @@
 // lqtrack-controller: the deployable controller, run here against emulated hardware.
-// Exit status: 0 clean run, 2 refused (flags, configuration, table, files), 3 faulted run.
+// Exit status (docs/exit-codes.md): 0 clean run, 2 refused (flags, configuration, table, files),
+// 3 faulted run, 4 an output could not be written, 128 + n ended by signal n.
+#include <fcntl.h>
+#include <signal.h>
+#include <unistd.h>
+
+#include <cerrno>
 #include <charconv>
 #include <cmath>
 #include <cstdint>
@@ -10,6 +16,7 @@
 #include <memory>
 
 #include "lqtrack/config.hpp"
+#include "lqtrack/exit_codes.hpp"
 #include "lqtrack/hil.hpp"
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/table.hpp"
@@ -32,14 +39,68 @@ const char kUsage[] =
     "  --realtime            pace ticks at the controller rate; report jitter and missed deadlines\n"
     "  --stats-interval S    print tracking statistics every S seconds as JSON lines on stdout\n"
     "                        (then --log is optional: long runs without a per-tick log)\n"
+    "  --log-buffer S        --realtime: seconds of log rows the writer thread may fall behind\n"
+    "                        before the run stops as an I/O error (default 10)\n"
     "  --check FILE          validate a table file (against --plant if given) and exit 0, or\n"
     "                        non-zero with the reason\n"
     "  --help                show this help\n"
     "\n"
-    "Exit status: 0 clean run, 2 refused input, 3 the run faulted (the log shows the fault).\n";
+    "SIGINT, SIGTERM and SIGHUP end the run after the current tick; the log is kept, its last\n"
+    "line `# truncated: ...`.\n"
+    "\n"
+    "Exit status: 0 clean run, 2 refused input, 3 the run faulted (the log shows the fault),\n"
+    "4 an output (log, stdout) could not be written, 128+n ended by signal n.\n";
 
-constexpr int kExitRefused = 2;
-constexpr int kExitFault = 3;
+using lqtrack::kExitBadInput;
+using lqtrack::kExitFault;
+using lqtrack::kExitIo;
+using lqtrack::kExitOk;
+using lqtrack::kExitSignal;
+
+// The signal that asked the run to end (0: none); set by the handler, read between ticks.
+volatile std::sig_atomic_t g_signal = 0;
+
+extern "C" void on_signal(int sig) { g_signal = sig; }
+
+const char* signal_name(int sig) {
+  switch (sig) {
+    case SIGINT: return "SIGINT";
+    case SIGTERM: return "SIGTERM";
+    case SIGHUP: return "SIGHUP";
+    default: return "a signal";
+  }
+}
+
+// SIGINT, SIGTERM, SIGHUP end the run between ticks. SA_RESTART keeps a write to the log from
+// being cut by one; clock_nanosleep returns EINTR regardless, so a paced run stops at once.
+// SIGPIPE is ignored: a closed stdout is an I/O error to report (exit 4), not a silent death
+// that would leave the log's temp file behind.
+void install_signal_handlers() {
+  struct sigaction sa {};
+  sa.sa_handler = on_signal;
+  sigemptyset(&sa.sa_mask);
+  sa.sa_flags = SA_RESTART;
+  for (int sig : {SIGINT, SIGTERM, SIGHUP}) sigaction(sig, &sa, nullptr);
+  std::signal(SIGPIPE, SIG_IGN);
+}
+
+// A closed stdin, stdout or stderr (`>&-`) is opened on /dev/null, so that the log file can
+// never get descriptor 1 and receive the statistics lines. Returns whether stdout was closed.
+bool guard_standard_descriptors() {
+  bool stdout_closed = false;
+  for (int fd = 0; fd <= 2; ++fd) {
+    if (::fcntl(fd, F_GETFD) != -1 || errno != EBADF) continue;
+    if (fd == 1) stdout_closed = true;
+    const int null = ::open("/dev/null", fd == 0 ? O_RDONLY : O_WRONLY);
+    if (null >= 0 && null != fd) {
+      ::dup2(null, fd);
+      ::close(null);
+    }
+  }
+  return stdout_closed;
+}
+
+bool g_stdout_closed = false;
 
 // Every error of the executable is one stderr line "lqtrack-controller: ...": control characters
 // (a newline in a file name or in a table's provenance) are escaped, not printed.
@@ -60,7 +121,18 @@ void print_error(const char* msg) {
 
 int refuse(const char* msg) {
   print_error(msg);
-  return kExitRefused;
+  return kExitBadInput;
+}
+
+// Exit 4 when what was printed on stdout did not arrive (a full disk, a closed stdout or pipe).
+int finish_stdout(int status) {
+  errno = 0;
+  if (!g_stdout_closed && std::fflush(stdout) == 0 && std::ferror(stdout) == 0) return status;
+  char msg[160];
+  std::snprintf(msg, sizeof msg, "cannot write to stdout: %s",
+                g_stdout_closed ? "it is closed" : std::strerror(errno ? errno : EIO));
+  print_error(msg);
+  return kExitIo;
 }
 
 struct Args {
@@ -75,6 +147,9 @@ struct Args {
   double stats_interval = 0.0;
   const char* stats_text = nullptr;
   bool has_stats = false;
+  double log_buffer = 10.0;
+  const char* log_buffer_text = nullptr;
+  bool has_log_buffer = false;
 };
 
 // A decimal number of seconds: from_chars, unlike strtod, takes no hex, no leading blanks and
@@ -100,7 +175,7 @@ int parse_args(int argc, char** argv, Args& a) {
     const char* f = argv[i];
     if (std::strcmp(f, "--help") == 0 || std::strcmp(f, "-h") == 0) {
       std::fputs(kUsage, stdout);
-      return 0;
+      return finish_stdout(kExitOk);
     }
   }
   for (int i = 1; i < argc; ++i) {
@@ -110,7 +185,8 @@ int parse_args(int argc, char** argv, Args& a) {
     else if (std::strcmp(f, "--plant") == 0) slot = &a.plant;
     else if (std::strcmp(f, "--log") == 0) slot = &a.log;
     else if (std::strcmp(f, "--check") == 0) slot = &a.check;
-    if (slot != nullptr || std::strcmp(f, "--duration") == 0 || std::strcmp(f, "--stats-interval") == 0) {
+    if (slot != nullptr || std::strcmp(f, "--duration") == 0 || std::strcmp(f, "--stats-interval") == 0 ||
+        std::strcmp(f, "--log-buffer") == 0) {
       if (i + 1 >= argc) {
         std::snprintf(msg, sizeof msg, "%s needs a value (see --help)", f);
         return refuse(msg);
@@ -135,6 +211,11 @@ int parse_args(int argc, char** argv, Args& a) {
         if (!parse_seconds(f, v, a.duration, msg, sizeof msg)) return refuse(msg);
         a.duration_text = v;
         a.has_duration = true;
+      } else if (std::strcmp(f, "--log-buffer") == 0) {
+        if (a.has_log_buffer) return refuse("--log-buffer given twice");
+        if (!parse_seconds(f, v, a.log_buffer, msg, sizeof msg)) return refuse(msg);
+        a.log_buffer_text = v;
+        a.has_log_buffer = true;
       } else {
         if (a.has_stats) return refuse("--stats-interval given twice");
         if (!parse_seconds(f, v, a.stats_interval, msg, sizeof msg)) return refuse(msg);
@@ -151,7 +232,7 @@ int parse_args(int argc, char** argv, Args& a) {
     }
   }
   if (a.check != nullptr) {
-    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats) {
+    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer) {
       return refuse("--check takes only a table file and optionally --plant (see --help)");
     }
     return -1;
@@ -159,6 +240,7 @@ int parse_args(int argc, char** argv, Args& a) {
   if (a.tables == nullptr) return refuse("missing --tables FILE (see --help)");
   if (a.plant == nullptr) return refuse("missing --plant PLANT.toml (see --help)");
   if (a.log == nullptr && !a.has_stats) return refuse("missing --log LOG.csv (or --stats-interval S; see --help)");
+  if (a.has_log_buffer && !a.realtime) return refuse("--log-buffer needs --realtime (batch runs write inline)");
   if (a.log != nullptr) {
     const char* inputs[][2] = {{"--tables", a.tables}, {"--plant", a.plant}};
     for (const auto& in : inputs) {
@@ -182,7 +264,7 @@ int check(const Args& a) {
   }
   if (a.plant == nullptr) {
     lqtrack::print_table_summary(a.check, table, stdout);
-    return 0;
+    return finish_stdout(kExitOk);
   }
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
@@ -194,17 +276,21 @@ int check(const Args& a) {
   char rate[32];
   std::fprintf(stdout, "%s: runs on %s (%s, %d axes, %s Hz)\n", a.check, a.plant, cfg->kind.c_str(),
                cfg->axes, lqtrack::format_shortest(rate, cfg->controller.rate_hz));
-  return 0;
+  return finish_stdout(kExitOk);
 }
 
 int run(const Args& a) {
   lqtrack::Error err;
+  char msg[512], rate[32];
+  if (a.has_stats && g_stdout_closed) {
+    print_error("--stats-interval: cannot write the statistics to stdout: it is closed");
+    return kExitIo;
+  }
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
   auto hil = std::make_unique<lqtrack::HilRun>();
   if (hil->setup(*cfg, a.tables, err) != lqtrack::Status::kOk) return refuse(err.message);
   lqtrack::HilOptions o;
-  char msg[512], rate[32];
   lqtrack::format_shortest(rate, cfg->controller.rate_hz);
   // The flags' messages quote the text as given (the HIL run's own would print the parsed value).
   const auto ticks_refused = [&](const char* flag, const char* text) {
@@ -220,35 +306,71 @@ int run(const Args& a) {
   if (a.has_stats && hil->ticks_for(a.stats_interval, stats_ticks, err) != lqtrack::Status::kOk) {
     return ticks_refused("--stats-interval", a.stats_text);
   }
+  // The ring is taken before the first tick; 2^24 rows bounds it (1.3 GB at 8 axes).
+  if (a.has_log_buffer && (hil->ticks_for(a.log_buffer, o.ring_rows, err) != lqtrack::Status::kOk ||
+                           o.ring_rows > (std::int64_t{1} << 24))) {
+    std::snprintf(msg, sizeof msg, "--log-buffer '%.40s': expected seconds giving 1 to 2^24 rows at %s Hz",
+                  a.log_buffer_text, rate);
+    return refuse(msg);
+  }
+  if (!a.has_log_buffer) o.ring_rows = std::max<std::int64_t>(1, std::llround(a.log_buffer * cfg->controller.rate_hz));
   o.realtime = a.realtime;
   o.stats_interval = a.has_stats ? a.stats_interval : 0.0;
   o.stats_out = stdout;
+  o.stop = &g_signal;
   lqtrack::CsvLog log;
   if (a.log != nullptr && log.open(a.log, hil->layout(), err) != lqtrack::Status::kOk) {
     return refuse(err.message);
   }
   lqtrack::HilResult res;
   if (hil->run(o, a.log ? &log : nullptr, res, err) != lqtrack::Status::kOk) return refuse(err.message);
-  if (a.log != nullptr && log.commit(err) != lqtrack::Status::kOk) return refuse(err.message);
+  const bool faulted = res.status.fault != lqtrack::Status::kOk;
   if (a.realtime) {
     std::fprintf(stderr,
                  "{\"realtime\": {\"ticks\": %lld, \"missed_deadlines\": %lld, \"jitter_median_s\": %.9g, "
-                 "\"jitter_max_s\": %.9g}}\n",
+                 "\"jitter_max_s\": %.9g, \"writer_backlog_max\": %lld}}\n",
                  static_cast<long long>(res.ticks), static_cast<long long>(res.realtime.missed),
-                 res.realtime.jitter_median, res.realtime.jitter_max);
+                 res.realtime.jitter_median, res.realtime.jitter_max,
+                 static_cast<long long>(res.realtime.backlog_max));
   }
-  if (res.status.fault != lqtrack::Status::kOk) {
-    print_error(res.fault);
-    return kExitFault;
+  // Output errors first, the fault line last: a fault is never lost behind an I/O error, and
+  // the last line is what a caller shows.
+  int status = faulted ? kExitFault : kExitOk;
+  if (res.output_failed) {
+    log.abandon();  // its rows stop short of what ran: nothing under the log's name
+    print_error(res.output_error);
+    status = faulted ? kExitFault : kExitIo;
+  } else {
+    if (res.stopped && a.log != nullptr) {
+      std::snprintf(msg, sizeof msg, "%s (signal %d) after %lld ticks", signal_name(g_signal),
+                    static_cast<int>(g_signal), static_cast<long long>(res.ticks));
+      log.mark_truncated(msg);
+    }
+    if (a.log != nullptr && log.commit(err) != lqtrack::Status::kOk) {
+      print_error(err.message);
+      status = faulted ? kExitFault : kExitIo;
+    } else if (res.stopped) {
+      std::snprintf(msg, sizeof msg, "stopped by %s after %lld ticks%s%s%s", signal_name(g_signal),
+                    static_cast<long long>(res.ticks), a.log ? "; the log " : "", a.log ? a.log : "",
+                    a.log ? " ends with '# truncated'" : "");
+      print_error(msg);
+    }
   }
-  return 0;
+  if (faulted) print_error(res.fault);
+  if (res.stopped) return kExitSignal + static_cast<int>(g_signal);
+  return status;
 }
 
 }  // namespace
 
 int main(int argc, char** argv) {
+  install_signal_handlers();
+  g_stdout_closed = guard_standard_descriptors();
   Args a;
   const int rc = parse_args(argc, argv, a);
   if (rc >= 0) return rc;
-  return a.check != nullptr ? check(a) : run(a);
+  const int status = a.check != nullptr ? check(a) : run(a);
+  // A run's statistics lines were checked as they went; this catches a final flush failure.
+  if (a.check == nullptr && a.has_stats && status == kExitOk) return finish_stdout(status);
+  return status;
 }

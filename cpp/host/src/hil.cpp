@@ -1,12 +1,16 @@
 #include "lqtrack/hil.hpp"
 
+#include <pthread.h>
+#include <signal.h>
 #include <time.h>
 
 #include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <chrono>
 #include <cmath>
 #include <cstring>
+#include <thread>
 
 namespace lqtrack {
 
@@ -56,8 +60,9 @@ struct Stats {
     }
   }
 
-  void print(const LogLayout& L, std::FILE* out) {
-    if (ticks == 0) return;
+  // False when the line could not be written (full disk, closed pipe: errno says which).
+  bool print(const LogLayout& L, std::FILE* out) {
+    if (ticks == 0) return true;
     char num[32];
     std::fprintf(out, "{\"t_start\": %s", (format_g17(num, t_first), num));
     std::fprintf(out, ", \"t_end\": %s, \"ticks\": %lld", (format_g17(num, t_last), num),
@@ -76,10 +81,109 @@ struct Stats {
     list("max_error", max_e, ne, false);
     list("max_abs_u", max_u, nu, false);
     std::fputs("}\n", out);
-    std::fflush(out);
+    errno = 0;
+    const bool ok = std::fflush(out) == 0 && std::ferror(out) == 0;
     *this = Stats();
+    return ok;
   }
 };
+
+// What becomes of each row after its tick: the log and the statistics lines. Inline in batch
+// mode, on the writer thread with --realtime. The first failed write stops it for good.
+class RowOutput {
+ public:
+  RowOutput(const LogLayout& L, LogSink* sink, std::int64_t stats_every, std::FILE* out)
+      : L_(L), sink_(sink), every_(stats_every), out_(out) {}
+
+  bool take(const double* row) {
+    if (sink_ != nullptr && !sink_->append(row)) {
+      sink_->describe_error(error_, sizeof error_);
+      return false;
+    }
+    if (every_ > 0) {
+      stats_.add(L_, row);
+      if (stats_.ticks >= every_) return print();
+    }
+    return true;
+  }
+  // The last, partial statistics interval.
+  bool finish() { return every_ == 0 || print(); }
+  const char* error() const { return error_; }
+
+ private:
+  bool print() {
+    if (stats_.print(L_, out_)) return true;
+    const int e = errno ? errno : EIO;
+    std::snprintf(error_, sizeof error_, "cannot write the statistics to %s: %s",
+                  out_ == stdout ? "stdout" : "their stream", std::strerror(e));
+    return false;
+  }
+
+  const LogLayout& L_;
+  LogSink* sink_;
+  std::int64_t every_;
+  std::FILE* out_;
+  Stats stats_;
+  char error_[400] = {0};
+};
+
+// Fixed-size lock-free single-producer (control thread) single-consumer (writer thread) ring
+// of log rows over storage taken before the first tick. push() never blocks: a full ring is
+// reported, and the run ends (the log must never silently lose a row).
+class RowRing {
+ public:
+  RowRing(double* storage, int columns, std::int64_t rows)
+      : buf_(storage), columns_(columns), rows_(rows) {}
+
+  bool push(const double* row) {
+    const std::int64_t h = head_.load(std::memory_order_relaxed);
+    if (h - tail_.load(std::memory_order_acquire) >= rows_) return false;
+    std::memcpy(slot(h), row, sizeof(double) * static_cast<std::size_t>(columns_));
+    head_.store(h + 1, std::memory_order_release);
+    return true;
+  }
+  std::int64_t backlog() const {
+    return head_.load(std::memory_order_relaxed) - tail_.load(std::memory_order_acquire);
+  }
+  const double* front() const {
+    const std::int64_t t = tail_.load(std::memory_order_relaxed);
+    return t == head_.load(std::memory_order_acquire) ? nullptr : slot(t);
+  }
+  void pop() { tail_.store(tail_.load(std::memory_order_relaxed) + 1, std::memory_order_release); }
+
+  std::atomic<bool> closed{false};  // producer: no more rows (drain them)
+  std::atomic<bool> discard{false}; // producer: the run failed, drop what is left
+  std::atomic<bool> failed{false};  // consumer: a write failed, RowOutput::error() says why
+
+ private:
+  double* slot(std::int64_t i) const { return buf_ + (i % rows_) * columns_; }
+
+  double* buf_;
+  int columns_;
+  std::int64_t rows_;
+  std::atomic<std::int64_t> head_{0}, tail_{0};
+};
+
+void writer_loop(RowRing& ring, RowOutput& out) {
+  const timespec idle = from_ns(1000000);  // 1 ms: the ring holds far more than that
+  for (;;) {
+    if (ring.discard.load(std::memory_order_acquire)) return;
+    if (const double* row = ring.front()) {
+      if (!out.take(row)) {
+        ring.failed.store(true, std::memory_order_release);
+        return;
+      }
+      ring.pop();
+      continue;
+    }
+    if (ring.closed.load(std::memory_order_acquire)) {
+      if (ring.front() != nullptr) continue;  // pushed just before closing
+      if (!out.finish()) ring.failed.store(true, std::memory_order_release);
+      return;
+    }
+    nanosleep(&idle, nullptr);
+  }
+}
 
 }  // namespace
 
@@ -179,28 +283,55 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
   if (total < 1 || total > kMaxTicks) {
     return err.set(Status::kUsage, "HIL run of %lld ticks, expected 1 to 2^40", static_cast<long long>(total));
   }
+  if (o.realtime && o.ring_rows < 1) {
+    return err.set(Status::kUsage, "HIL run with a ring of %lld rows, expected >= 1",
+                   static_cast<long long>(o.ring_rows));
+  }
   std::FILE* stats_out = o.stats_out ? o.stats_out : stdout;
   std::int64_t stats_every = 0;
   if (o.stats_interval > 0.0) {
     stats_every = std::max<std::int64_t>(1, std::llround(o.stats_interval * cfg_.controller.rate_hz));
   }
-  Stats stats;
+  RowOutput output(layout_, sink, stats_every, stats_out);
+  // --realtime: the ring and the writer thread exist before the first deadline.
+  if (o.realtime) ring_.assign(static_cast<std::size_t>(o.ring_rows * layout_.columns()), 0.0);
+  RowRing ring(ring_.data(), layout_.columns(), o.ring_rows);
+  std::thread writer;
+  if (o.realtime) {
+    // Signals (SIGINT, SIGTERM, ...) are for the control thread, which ends the run; the
+    // writer inherits a mask that blocks them all.
+    sigset_t all, old;
+    sigfillset(&all);
+    pthread_sigmask(SIG_SETMASK, &all, &old);
+    writer = std::thread(writer_loop, std::ref(ring), std::ref(output));
+    pthread_sigmask(SIG_SETMASK, &old, nullptr);
+  }
+  bool overflow = false;
   const std::int64_t first = k_;
   std::int64_t end = k_ + total;
   bool fault_seen = ctl_.faulted();
   const std::int64_t period_ns = std::llround(table_.period() * 1e9);
-  std::int64_t missed = 0, jitter_max = 0, paced = 0;
+  std::int64_t missed = 0, jitter_max = 0, paced = 0, backlog_max = 0;
   std::fill(jitter_hist_.begin(), jitter_hist_.end(), 0);
   const std::int64_t start_ns = now_ns() + 1000000;  // first deadline 1 ms ahead
   const auto wall0 = std::chrono::steady_clock::now();
+  const auto stop_requested = [&o] { return o.stop != nullptr && *o.stop != 0; };
 
   while (k_ < end) {
+    if (stop_requested()) {
+      res.stopped = true;
+      break;
+    }
     const std::int64_t n = k_ - first;
     std::int64_t deadline = 0;
     if (o.realtime) {
       deadline = start_ns + n * period_ns;
       const timespec ts = from_ns(deadline);
-      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+      while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR && !stop_requested()) {
+      }
+      if (stop_requested()) {
+        res.stopped = true;
+        break;
       }
       const std::int64_t late = std::max<std::int64_t>(0, now_ns() - deadline);
       jitter_max = std::max(jitter_max, late);
@@ -215,10 +346,17 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
       }
     }
     step();
-    if (sink) sink->append(row_);
-    if (stats_every) {
-      stats.add(layout_, row_);
-      if (stats.ticks >= stats_every) stats.print(layout_, stats_out);
+    if (o.realtime) {
+      // No file I/O here: the row is copied for the writer thread.
+      if (!ring.push(row_)) {
+        overflow = true;
+        break;
+      }
+      backlog_max = std::max(backlog_max, ring.backlog());
+      if (ring.failed.load(std::memory_order_acquire)) break;
+    } else if (!output.take(row_)) {
+      res.output_failed = true;
+      break;
     }
     if (o.realtime && now_ns() > deadline + period_ns) {
       ++missed;
@@ -229,13 +367,30 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
       end = std::min(end, ctl_.status().fault_tick + 1 + post_fault_ticks());
     }
   }
-  if (stats_every) stats.print(layout_, stats_out);
-  if (!ctl_.faulted()) ctl_.latch_pending_overrun();  // the last tick overran
+  if (o.realtime) {
+    (overflow ? ring.discard : ring.closed).store(true, std::memory_order_release);
+    writer.join();
+    if (overflow) {
+      res.output_failed = true;
+      std::snprintf(res.output_error, sizeof res.output_error,
+                    "the log writer fell more than %lld rows behind at tick %lld (--log-buffer): "
+                    "the log or stdout cannot keep up; run stopped",
+                    static_cast<long long>(o.ring_rows), static_cast<long long>(k_ - 1));
+    } else if (ring.failed.load(std::memory_order_acquire)) {
+      res.output_failed = true;
+    }
+  } else if (!res.output_failed && !output.finish()) {
+    res.output_failed = true;
+  }
+  if (res.output_failed && !overflow) {
+    std::snprintf(res.output_error, sizeof res.output_error, "%s", output.error());
+  }
+  if (!ctl_.faulted() && !res.stopped && !res.output_failed) ctl_.latch_pending_overrun();  // the last tick overran
 
   res.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   res.ticks = k_ - first;
   res.status = ctl_.status();
-  if (ctl_.faulted()) ctl_.describe_fault(res.fault, sizeof res.fault);
+  if (ctl_.faulted()) describe_fault(res.fault, sizeof res.fault);
   if (o.realtime && paced > 0) {
     std::int64_t half = (paced + 1) / 2, acc = 0, bin = 0;
     for (; bin < kJitterBins; ++bin) {
@@ -246,7 +401,19 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
     res.realtime.jitter_median = (static_cast<double>(bin) + 0.5) * 1e-6;
     res.realtime.jitter_max = static_cast<double>(jitter_max) * 1e-9;
   }
+  res.realtime.backlog_max = backlog_max;
   return Status::kOk;
+}
+
+void HilRun::describe_fault(char* buf, std::size_t size) const {
+  ctl_.describe_fault(buf, size);
+  if (ctl_.status().fault != Status::kFaultOverrun) return;
+  // Name the key that sets the limit, so the operator knows what to change.
+  const std::size_t used = std::strlen(buf);
+  if (used + 1 < size) {
+    std::snprintf(buf + used, size - used, "; faults.overrun_limit = %lld in %s sets the missed deadlines tolerated",
+                  static_cast<long long>(cfg_.controller.overrun_limit), cfg_.source.c_str());
+  }
 }
 
 }  // namespace lqtrack

@@ -1,8 +1,14 @@
 #include "lqtrack/run_log.hpp"
 
+#include <dirent.h>
+#include <fcntl.h>
+#include <limits.h>
+#include <signal.h>
 #include <sys/stat.h>
 #include <unistd.h>
 
+#include <algorithm>
+#include <atomic>
 #include <cerrno>
 #include <charconv>
 #include <cstdlib>
@@ -16,6 +22,40 @@ namespace {
 constexpr std::size_t kBufferBytes = std::size_t{1} << 20;
 constexpr std::size_t kRowBytesMax = static_cast<std::size_t>(kMaxLogColumns) * 32 + 2;
 
+// Temp files of one process for the same path get a sequence number each.
+std::atomic<unsigned> g_temp_sequence{0};
+
+// The temp name's stem: "." + the log's file name, cut so that stem + kTempTag + pid + "." + seq
+// fits NAME_MAX (a legal 254-byte log name still gets a temp file).
+std::string temp_stem(const std::string& name) {
+  constexpr std::size_t kSuffixMax = 13 + 10 + 1 + 10;  // kTempTag, pid, '.', sequence
+  const std::size_t keep = std::min(name.size(), static_cast<std::size_t>(NAME_MAX) - 1 - kSuffixMax);
+  return "." + name.substr(0, keep) + kTempTag;
+}
+
+// Removes `dir/<stem><pid>.<seq>` files whose pid is no longer alive: what a writer killed by
+// SIGKILL (or a power cut) left behind. A live pid, ours included, is never touched; neither
+// is anything but a regular file.
+void remove_stale_temps(const std::string& dir, const std::string& stem) {
+  DIR* d = ::opendir(dir.c_str());
+  if (d == nullptr) return;
+  const long self = static_cast<long>(::getpid());
+  while (const dirent* e = ::readdir(d)) {
+    const char* name = e->d_name;
+    if (std::strncmp(name, stem.c_str(), stem.size()) != 0) continue;
+    const char* digits = name + stem.size();
+    char* end = nullptr;
+    errno = 0;
+    const long pid = std::strtol(digits, &end, 10);
+    if (errno != 0 || end == digits || *end != '.' || pid <= 0 || pid == self) continue;
+    if (::kill(static_cast<pid_t>(pid), 0) == 0 || errno != ESRCH) continue;  // alive (or not ours to ask)
+    const std::string path = dir + "/" + name;
+    struct stat st {};
+    if (::lstat(path.c_str(), &st) == 0 && S_ISREG(st.st_mode)) ::unlink(path.c_str());
+  }
+  ::closedir(d);
+}
+
 std::string indexed(const char* stem, int j, int i, bool several) {
   std::string s = stem + std::to_string(j);
   if (several) s += "." + std::to_string(i);
@@ -27,7 +67,7 @@ std::string indexed(const char* stem, int j, int i, bool several) {
 void LogLayout::init(int axes, int p, int m, bool arm) {
   axes_ = axes, p_ = p, m_ = m, arm_ = arm;
   per_axis_ = 3 * p + 2 * m;
-  names_ = {"tick", "t", "status", "fault"};
+  names_ = {"tick", "t", "fault_code", "reaction"};
   for (int j = 0; j < axes; ++j) {
     for (int i = 0; i < p; ++i) names_.push_back(indexed("r", j, i, p > 1));
     for (int i = 0; i < p; ++i) names_.push_back(indexed("y", j, i, p > 1));
@@ -60,26 +100,26 @@ Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
                    path, S_ISDIR(st.st_mode) ? "it is a directory" : "it is not a regular file");
   }
   path_ = path;
-  temp_ = path_ + ".XXXXXX";
-  std::vector<char> name(temp_.begin(), temp_.end());
-  name.push_back('\0');
-  const int fd = ::mkstemp(name.data());
+  const std::filesystem::path target(path_);
+  const std::string dir = target.parent_path().string();
+  const std::string stem = temp_stem(target.filename().string());
+  remove_stale_temps(dir.empty() ? "." : dir, stem);
+  temp_ = (dir.empty() ? std::string() : dir + "/") + stem + std::to_string(::getpid()) + "." +
+          std::to_string(g_temp_sequence.fetch_add(1));
+  // O_EXCL: never write into a file someone else made; the mode is 0666 less the umask, an
+  // ordinary file's.
+  const int fd = ::open(temp_.c_str(), O_WRONLY | O_CREAT | O_EXCL | O_CLOEXEC, 0666);
   if (fd < 0) {
     const int e = errno;
-    const std::string dir = std::filesystem::path(path_).parent_path().string();
     return err.set(Status::kConfigIo, "%s: cannot create the log in directory %s: %s", path,
                    dir.empty() ? "." : dir.c_str(), std::strerror(e));
   }
-  temp_ = name.data();
-  // mkstemp makes the file 0600; a log is an ordinary file (0666 less the umask).
-  const mode_t mask = ::umask(0);
-  ::umask(mask);
-  ::fchmod(fd, 0666 & ~mask);
   file_ = ::fdopen(fd, "wb");
   if (file_ == nullptr) {
+    const int e = errno;
     ::close(fd);
     std::remove(temp_.c_str());
-    return err.set(Status::kConfigIo, "%s: cannot create the log: %s", path, std::strerror(errno));
+    return err.set(Status::kConfigIo, "%s: cannot create the log: %s", path, std::strerror(e));
   }
   // Unbuffered: rows are already gathered in buf_, and stdio's own buffer would be allocated
   // at the first write, in the middle of a run.
@@ -89,6 +129,7 @@ Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
   buf_.assign(kBufferBytes + kRowBytesMax, '\0');
   used_ = 0;
   write_failed_ = false;
+  write_errno_ = 0;
   for (int c = 0; c < columns_; ++c) {
     const std::string& n = layout.name(c);
     if (c) buf_[used_++] = ',';
@@ -99,8 +140,12 @@ Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
   return Status::kOk;
 }
 
-void CsvLog::append(const double* row) {
-  if (file_ == nullptr) return;
+void LogSink::describe_error(char* buf, std::size_t size) const {
+  std::snprintf(buf, size, "the log could not be written");
+}
+
+bool CsvLog::append(const double* row) {
+  if (file_ == nullptr || write_failed_) return false;
   char* p = buf_.data() + used_;
   for (int c = 0; c < columns_; ++c) {
     if (c) *p++ = ',';
@@ -113,24 +158,45 @@ void CsvLog::append(const double* row) {
   *p++ = '\n';
   used_ = static_cast<std::size_t>(p - buf_.data());
   if (used_ >= kBufferBytes) flush();
+  return !write_failed_;
 }
 
 void CsvLog::flush() {
-  if (used_ > 0 && std::fwrite(buf_.data(), 1, used_, file_) != used_) write_failed_ = true;
+  if (used_ > 0 && !write_failed_ && std::fwrite(buf_.data(), 1, used_, file_) != used_) {
+    write_failed_ = true;
+    write_errno_ = errno;
+  }
   used_ = 0;
+}
+
+void CsvLog::describe_error(char* buf, std::size_t size) const {
+  std::snprintf(buf, size, "%s: cannot write the log: %s", path_.c_str(),
+                std::strerror(write_errno_ ? write_errno_ : EIO));
+}
+
+void CsvLog::mark_truncated(const char* reason) {
+  if (file_ == nullptr) return;
+  if (used_ + 256 > buf_.size()) flush();
+  const int n = std::snprintf(buf_.data() + used_, 256, "# truncated: %.200s\n", reason);
+  if (n > 0) used_ += static_cast<std::size_t>(std::min(n, 255));
 }
 
 Status CsvLog::commit(Error& err) {
   if (file_ == nullptr) return err.set(Status::kConfigIo, "%s: log not open", path_.c_str());
   flush();
-  const int saved = errno;
-  const bool bad = write_failed_ || std::fflush(file_) != 0 || std::ferror(file_) != 0;
-  const int close_rc = std::fclose(file_);
+  errno = 0;
+  bool bad = write_failed_ || std::fflush(file_) != 0 || std::ferror(file_) != 0;
+  if (bad && write_errno_ == 0) write_errno_ = errno;
+  if (std::fclose(file_) != 0 && !bad) {  // a full disk may show only here (NFS, quotas)
+    bad = true;
+    write_errno_ = errno;
+  }
   file_ = nullptr;
-  if (bad || close_rc != 0) {
+  if (bad) {
     std::remove(temp_.c_str());
-    return err.set(Status::kConfigIo, "%s: cannot write the log: %s", path_.c_str(),
-                   std::strerror(errno ? errno : saved));
+    char msg[sizeof err.message];
+    describe_error(msg, sizeof msg);
+    return err.set(Status::kConfigIo, "%s", msg);
   }
   if (std::rename(temp_.c_str(), path_.c_str()) != 0) {
     const int e = errno;
@@ -153,11 +219,12 @@ MemoryLog::MemoryLog(const LogLayout& layout, std::int64_t capacity)
   for (auto& c : cols_) c.resize(static_cast<std::size_t>(capacity));
 }
 
-void MemoryLog::append(const double* row) {
-  if (rows_ >= capacity_) return;
+bool MemoryLog::append(const double* row) {
+  if (rows_ >= capacity_) return true;  // sized by the caller for the run; the rest is not kept
   const auto n = static_cast<std::size_t>(rows_);
   for (std::size_t c = 0; c < cols_.size(); ++c) cols_[c][n] = row[c];
   ++rows_;
+  return true;
 }
 
 }  // namespace lqtrack

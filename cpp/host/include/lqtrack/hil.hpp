@@ -2,9 +2,13 @@
 //   card.sample(k) -> controller.tick() -> plant.step(card.dac())
 // either as fast as possible (batch) or paced to absolute real-time deadlines (--realtime,
 // clock_nanosleep on CLOCK_MONOTONIC) with the tick jitter and missed deadlines measured. Log
-// rows and statistics are produced between ticks, never inside one.
+// rows and statistics are produced between ticks, never inside one. In batch mode they are
+// written inline; with --realtime the control thread only copies each row into a fixed-size
+// single-producer single-consumer ring, and a writer thread does the formatting and file I/O,
+// so a slow log or statistics device never delays a deadline.
 #pragma once
 
+#include <csignal>
 #include <cstdint>
 #include <cstdio>
 #include <vector>
@@ -23,20 +27,28 @@ struct HilOptions {
   bool realtime = false;
   double stats_interval = 0.0;    // s of controller time per JSON statistics line; 0: none
   std::FILE* stats_out = nullptr; // where those lines go (stdout if null)
+  // Non-zero (set by a signal handler): the run ends after the current tick.
+  const volatile std::sig_atomic_t* stop = nullptr;
+  // --realtime: rows the writer thread may fall behind the control thread (the ring's size).
+  std::int64_t ring_rows = 1024;
 };
 
 struct RealtimeReport {
   std::int64_t missed = 0;       // ticks that ended after the next tick's deadline
   double jitter_median = 0.0;    // s: wake-up lateness against the absolute deadline
   double jitter_max = 0.0;
+  std::int64_t backlog_max = 0;  // most rows waiting in the ring for the writer thread
 };
 
 struct HilResult {
   std::int64_t ticks = 0;        // ticks run
   ControllerStatus status;       // the controller's status after the last tick
-  char fault[400] = {0};         // describe_fault() when faulted, else empty
+  char fault[400] = {0};         // the fault's one-line description when faulted, else empty
   RealtimeReport realtime;
   double wall_seconds = 0.0;     // wall-clock time of the loop
+  bool stopped = false;          // ended early by HilOptions::stop
+  bool output_failed = false;    // ended at the first failed write of a row or statistics line
+  char output_error[400] = {0};  // ... and why
 };
 
 class HilRun {
@@ -53,7 +65,8 @@ class HilRun {
   Status ticks_for(double seconds, std::int64_t& ticks, Error& err) const;
 
   // Runs from the current tick. The run ends after o.ticks ticks, or post_fault_time after a
-  // fault, whichever is first. sink may be null (no log).
+  // fault, whichever is first; or after the current tick when *o.stop becomes non-zero, or at
+  // the first output that cannot be written (res.output_failed). sink may be null (no log).
   Status run(const HilOptions& o, LogSink* sink, HilResult& res, Error& err);
 
   // One lockstep tick (bindings and tests); fills row() with its log row.
@@ -73,6 +86,7 @@ class HilRun {
 
  private:
   void fill_row();
+  void describe_fault(char* buf, std::size_t size) const;
 
   RunConfig cfg_;
   Table table_;
@@ -83,6 +97,7 @@ class HilRun {
   double ytrue_[kMaxChannels] = {};
   double row_[kMaxLogColumns] = {};
   std::vector<std::int64_t> jitter_hist_;  // 1 us bins, taken at setup
+  std::vector<double> ring_;               // --realtime rows for the writer, taken before the loop
 };
 
 }  // namespace lqtrack

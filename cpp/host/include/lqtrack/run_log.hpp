@@ -1,8 +1,9 @@
-// The per-tick run log (contract C): header `tick,t,status,fault`, then per axis j
+// The per-tick run log (contract C): header `tick,t,fault_code,reaction`, then per axis j
 // `r{j},y{j},ytrue{j},u{j},uff{j}` (with p or m > 1: `r{j}.{i}` ...), and for the arm per joint i
 // `q{i},tau{i}`. The HIL loop fills one row of doubles after each tick; sinks store it. The CSV
 // sink formats the row after the tick into a buffer it flushes now and then (never inside the
-// control tick) and writes the file atomically: temp file beside the target, renamed at commit.
+// control tick) and writes the file atomically: a temp file `.NAME.lqtrack-tmp.PID.N` beside
+// the target, renamed at commit. A run cut short ends with the line `# truncated: REASON`.
 #pragma once
 
 #include <cstdint>
@@ -46,8 +47,13 @@ class LogLayout {
 class LogSink {
  public:
   virtual ~LogSink() = default;
-  virtual void append(const double* row) = 0;
+  // False once a write has failed: the run stops at once and describe_error() says why.
+  virtual bool append(const double* row) = 0;
+  virtual void describe_error(char* buf, std::size_t size) const;
 };
+
+// Marks the temp files of CsvLog; the part after it is the writer's pid.
+constexpr const char* kTempTag = ".lqtrack-tmp.";
 
 // One double -> text exactly as printf("%.17g"); returns the length. buf needs 32 bytes.
 int format_g17(char* buf, double v);
@@ -60,11 +66,17 @@ class CsvLog : public LogSink {
   ~CsvLog() override { abandon(); }
 
   // Creates a temp file beside `path` and writes the header. Refused (nothing created): a path
-  // that is a directory or not a regular file, a missing or unwritable directory.
+  // that is a directory or not a regular file, a missing or unwritable directory. First removes
+  // the temp files of earlier writers of the same path that are no longer alive (SIGKILL).
   Status open(const char* path, const LogLayout& layout, Error& err);
-  void append(const double* row) override;
-  // Flushes, closes and renames the temp file onto the path.
+  bool append(const double* row) override;
+  void describe_error(char* buf, std::size_t size) const override;
+  // Ends the rows with the line `# truncated: <reason>` (a run cut short by a signal).
+  void mark_truncated(const char* reason);
+  // Flushes, closes and renames the temp file onto the path; on a write error the temp file is
+  // removed and nothing is left under the path.
   Status commit(Error& err);
+  const std::string& temp_path() const { return temp_; }
   // Closes and removes the temp file (a refused or failed run leaves nothing).
   void abandon();
   bool is_open() const { return file_ != nullptr; }
@@ -78,6 +90,7 @@ class CsvLog : public LogSink {
   std::vector<char> buf_;
   std::size_t used_ = 0;
   bool write_failed_ = false;
+  int write_errno_ = 0;
 };
 
 // Keeps every row in memory, column by column (for the Python bindings: the columns become
@@ -85,7 +98,7 @@ class CsvLog : public LogSink {
 class MemoryLog : public LogSink {
  public:
   MemoryLog(const LogLayout& layout, std::int64_t capacity);
-  void append(const double* row) override;
+  bool append(const double* row) override;
   std::int64_t rows() const { return rows_; }
   std::vector<double>& column(int c) { return cols_[static_cast<std::size_t>(c)]; }
 
@@ -98,14 +111,26 @@ class MemoryLog : public LogSink {
 class TeeLog : public LogSink {
  public:
   TeeLog(LogSink* a, LogSink* b) : a_(a), b_(b) {}
-  void append(const double* row) override {
-    if (a_) a_->append(row);
-    if (b_) b_->append(row);
+  bool append(const double* row) override {
+    if (a_ && !a_->append(row)) {
+      failed_ = a_;
+      return false;
+    }
+    if (b_ && !b_->append(row)) {
+      failed_ = b_;
+      return false;
+    }
+    return true;
+  }
+  void describe_error(char* buf, std::size_t size) const override {
+    if (failed_) failed_->describe_error(buf, size);
+    else LogSink::describe_error(buf, size);
   }
 
  private:
   LogSink* a_;
   LogSink* b_;
+  const LogSink* failed_ = nullptr;
 };
 
 }  // namespace lqtrack
