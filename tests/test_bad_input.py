@@ -358,7 +358,7 @@ RUN_CASES = [
 ]
 
 # `lqtrack report` reads a run log (docs/runtime-config.md) named <job>-<run>.log.csv.
-LOG_HEADER = b"tick,t,status,fault,r0,y0,ytrue0,u0,uff0\n"
+LOG_HEADER = b"tick,t,fault_code,reaction,r0,y0,ytrue0,u0,uff0\n"
 
 
 def report_case(cid: str, log: bytes | None, words: tuple[str, ...]) -> Case:
@@ -371,7 +371,7 @@ def report_case(cid: str, log: bytes | None, words: tuple[str, ...]) -> Case:
 
 REPORT_CASES = [
     report_case("report-log-missing", None, ("bad-p.log.csv", "No such file")),
-    report_case("report-log-empty", b"", ("bad-p.log.csv", "tick,t,status,fault")),
+    report_case("report-log-empty", b"", ("bad-p.log.csv", "tick,t,fault_code,reaction")),
     report_case("report-log-garbage", bytes(range(256)) * 8, ("bad-p.log.csv", "run log")),
     report_case("report-log-ragged", LOG_HEADER + b"0,0,0,0,0,0,0,0,0\n1,0.01,0,0,0\n",
                 ("bad-p.log.csv", "columns", "9")),
@@ -400,9 +400,9 @@ FRESH_OUTPUT_CASES = [
     fresh_report_case("fresh-report-log-is-directory", None, ("bad-p.log.csv", "directory"),
                       **{"bad-p.log.csv": None}),
     fresh_report_case("fresh-report-log-empty", b"", ("bad-p.log.csv:", "empty file",
-                                                      "tick,t,status,fault")),
+                                                      "tick,t,fault_code,reaction")),
     fresh_report_case("fresh-report-log-no-header", GOOD_ROWS,
-                      ("bad-p.log.csv:1:", "missing header", "tick,t,status,fault")),
+                      ("bad-p.log.csv:1:", "missing header", "tick,t,fault_code,reaction")),
     fresh_report_case("fresh-report-log-field-count", LOG_HEADER + GOOD_ROWS + b"2,0.02,0,0\n",
                       ("bad-p.log.csv:4:", "4 columns", "expected 9")),
     fresh_report_case("fresh-report-log-not-a-number",
@@ -414,7 +414,8 @@ FRESH_OUTPUT_CASES = [
     # a well-formed log that does not fit the job: named, still nothing created
     fresh_report_case("fresh-report-log-too-short", LOG_HEADER + GOOD_ROWS,
                       ("bad-p.log.csv", "2 rows", "too few")),
-    fresh_report_case("fresh-report-log-no-axis-columns", b"tick,t,status,fault\n" + b"".join(
+    fresh_report_case("fresh-report-log-no-axis-columns",
+                      b"tick,t,fault_code,reaction\n" + b"".join(
         f"{k},{k / 100:g},0,0\n".encode() for k in range(10)), ("bad-p.log.csv", "'r0'")),
     Case("fresh-report-job-is-png", "lqtrack",
          ("report", "{d}/bad-p.log.csv", "-o", "{d}/fresh", "--job", "{d}/job.png"),
@@ -679,13 +680,13 @@ def test_matrix_size() -> None:
 # read_log itself: the whole one-line message, file:line as in the file (CRLF rows too)
 READ_LOG_CASES = {
     "empty": (b"", "{p}: empty file, expected an lqtrack run log with the header "
-              "'tick,t,status,fault,...'"),
+              "'tick,t,fault_code,reaction,...'"),
     "blank-lines-only": (b"\n\r\n\n", "{p}: empty file, expected an lqtrack run log with the "
-                         "header 'tick,t,status,fault,...'"),
-    "no-header": (GOOD_ROWS, "{p}:1: missing header line, expected 'tick,t,status,fault,...' "
-                  "before the first row"),
+                         "header 'tick,t,fault_code,reaction,...'"),
+    "no-header": (GOOD_ROWS, "{p}:1: missing header line, expected "
+                  "'tick,t,fault_code,reaction,...' before the first row"),
     "other-csv": (b"time,pos\n0,1\n", "{p}:1: not an lqtrack run log (header starts "
-                  "'time,pos', expected 'tick,t,status,fault')"),
+                  "'time,pos', expected 'tick,t,fault_code,reaction')"),
     "field-count": (LOG_HEADER + GOOD_ROWS + b"2,0.02,0,0,0,0,0,0,0,7\n",
                     "{p}:4: 10 columns, expected 9 as in the header"),
     "text-cell": (LOG_HEADER.replace(b"\n", b"\r\n") + b"0,0,0,0,0,0,0,0,0\r\n"
@@ -694,13 +695,13 @@ READ_LOG_CASES = {
     "nul-in-cell": (LOG_HEADER + b"0,0,0,0,0,0\x00.5,0,0,0\n",
                     "{p}:2: '0\\x00.5' in column y0 is not a number"),
     "fractional-status": (LOG_HEADER + GOOD_ROWS.replace(b"1,0.01,0", b"1,0.01,0.5"),
-                          "{p}:3: '0.5' in column status is not an integer"),
+                          "{p}:3: '0.5' in column fault_code is not an integer"),
     "non-ascii": (LOG_HEADER + GOOD_ROWS + "2,0.02,0,0,0,0,0,0,0 \u00b5\n".encode(),
                   "{p}:4: not an lqtrack run log (byte 0xc2 is not ASCII text; expected the "
-                  "header 'tick,t,status,fault,...')"),
-    "repeated-column": (b"tick,t,status,fault,r0,r0\n", "{p}:1: header names column 'r0' "
+                  "header 'tick,t,fault_code,reaction,...')"),
+    "repeated-column": (b"tick,t,fault_code,reaction,r0,r0\n", "{p}:1: header names column 'r0' "
                         "twice"),
-    "unnamed-column": (b"tick,t,status,fault,,u0\n", "{p}:1: header column 5 has no name"),
+    "unnamed-column": (b"tick,t,fault_code,reaction,,u0\n", "{p}:1: header column 5 has no name"),
 }
 
 
@@ -728,7 +729,7 @@ def test_read_log_reads_what_the_contract_allows(tmp_path: Path) -> None:
     log = read_log(path)
     assert list(log) == LOG_HEADER.decode().strip().split(",")
     assert log["tick"].dtype == np.int64 and log["tick"].tolist() == [0, 1]
-    assert log["status"].tolist() == [0, 300] and log["fault"].tolist() == [0, 1]
+    assert log["fault_code"].tolist() == [0, 300] and log["reaction"].tolist() == [0, 1]
     assert log["r0"].tolist() == [0.5, 0.25] and np.isnan(log["y0"][0])
     assert log["u0"][0] == -np.inf and log["y0"][1] == 1e-3
     path.write_bytes(LOG_HEADER)

@@ -135,7 +135,7 @@ def test_a_faulted_run_keeps_its_log_and_fails_the_command(tmp_path, capsys):
     job.write_text(text)
     shutil.copy(EXAMPLES / "csv_import.csv", tmp_path / "csv_import.csv")
     out = tmp_path / "out"
-    assert main(["run", str(job), "-o", str(out)]) == 2
+    assert main(["run", str(job), "-o", str(out)]) == 3  # EXIT_FAULT (docs/exit-codes.md)
     err = capsys.readouterr().err.strip()
     assert "\n" not in err and "2 run(s) faulted" in err and "p:" in err and "lq_full:" in err
     for run in ("p", "lq_full"):

@@ -37,9 +37,9 @@ def faulted_run(tmp_path, tables, toml_text, **kw):
 
 def assert_fault_rows(log, tick, status, reaction, post_ticks):
     """Rows before `tick` normal, from `tick` on the fault and reaction, post_ticks more rows."""
-    assert np.all(log["status"][:tick] == 0) and np.all(log["fault"][:tick] == 0)
-    assert np.all(log["status"][tick:] == status)
-    assert np.all(log["fault"][tick:] == reaction)
+    assert np.all(log["fault_code"][:tick] == 0) and np.all(log["reaction"][:tick] == 0)
+    assert np.all(log["fault_code"][tick:] == status)
+    assert np.all(log["reaction"][tick:] == reaction)
     assert log["tick"][-1] == tick + post_ticks
     assert np.array_equal(log["tick"], np.arange(tick + post_ticks + 1))
 
@@ -159,7 +159,7 @@ def test_end_of_tables_within_duration_is_clean(tmp_path):
     text = single_integrator_toml(controller='at_end = "stop"')
     plant = plant_file(tmp_path / "plant.toml", text)
     run_controller(tables, plant, tmp_path / "log.csv")  # default duration: the table's rows
-    assert np.all(read_log(tmp_path / "log.csv")["status"] == 0)
+    assert np.all(read_log(tmp_path / "log.csv")["fault_code"] == 0)
 
 
 def test_overrun_in_realtime(tmp_path):

@@ -9,14 +9,14 @@ from __future__ import annotations
 import json
 import math
 import os
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from . import references
-from .errors import InputError, RuntimeFault, SolverError
+from .errors import EXIT_FAULT, InputError, RuntimeFault, SolverError
 from .jobs import Job, RunSpec, load_job
 from .tables import Tables, write_tables
 
@@ -119,15 +119,18 @@ def arm_initial_q(job: Job, p: np.ndarray) -> tuple[float, float]:
 
 def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         only: Sequence[str] | None = None, realtime: bool = False,
-        duration: float | None = None) -> dict[str, Path]:
+        duration: float | None = None,
+        on_realtime: Callable[[str, dict[str, Any] | None], None] | None = None
+        ) -> dict[str, Path]:
     """Run the compiled controller for each run of `job`; returns run name -> log path.
+    With `realtime`, on_realtime(run name, the controller's timing report) follows each run.
 
     Tables are read from `tables_dir` (as written by generate), or generated into `out` first.
     A run that faults (the controller's exit 3: its log shows the fault) does not stop the
     others; after the last one RuntimeFault names every faulted run.
     """
     from .plant_config import plant_toml
-    from .runner import run_controller
+    from .runner import realtime_report, run_controller
 
     if duration is not None and not (math.isfinite(duration) and duration > 0.0):
         raise InputError(f"--duration {duration!r}: expected a number of seconds > 0")
@@ -160,12 +163,16 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         log = out / f"{stem(job, spec)}.log.csv"
         fault = None
         try:
-            run_controller(tab, plant, log, duration=duration or job.duration, realtime=realtime)
+            stderr = run_controller(tab, plant, log, duration=duration or job.duration,
+                                    realtime=realtime).stderr
         except RuntimeFault as exc:
-            if getattr(exc, "returncode", None) != 3:
-                raise  # refused input: nothing ran
+            if exc.returncode != EXIT_FAULT:
+                raise  # refused input, an output error or a signal: stop here
             fault = str(exc)
             faults.append(f"{spec.name}: {fault}")
+            stderr = getattr(exc, "stderr", "")
+        if realtime and on_realtime is not None:
+            on_realtime(spec.name, realtime_report(stderr))
         meta = {"job_file": str(job.path.resolve()), "job_hash": job.hash, "job": job.name,
                 "run": spec.name, "law": spec.law, "title": spec.title,
                 "tables": str(tab.resolve()), "plant": str(plant.resolve()), "fault": fault}

@@ -63,7 +63,7 @@ def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, 
                          f"t0 + k T (T = {job.T} s)")
     y = _columns(log, "ytrue", J)[:N]
     u = _columns(log, "u", J)[:N]
-    status = np.asarray(log["status"])  # every row: a fault may come after the reference ends
+    status = np.asarray(log["fault_code"])  # every row: a fault may come after the reference ends
     segs = [s for s in reference.segments if s.t_start < t[-1]]
     corners = [c for c in reference.corners if t[0] < c < t[-1]]
     ramps = metrics.ramp_errors(t, r, y, segs)
@@ -72,6 +72,7 @@ def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, 
         "job": job.name, "job_hash": job.hash, "run": spec.name, "law": spec.law,
         "title": spec.title, "unit": job.unit, "u_unit": job.u_unit, "samples": int(N),
         "T": job.T, "faulted": bool(np.any(status != 0)),
+        "truncated": getattr(log, "truncated", None),  # a signal ended the run early: why
         **metrics.error_stats(t, r, y, u),
     }
     moving = [m for m in ramps if np.linalg.norm(m["slope"]) > 0]

@@ -1,25 +1,41 @@
 """Start the compiled controller, ``lqtrack-controller``, and read its per-tick log.
 
 The executable, not the bindings, is what a user deploys, so end-to-end runs go through it.
-The log (contract C, docs/runtime-config.md) has the header ``tick,t,status,fault`` and per
-axis ``r{j},y{j},ytrue{j},u{j},uff{j}`` (the arm adds ``q{i},tau{i}``), numbers as ``%.17g``.
+The log (contract C, docs/runtime-config.md) has the header ``tick,t,fault_code,reaction`` and
+per axis ``r{j},y{j},ytrue{j},u{j},uff{j}`` (the arm adds ``q{i},tau{i}``), numbers as
+``%.17g``; a run ended by a signal has the last line ``# truncated: REASON``.
+
+The controller is a child process that never outlives its parent: SIGINT and SIGTERM to this
+process are forwarded to it, the kernel sends it SIGTERM if this process dies
+(PR_SET_PDEATHSIG), and every exit path of run_controller waits for it.
 """
 
 from __future__ import annotations
 
+import ctypes
+import json
 import os
 import shutil
+import signal
 import subprocess
+import sys
 import sysconfig
+import threading
 from collections.abc import Sequence
 from pathlib import Path
+from types import FrameType
+from typing import Any
 
 import numpy as np
 
-from .errors import InputError, RuntimeFault
+from .errors import EXIT_FAULT, EXIT_SIGNAL, InputError, RuntimeFault
 
 EXECUTABLE = "lqtrack-controller"
-INTEGER_COLUMNS = ("tick", "status", "fault")
+INTEGER_COLUMNS = ("tick", "fault_code", "reaction")
+FORWARDED_SIGNALS = (signal.SIGINT, signal.SIGTERM)
+TRUNCATED_PREFIX = "# truncated: "
+_PR_SET_PDEATHSIG = 1
+_LIBC = ctypes.CDLL(None, use_errno=True) if sys.platform.startswith("linux") else None
 
 
 def find_controller() -> Path:
@@ -48,6 +64,70 @@ def _reason(stderr: str, returncode: int) -> str:
     return last[len(prefix):] if last.startswith(prefix) else last
 
 
+def _child_setup(parent: int) -> None:
+    """In the forked child before exec: die with the parent (Linux), and if the parent is
+    already gone (it died between fork and prctl), do not start at all."""
+    if _LIBC is not None:
+        _LIBC.prctl(_PR_SET_PDEATHSIG, signal.SIGTERM, 0, 0, 0)
+    if os.getppid() != parent:
+        os._exit(EXIT_SIGNAL + signal.SIGTERM)
+
+
+def signal_name(number: int) -> str:
+    try:
+        return signal.Signals(number).name
+    except ValueError:
+        return f"signal {number}"
+
+
+def _run_child(cmd: list[str]) -> tuple[subprocess.CompletedProcess[str], int]:
+    """Run cmd to completion; returns the process and the signal forwarded to it (0: none)."""
+    received: list[int] = []
+    previous: dict[int, Any] = {}
+    proc: subprocess.Popen[str] | None = None
+
+    def forward(signum: int, _frame: FrameType | None) -> None:
+        received.append(signum)
+        if proc is not None and proc.poll() is None:
+            proc.send_signal(signum)
+
+    main = threading.current_thread() is threading.main_thread()
+    try:
+        if main:  # handlers can only be set in the main thread
+            for sig in FORWARDED_SIGNALS:
+                previous[sig] = signal.signal(sig, forward)
+        parent = os.getpid()
+        proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                preexec_fn=lambda: _child_setup(parent))
+        if received:  # a signal between installing the handlers and the child's start
+            proc.send_signal(received[0])
+        out, err = proc.communicate()
+        return subprocess.CompletedProcess(cmd, proc.returncode, out, err), \
+            received[0] if received else 0
+    finally:
+        if proc is not None and proc.poll() is None:  # an exception on the way: no orphan
+            proc.terminate()
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                proc.wait()
+        for sig, handler in previous.items():
+            signal.signal(sig, signal.SIG_DFL if handler is None else handler)
+
+
+def realtime_report(stderr: str) -> dict[str, Any] | None:
+    """The ``{"realtime": {...}}`` line a --realtime run prints on stderr, or None."""
+    for line in stderr.splitlines():
+        if line.startswith('{"realtime"'):
+            try:
+                report = json.loads(line)["realtime"]
+            except (ValueError, KeyError, TypeError):
+                return None
+            return report if isinstance(report, dict) else None
+    return None
+
+
 def run_controller(
     tables: str | os.PathLike[str],
     plant: str | os.PathLike[str],
@@ -61,8 +141,10 @@ def run_controller(
 
     Returns the completed process (stdout holds ``--stats-interval`` lines, stderr the
     ``--realtime`` report). Raises RuntimeFault with the executable's one-line reason on any
-    non-zero exit: a refused input (exit 2) or a faulted run (exit 3, the log is still written
-    and shows the fault); ``exc.returncode`` tells them apart.
+    non-zero exit; ``exc.returncode`` is its exit code (docs/exit-codes.md): 2 refused input,
+    3 a faulted run (the log is still written and shows the fault), 4 an output could not be
+    written, 128 + n stopped by signal n (SIGINT or SIGTERM to this process is forwarded to the
+    controller, which keeps the log marked truncated).
     """
     cmd = [str(find_controller()), "--tables", os.fspath(tables), "--plant", os.fspath(plant)]
     if log is not None:
@@ -72,21 +154,45 @@ def run_controller(
     if realtime:
         cmd.append("--realtime")
     cmd += [str(a) for a in extra]
-    proc = subprocess.run(cmd, capture_output=True, text=True, check=False)
-    if proc.returncode != 0:
-        exc = RuntimeFault(_reason(proc.stderr, proc.returncode))
-        exc.returncode = proc.returncode  # type: ignore[attr-defined]
+    proc, forwarded = _run_child(cmd)
+    code = proc.returncode
+    if code < 0:  # killed by a signal it could not handle (SIGKILL, ...)
+        code = EXIT_SIGNAL - code
+    if forwarded and code in (0, EXIT_FAULT):  # it had finished when the signal came
+        code = EXIT_SIGNAL + forwarded
+    if code != 0:
+        reason = _reason(proc.stderr, code)
+        stopped = f"{EXECUTABLE}: stopped by "
+        for line in proc.stderr.splitlines():  # a fault (the last line) before the signal
+            if line.startswith(stopped) and not reason.startswith("stopped by "):
+                reason = f"{line[len(EXECUTABLE) + 2:]}; {reason}"
+        if proc.returncode < 0:
+            reason = f"{EXECUTABLE} was killed by {signal_name(-proc.returncode)}"
+        elif forwarded and proc.returncode in (0, EXIT_FAULT):
+            reason = f"stopped by {signal_name(forwarded)} after the run had ended" + (
+                f": {reason}" if proc.returncode else "")
+        exc = RuntimeFault(reason, code)
         exc.stderr = proc.stderr  # type: ignore[attr-defined]
         exc.stdout = proc.stdout  # type: ignore[attr-defined]
         raise exc
     return proc
 
 
-LOG_HEADER = "tick,t,status,fault"
+class RunLog(dict[str, np.ndarray]):
+    """The columns of a run log by name; ``truncated`` is the reason from the log's last line
+    ``# truncated: REASON`` when a signal cut the run short, else None."""
+
+    truncated: str | None = None
 
 
-def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Columns of a per-tick log by name: float64 arrays, int64 for tick, status and fault.
+LOG_HEADER = "tick,t,fault_code,reaction"
+# Before the columns were named for what they hold; such logs are read with the new names.
+_OLD_HEADER = "tick,t,status,fault"
+
+
+def read_log(path: str | os.PathLike[str]) -> RunLog:
+    """Columns of a per-tick log by name: float64 arrays, int64 for tick, fault_code and
+    reaction; ``.truncated`` says whether (and why) the run was cut short.
 
     Raises InputError naming the file, the line (1-based, as in the file) and what was
     expected for an unreadable, empty, non-ASCII or malformed log.
@@ -110,6 +216,9 @@ def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
                          f"'{LOG_HEADER},...'")
     names = _header(p, lines[0].rstrip("\r"))
     body = [line.rstrip("\r") for line in lines[1:]]  # CRLF rows too
+    truncated = None
+    if body and body[-1].startswith(TRUNCATED_PREFIX):
+        truncated = body.pop()[len(TRUNCATED_PREFIX):].strip() or "no reason given"
     for i, line in enumerate(body):
         if line.count(",") != len(names) - 1:
             raise InputError(f"{p}:{i + 2}: {line.count(',') + 1} columns, expected "
@@ -119,7 +228,8 @@ def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
                 if body else np.zeros((0, len(names))))
     except ValueError:
         rows = _parse_rows(p, names, body)
-    out: dict[str, np.ndarray] = {}
+    out = RunLog()
+    out.truncated = truncated
     for j, name in enumerate(names):
         col = np.ascontiguousarray(rows[:, j])
         if name in INTEGER_COLUMNS:
@@ -136,6 +246,8 @@ def read_log(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
 def _header(p: Path, header: str) -> list[str]:
     """The column names of line 1, checked: the contract's first four, no blank or repeated."""
     names = header.split(",")
+    if names[:4] == _OLD_HEADER.split(","):
+        names[2:4] = LOG_HEADER.split(",")[2:4]
     if names[:4] != LOG_HEADER.split(","):
         if all(_is_number(v) for v in names):
             raise InputError(f"{p}:1: missing header line, expected '{LOG_HEADER},...' "

@@ -15,6 +15,10 @@ def run(args: argparse.Namespace) -> int:
     job = load_job(args.job) if args.job else None
     doc = report([Path(p) for p in args.logs], out, job=job, figures=not args.no_figures)
     print(format_table(list(doc["runs"].values())))
+    for key, m in doc["runs"].items():
+        if m.get("truncated"):
+            print(f"{key}: the run was truncated ({m['truncated']}): the metrics cover only the "
+                  f"{m['samples']} ticks before it")
     print(f"metrics: {out / 'metrics.json'}")
     return 0
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import argparse
 import math
 from pathlib import Path
+from typing import Any
 
 from ..jobs import load_job
 from ..pipeline import run as run_job
@@ -23,11 +24,23 @@ def seconds(text: str) -> float:
     return value
 
 
+def realtime_line(name: str, report: dict[str, Any] | None) -> str:
+    """One line of operator feedback per --realtime run: jitter and missed deadlines."""
+    if not report:
+        return f"{name}: realtime: no timing report from lqtrack-controller"
+    return (f"{name}: realtime: {report.get('ticks')} ticks, jitter median "
+            f"{1e3 * float(report.get('jitter_median_s', 0.0)):.3f} ms, max "
+            f"{1e3 * float(report.get('jitter_max_s', 0.0)):.3f} ms, "
+            f"{report.get('missed_deadlines')} missed deadlines")
+
+
 def run(args: argparse.Namespace) -> int:
     out = output_dir(args.output)
     job = load_job(args.job)
     logs = run_job(job, out, tables_dir=Path(args.tables) if args.tables else None,
-                   only=args.run, realtime=args.realtime, duration=args.duration)
+                   only=args.run, realtime=args.realtime, duration=args.duration,
+                   on_realtime=lambda name, rep: print(realtime_line(f"{job.name}/{name}", rep),
+                                                       flush=True))
     for name, path in logs.items():
         print(f"{name}: {path}")
     return 0
