@@ -236,3 +236,39 @@ def test_a_full_ring_ends_the_run_as_an_io_error(tmp_path):
     assert err[1].endswith(" (--log-buffer): the log or stdout cannot keep up; run stopped")
     assert not log.exists()
     assert [p.name for p in tmp_path.iterdir() if ".lqtrack-tmp." in p.name] == []
+
+
+def test_a_signal_ends_a_run_whose_writer_is_stuck(tmp_path):
+    """Nobody reads stdout: the writer thread is blocked in a write. SIGTERM still ends the run
+    within the 2 s it may take to drain, as exit 143; its log, missing rows, is removed."""
+    import fcntl
+    import os
+    import signal
+    import subprocess
+    import time
+
+    from lqtrack.runner import find_controller
+
+    tables = write(tmp_path / "p.lqt", p_tables(ramp(200, 0.5), 8.0))
+    plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(faults="overrun_limit = 1000"))
+    log = tmp_path / "rt.csv"
+    r, w = os.pipe()
+    fcntl.fcntl(w, F_SETPIPE_SZ, 4096)
+    proc = subprocess.Popen([str(find_controller()), "--tables", str(tables), "--plant",
+                             str(plant), "--log", str(log), "--realtime", "--duration", "60",
+                             "--stats-interval", "0.01"], stdout=w, stderr=subprocess.PIPE,
+                            text=True)
+    os.close(w)
+    time.sleep(0.6)  # the pipe is full after ~0.25 s
+    t0 = time.monotonic()
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=10)  # without reading stdout
+    took = time.monotonic() - t0
+    os.close(r)
+    err = proc.stderr.read().splitlines()
+    assert proc.returncode == 143, err
+    assert 1.5 < took < 5.0, took
+    assert err[-1].startswith("lqtrack-controller: the log writer could not write its last rows "
+                              "within 2 s of the signal"), err
+    assert not log.exists()
+    assert [p.name for p in tmp_path.iterdir() if ".lqtrack-tmp." in p.name] == []

@@ -164,7 +164,7 @@ class RowRing {
   std::atomic<std::int64_t> head_{0}, tail_{0};
 };
 
-void writer_loop(RowRing& ring, RowOutput& out) {
+void writer_work(RowRing& ring, RowOutput& out) {
   const timespec idle = from_ns(1000000);  // 1 ms: the ring holds far more than that
   for (;;) {
     if (ring.discard.load(std::memory_order_acquire)) return;
@@ -184,6 +184,16 @@ void writer_loop(RowRing& ring, RowOutput& out) {
     nanosleep(&idle, nullptr);
   }
 }
+
+void writer_loop(RowRing& ring, RowOutput& out, std::atomic<bool>& done) {
+  writer_work(ring, out);
+  done.store(true, std::memory_order_release);
+}
+
+// The writer thread's wake-up: a write blocked on a stalled device returns EINTR when the run
+// must end now (a full ring, or a signal and the backlog not written within kDrainWait).
+extern "C" void on_wake(int) {}
+constexpr std::int64_t kDrainWaitNs = 2000000000;  // 2 s
 
 }  // namespace
 
@@ -297,13 +307,22 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
   if (o.realtime) ring_.assign(static_cast<std::size_t>(o.ring_rows * layout_.columns()), 0.0);
   RowRing ring(ring_.data(), layout_.columns(), o.ring_rows);
   std::thread writer;
+  std::atomic<bool> writer_done{false};
+  const int wake = SIGRTMIN;
+  struct sigaction wake_old {};
   if (o.realtime) {
+    struct sigaction sa {};
+    sa.sa_handler = on_wake;
+    sigemptyset(&sa.sa_mask);
+    sa.sa_flags = 0;  // no SA_RESTART: the blocked write returns
+    sigaction(wake, &sa, &wake_old);
     // Signals (SIGINT, SIGTERM, ...) are for the control thread, which ends the run; the
-    // writer inherits a mask that blocks them all.
-    sigset_t all, old;
-    sigfillset(&all);
-    pthread_sigmask(SIG_SETMASK, &all, &old);
-    writer = std::thread(writer_loop, std::ref(ring), std::ref(output));
+    // writer inherits a mask that blocks all but its wake-up.
+    sigset_t mask, old;
+    sigfillset(&mask);
+    sigdelset(&mask, wake);
+    pthread_sigmask(SIG_SETMASK, &mask, &old);
+    writer = std::thread(writer_loop, std::ref(ring), std::ref(output), std::ref(writer_done));
     pthread_sigmask(SIG_SETMASK, &old, nullptr);
   }
   bool overflow = false;
@@ -369,20 +388,37 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
   }
   if (o.realtime) {
     (overflow ? ring.discard : ring.closed).store(true, std::memory_order_release);
+    // A run that ends normally waits for its backlog however slow the device; one that must
+    // end now (full ring, signal) wakes a writer stuck in a write, which then fails.
+    const std::int64_t wait_until = now_ns() + (overflow ? 0 : kDrainWaitNs);
+    const timespec poll = from_ns(10000000);
+    while ((overflow || res.stopped) && !writer_done.load(std::memory_order_acquire)) {
+      if (now_ns() >= wait_until) {
+        ring.discard.store(true, std::memory_order_release);
+        pthread_kill(writer.native_handle(), wake);
+      }
+      nanosleep(&poll, nullptr);
+    }
     writer.join();
+    sigaction(wake, &wake_old, nullptr);
     if (overflow) {
       res.output_failed = true;
       std::snprintf(res.output_error, sizeof res.output_error,
                     "the log writer fell more than %lld rows behind at tick %lld (--log-buffer): "
                     "the log or stdout cannot keep up; run stopped",
                     static_cast<long long>(o.ring_rows), static_cast<long long>(k_ - 1));
+    } else if (ring.discard.load(std::memory_order_acquire)) {  // woken: rows dropped, no log
+      res.output_failed = true;
+      std::snprintf(res.output_error, sizeof res.output_error,
+                    "the log writer could not write its last rows within 2 s of the signal%s%.300s",
+                    ring.failed.load(std::memory_order_acquire) ? ": " : "",
+                    ring.failed.load(std::memory_order_acquire) ? output.error() : "");
     } else if (ring.failed.load(std::memory_order_acquire)) {
       res.output_failed = true;
+      std::snprintf(res.output_error, sizeof res.output_error, "%s", output.error());
     }
-  } else if (!res.output_failed && !output.finish()) {
+  } else if (res.output_failed || !output.finish()) {
     res.output_failed = true;
-  }
-  if (res.output_failed && !overflow) {
     std::snprintf(res.output_error, sizeof res.output_error, "%s", output.error());
   }
   if (!ctl_.faulted() && !res.stopped && !res.output_failed) ctl_.latch_pending_overrun();  // the last tick overran
