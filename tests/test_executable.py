@@ -348,8 +348,10 @@ LONG = "1e5"  # s: 10^7 ticks, minutes of work; every run below must stop long b
 
 
 def long_plant(tmp, faults: str = "", card: str = "") -> Path:
+    # A loaded test machine may miss a --realtime deadline: tolerated here, these tests are
+    # about outputs and signals (the overrun fault has its own test).
     return plant_file(tmp / "plant.toml", hydraulic_toml(
-        controller='at_end = "hold"', faults=faults, card=card))
+        controller='at_end = "hold"', faults=faults + "\noverrun_limit = 1000000", card=card))
 
 
 def leftovers(d: Path) -> list[str]:
@@ -470,7 +472,8 @@ def test_signal_ends_the_run_with_a_truncated_log(files, sig):
 
 
 def test_after_sigkill_the_next_run_removes_the_stale_temp_log(files):
-    tmp, tables, plant = files
+    tmp, tables, _ = files
+    plant = long_plant(tmp)
     log = tmp / "log.csv"
     proc = start_realtime(tables, plant, log)
     proc.send_signal(signal.SIGKILL)
