@@ -92,6 +92,11 @@ if(LQTRACK_TESTS)
   target_link_libraries(table_fuzz PRIVATE lqtrack_runtime)
   set_target_properties(table_fuzz PROPERTIES CXX_EXTENSIONS OFF)
   target_compile_options(table_fuzz PRIVATE ${LQTRACK_WARNINGS})
+  # PLANT.toml reader fuzz target, the same way (cpp/fuzz/toml_standalone_driver.cpp mutates text).
+  add_executable(toml_fuzz cpp/fuzz/toml_fuzz.cpp cpp/fuzz/toml_standalone_driver.cpp)
+  target_link_libraries(toml_fuzz PRIVATE lqtrack_runtime)
+  set_target_properties(toml_fuzz PROPERTIES CXX_EXTENSIONS OFF)
+  target_compile_options(toml_fuzz PRIVATE ${LQTRACK_WARNINGS})
 endif()
 
 if(LQTRACK_PYTHON)

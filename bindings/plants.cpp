@@ -1,13 +1,17 @@
 // The emulated hardware (plants, I/O card, noise generator) for Python: constructors from a dict
 // and/or keyword arguments filling the C++ parameter structs, numpy in and out, and whole runs
-// (simulate, EmulatedIo.run) looped in C++. Configuration errors arrive as ValueError carrying
-// the runtime's message.
+// (simulate, EmulatedIo.run) looped in C++. The keys, their defaults and their shapes are the
+// PLANT.toml schema's (plant_schema.hpp, exposed as plant_schema()); the values are checked by
+// the plants' and the card's configure(). Configuration errors arrive as ValueError carrying the
+// runtime's message.
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 #include <pybind11/stl.h>
 
 #include <algorithm>
+#include <cmath>
 #include <cstdint>
+#include <cstring>
 #include <limits>
 #include <memory>
 #include <set>
@@ -15,11 +19,13 @@
 #include <string>
 
 #include "lqtrack/arm_plant.hpp"
+#include "lqtrack/config.hpp"
 #include "lqtrack/emulated_io.hpp"
 #include "lqtrack/hydraulic_plant.hpp"
 #include "lqtrack/io.hpp"
 #include "lqtrack/linear_plant.hpp"
 #include "lqtrack/plant.hpp"
+#include "lqtrack/plant_schema.hpp"
 #include "lqtrack/rng.hpp"
 
 namespace py = pybind11;
@@ -29,6 +35,102 @@ namespace lqtrack::bindings {
 namespace {
 
 using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
+
+const char* const kTypeNames[] = {"string", "integer", "number", "boolean", "matrix", "tables"};
+const char* const kShapeNames[] = {"one",      "per_axis", "per_input", "per_output", "per_joint",
+                                   "pair",     "state",    "matrix",    "events"};
+
+std::vector<std::string> words(const char* list) {
+  std::vector<std::string> out;
+  for (const char* p = list; *p;) {
+    const char* e = std::strchr(p, ' ');
+    if (e == nullptr) e = p + std::strlen(p);
+    out.emplace_back(p, e);
+    p = *e ? e + 1 : e;
+  }
+  return out;
+}
+
+// The default in Python: a number, an int, a bool, a string, or None (none, or set elsewhere).
+py::object schema_default(const SchemaKey& k) {
+  const std::string t = k.default_text;
+  switch (k.type) {
+    case KeyType::kBoolean: return py::bool_(t == "true");
+    case KeyType::kString:
+      if (t.size() >= 4 && t[0] == '`' && t[1] == '"') return py::str(t.substr(2, t.size() - 4));
+      return py::none();
+    case KeyType::kInteger:
+      if (std::isnan(k.default_value)) return py::none();
+      return py::int_(static_cast<long long>(k.default_value));
+    case KeyType::kNumber:
+      if (std::isnan(k.default_value)) return py::none();
+      return py::float_(k.default_value);
+    default: return py::none();
+  }
+}
+
+py::list schema_rows() {
+  std::size_t n = 0;
+  const SchemaKey* rows = plant_schema(n);
+  py::list out;
+  for (std::size_t i = 0; i < n; ++i) {
+    const SchemaKey& k = rows[i];
+    py::dict d;
+    d["section"] = k.section;
+    d["name"] = k.name;
+    d["kinds"] = words(k.kinds);
+    d["type"] = kTypeNames[static_cast<int>(k.type)];
+    d["shape"] = kShapeNames[static_cast<int>(k.shape)];
+    d["lo"] = k.lo;
+    d["hi"] = k.hi;
+    d["lo_open"] = k.lo_open;
+    d["hi_open"] = k.hi_open;
+    d["allow_inf"] = k.allow_inf;
+    d["required"] = k.required;
+    d["default"] = schema_default(k);
+    d["default_text"] = k.default_text;
+    d["choices"] = words(k.choices);
+    d["expected"] = k.expected;
+    d["unit"] = k.unit;
+    d["doc"] = k.doc;
+    out.append(d);
+  }
+  return out;
+}
+
+// The [plant] keys of kind m that a plant object takes (less `skip`), plus T and t0, which the
+// HIL loop takes from the table.
+std::set<std::string> plant_keys(PlantModel m, std::initializer_list<const char*> skip) {
+  std::size_t n = 0;
+  const SchemaKey* rows = plant_schema(n);
+  std::set<std::string> out = {"T", "t0"};
+  for (std::size_t i = 0; i < n; ++i) {
+    if (std::strcmp(rows[i].section, "plant") != 0 || !schema_key_for(rows[i], m)) continue;
+    bool skipped = false;
+    for (const char* s : skip) skipped = skipped || std::strcmp(s, rows[i].name) == 0;
+    if (!skipped) out.insert(rows[i].name);
+  }
+  return out;
+}
+
+// The [card] keys the card object takes: the HIL loop's stalls are not the card's.
+std::set<std::string> card_keys() {
+  std::size_t n = 0;
+  const SchemaKey* rows = plant_schema(n);
+  std::set<std::string> out;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (std::strcmp(rows[i].section, "card") == 0 && std::strcmp(rows[i].name, "stall") != 0) {
+      out.insert(rows[i].name);
+    }
+  }
+  return out;
+}
+
+// A number key's value, or its schema default.
+double schema_number(const py::dict& d, const char* section, const char* key) {
+  const SchemaKey* k = schema_key(section, key);
+  return d.contains(key) ? d[key].cast<double>() : k->default_value;
+}
 
 // Parameters from an optional positional dict plus keyword arguments (keywords win); any key
 // outside `allowed` is refused.
@@ -299,6 +401,8 @@ HydraulicParams hydraulic_params(const py::dict& d) {
                           std::to_string(kMaxAxes));
   }
   auto joint = [&](const char* key, double HydraulicJointParams::*field) {
+    const double dflt = schema_key("plant", key)->default_value;
+    for (int j = 0; j < hp.joints; ++j) hp.joint[j].*field = dflt;
     per_item(d, cls, key, hp.joints, "joint", [&](int j, double v) { hp.joint[j].*field = v; });
   };
   joint("omega_h", &HydraulicJointParams::omega_h);
@@ -324,17 +428,17 @@ HydraulicParams hydraulic_params(const py::dict& d) {
 
 ArmParams arm_model_params(const py::dict& d, const char* cls) {
   ArmParams a;
-  a.l1 = as_double(d, "l1", a.l1);
-  a.l2 = as_double(d, "l2", a.l2);
-  a.m1 = as_double(d, "m1", a.m1);
-  a.m2 = as_double(d, "m2", a.m2);
-  a.lc1 = as_double(d, "lc1", a.lc1);
-  a.lc2 = as_double(d, "lc2", a.lc2);
-  a.I1 = as_double(d, "I1", a.I1);
-  a.I2 = as_double(d, "I2", a.I2);
-  a.g = as_double(d, "g", a.g);
-  a.payload = as_double(d, "payload", a.payload);
-  a.coulomb_velocity = as_double(d, "coulomb_velocity", a.coulomb_velocity);
+  a.l1 = schema_number(d, "plant", "l1");
+  a.l2 = schema_number(d, "plant", "l2");
+  a.m1 = schema_number(d, "plant", "m1");
+  a.m2 = schema_number(d, "plant", "m2");
+  a.lc1 = schema_number(d, "plant", "lc1");
+  a.lc2 = schema_number(d, "plant", "lc2");
+  a.I1 = schema_number(d, "plant", "I1");
+  a.I2 = schema_number(d, "plant", "I2");
+  a.g = schema_number(d, "plant", "g");
+  a.payload = schema_number(d, "plant", "payload");
+  a.coulomb_velocity = schema_number(d, "plant", "coulomb_velocity");
   fixed_vector(d, cls, "viscous", 2, a.viscous);
   fixed_vector(d, cls, "coulomb", 2, a.coulomb);
   return a;
@@ -352,7 +456,7 @@ ArmPlantParams arm_params(const py::dict& d) {
   fixed_vector(d, cls, "qd0", 2, p.qd0);
   p.T = as_double(d, "T", p.T);
   p.t0 = as_double(d, "t0", p.t0);
-  p.sub_rate = as_double(d, "sub_rate", p.sub_rate);
+  p.sub_rate = schema_number(d, "plant", "sub_rate");
   return p;
 }
 
@@ -378,8 +482,8 @@ IoParams io_params(const py::dict& d, int nin, int nout) {
     if (p.out[i].bits != v) throw py::value_error("EmulatedIo: dac_bits must be integers");
   });
   if (d.contains("seed")) p.seed = d["seed"].cast<std::uint64_t>();
-  if (d.contains("faults")) {
-    const py::list events = d["faults"].cast<py::list>();
+  if (d.contains("fault")) {
+    const py::list events = d["fault"].cast<py::list>();
     if (events.size() > static_cast<std::size_t>(kMaxFaultEvents)) {
       throw py::value_error("EmulatedIo: " + std::to_string(events.size()) + " fault events, at most " +
                             std::to_string(kMaxFaultEvents));
@@ -390,7 +494,7 @@ IoParams io_params(const py::dict& d, int nin, int nout) {
       const py::dict ev = events[e].cast<py::dict>();
       for (auto item : ev) {
         if (!keys.count(py::str(item.first))) {
-          throw py::value_error("EmulatedIo: faults[" + std::to_string(e) + "]: unknown key '" +
+          throw py::value_error("EmulatedIo: fault[" + std::to_string(e) + "]: unknown key '" +
                                 std::string(py::str(item.first)) +
                                 "', expected tick, ticks, channel, kind, value");
         }
@@ -404,7 +508,7 @@ IoParams io_params(const py::dict& d, int nin, int nout) {
       }
       const std::string kind = ev.contains("kind") ? ev["kind"].cast<std::string>() : "";
       if (!parse_fault_kind(kind.c_str(), f.kind)) {
-        throw py::value_error("EmulatedIo: faults[" + std::to_string(e) + "].kind = '" + kind +
+        throw py::value_error("EmulatedIo: fault[" + std::to_string(e) + "].kind = '" + kind +
                               "', expected nan, inf, -inf, value, offset or stale");
       }
       f.value = ev.contains("value") ? ev["value"].cast<double>() : 0.0;
@@ -431,7 +535,21 @@ void bind_plants(py::module_& m) {
       [](double omega_h, double zeta, double K) { return axis_matrices(hydraulic_axis(omega_h, zeta, K)); },
       py::arg("omega_h"), py::arg("zeta"), py::arg("K"), "(A, B, D) of the hydraulic joint (7)-(9).");
 
-  const std::set<std::string> linear_keys = {"A", "B", "D", "axes", "x0", "T", "t0", "sense"};
+  m.def("plant_schema", &schema_rows,
+        "Every PLANT.toml key as a dict: section, name, kinds, type, shape, lo, hi, lo_open, hi_open, "
+        "allow_inf, required, default, default_text, choices, expected, unit, doc.");
+  m.def(
+      "plant_model_text",
+      [](const std::string& text, const std::string& name) {
+        auto cfg = std::make_unique<RunConfig>();
+        Error err;
+        throw_if(load_config_text(text.data(), text.size(), name.c_str(), *cfg, err), err);
+        return cfg->plant_model;
+      },
+      py::arg("plant_toml"), py::arg("name") = "plant.toml",
+      "The canonical plant-model text of a PLANT.toml's plant (what check_table compares).");
+
+  const std::set<std::string> linear_keys = plant_keys(PlantModel::kLti, {"kind", "model_mismatch"});
   py::class_<LinearPlant, Plant> lin(m, "LinearPlant",
                                      "J LTI axes advanced exactly with ZOH transition matrices.");
   lin.def(py::init([linear_keys](const py::args& args, const py::kwargs& kw) {
@@ -446,8 +564,7 @@ void bind_plants(py::module_& m) {
   lin.def_property_readonly("transitions", &transitions, "(Ad (J, n, n), Bd (J, n, m)), ZOH over T")
       .def_property_readonly("state", &linear_state, "x, shape (J, n)");
 
-  const std::set<std::string> hyd_keys = {"axes", "omega_h", "zeta", "K", "v_max", "asymmetry",
-                                          "x0", "T", "t0", "sense"};
+  const std::set<std::string> hyd_keys = plant_keys(PlantModel::kHydraulic, {"kind", "model_mismatch"});
   py::class_<HydraulicPlant, Plant> hyd(m, "HydraulicPlant",
                                         "Hydraulic joints (7)-(9) behind servovalves (saturation, asymmetry).");
   hyd.def(py::init([hyd_keys](const py::args& args, const py::kwargs& kw) {
@@ -470,8 +587,8 @@ void bind_plants(py::module_& m) {
           },
           py::arg("joint"), py::arg("v"), "Effective signal after saturation and asymmetry (K applied by B).");
 
-  std::set<std::string> arm_keys = kArmModelKeys;
-  for (const char* k : {"tau_max", "q0", "qd0", "T", "t0", "sub_rate"}) arm_keys.insert(k);
+  const std::set<std::string> arm_keys =
+      plant_keys(PlantModel::kTwoLinkArm, {"kind", "axes", "model_mismatch"});
   py::class_<ArmPlant, Plant> arm(m, "ArmPlant", "2-link planar arm (1), RK4 at a sub-rate >= 1 kHz.");
   arm.def(py::init([arm_keys](const py::args& args, const py::kwargs& kw) {
             const ArmPlantParams ap = arm_params(gather("ArmPlant", args, kw, arm_keys));
@@ -534,8 +651,7 @@ void bind_plants(py::module_& m) {
       },
       py::arg("q"), py::arg("qd"), "Kinetic plus potential energy.");
 
-  const std::set<std::string> io_keys = {"adc_quantum", "noise_std", "adc_min", "adc_max", "dac_min",
-                                         "dac_max", "dac_bits", "seed", "faults"};
+  const std::set<std::string> io_keys = card_keys();
   py::class_<EmulatedIo, IoCard>(m, "EmulatedIo", "Emulated I/O card wrapping a plant.")
       .def(py::init([io_keys](Plant& plant, const py::args& args, const py::kwargs& kw) {
              const IoParams p = io_params(gather("EmulatedIo", args, kw, io_keys), plant.sensors(),
@@ -547,7 +663,7 @@ void bind_plants(py::module_& m) {
            }),
            py::arg("plant"), py::keep_alive<1, 2>(),
            "EmulatedIo(plant, {...} or adc_quantum=0, noise_std=0, adc_min=-inf, adc_max=inf, dac_min=-inf, "
-           "dac_max=inf, dac_bits=0, seed=1, faults=[{tick, ticks, channel (-1 or 'all': every one), "
+           "dac_max=inf, dac_bits=0, seed=1, fault=[{tick, ticks, channel (-1 or 'all': every one), "
            "kind, value}]) -- the [card] keys of docs/runtime-config.md")
       .def_property_readonly("input_channels", &EmulatedIo::input_channels)
       .def_property_readonly("output_channels", &EmulatedIo::output_channels)

@@ -215,9 +215,9 @@ def test_unknown_and_malformed_parameters_refused():
     with pytest.raises(ValueError, match=r"plant\.arm\.sub_rate = 500"):
         _runtime.ArmPlant(sub_rate=500.0)
     with pytest.raises(ValueError, match=r"card\.fault\[0\]\.channel = 4"):
-        _runtime.EmulatedIo(_runtime.HydraulicPlant(), faults=[{"kind": "nan", "channel": 4}])
+        _runtime.EmulatedIo(_runtime.HydraulicPlant(), fault=[{"kind": "nan", "channel": 4}])
     with pytest.raises(ValueError, match="kind = 'boom'"):
-        _runtime.EmulatedIo(_runtime.HydraulicPlant(), faults=[{"kind": "boom"}])
+        _runtime.EmulatedIo(_runtime.HydraulicPlant(), fault=[{"kind": "boom"}])
 
 
 def constant_card(values, **io):
@@ -321,7 +321,7 @@ def test_each_fault_kind_on_its_ticks_and_channels():
     # channel 1 ramps (u = 1 on a K = 1 integrator) so stale values are visible
     plant = _runtime.LinearPlant(A=[[0.0]], B=[[1.0]], D=[[1.0]], axes=3,
                                  x0=[[1.0], [0.0], [3.0]], T=0.01)
-    card = _runtime.EmulatedIo(plant, faults=faults)
+    card = _runtime.EmulatedIo(plant, fault=faults)
     N = 18
     run = card.run(np.tile([0.0, 1.0, 0.0], (N, 1)))
     want = np.column_stack([np.ones(N), 0.01 * np.arange(N), np.full(N, 3.0)])

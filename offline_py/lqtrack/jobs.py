@@ -19,6 +19,7 @@ from pathlib import Path
 from typing import Any
 
 from .errors import InputError
+from .plant_config import check_hardware
 
 LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step")
 PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "two_link_arm")
@@ -138,23 +139,42 @@ PLANT_KEYS: dict[str, Schema] = {
     },
 }
 
-# The emulated hardware and controller options, written into PLANT.toml (docs/runtime-config.md
-# has the keys these map to).
-HARDWARE_KEYS: Schema = {
-    "valve_limit": (_POS, None),          # plant.v_max: servovalve saturation |v| <= limit
-    # one-sided valve imperfection: flow gain K(1+a) for v > 0, K for v < 0 (see _valve)
-    "valve_asymmetry": (_num(-0.5, 0.5), 0.0),
-    "torque_limit": (_POS, None),         # plant.tau_max: arm |tau_i| <= limit, N m
-    "output_limit": (_POS, None),         # controller.u_max
-    "dac_limit": (_POS, None),            # card.dac_min/max = -limit/+limit
-    "dac_bits": (_int(0, 24), 0),         # card.dac_bits (needs dac_limit)
-    "quantization": (_NONNEG, 0.0),       # card.adc_quantum, output units (0: none)
-    "noise_std": (_NONNEG, 0.0),          # card.noise_std, output units
-    "seed": (_int(0, 2**63 - 1), 1),      # card.seed
-    "delay": (_bool, False),              # controller.delay: one-sample computation delay
-    "at_end": (_str(("hold", "stop", "repeat")), "hold"),  # controller.at_end
-    "sub_rate": (_num(1000.0, 1e6), 1000.0),  # plant.sub_rate: arm integrator rate, Hz
-}
+def _or_inf(check: Callable[[Any], float]) -> Callable[[Any], float]:
+    def check_inf(v: Any) -> float:
+        if isinstance(v, float) and math.isinf(v) and v > 0:
+            return v
+        return check(v)
+    return check_inf
+
+
+def _hardware_keys() -> Schema:
+    """The emulated hardware and controller options, written into PLANT.toml: each key takes
+    its range and default from the PLANT.toml key it maps to (plant_config.HARDWARE_MAP, from
+    the runtime's schema); valve_asymmetry is the job's own."""
+    from .plant_config import hardware_specs
+
+    out: Schema = {}
+    for key, spec in hardware_specs().items():
+        check: Callable[[Any], Any]
+        if spec.type == "boolean":
+            check = _bool
+        elif spec.type == "string":
+            check = _str(spec.choices)
+        elif spec.type == "integer":
+            check = _int(int(spec.lo), min(int(spec.hi), 2**63 - 1))
+        else:
+            check = _num(spec.lo if math.isfinite(spec.lo) else None,
+                         spec.hi if math.isfinite(spec.hi) else None,
+                         lo_open=spec.lo_open, hi_open=spec.hi_open)
+            if spec.allow_inf and math.isinf(spec.hi):
+                check = _or_inf(check)
+        out[key] = (check, spec.default)
+    # one-sided valve imperfection: flow gain K(1+a) for v > 0, K for v < 0 (plant_config)
+    out["valve_asymmetry"] = (_num(-0.5, 0.5), 0.0)
+    return out
+
+
+HARDWARE_KEYS: Schema = _hardware_keys()
 
 REFERENCE_KEYS: dict[str, Schema] = {
     "sawtooth": {
@@ -322,6 +342,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         if merged["dac_bits"] and merged["dac_limit"] is None:
             raise InputError(f"{path}: {where}: hardware.dac_bits = {merged['dac_bits']} needs "
                              "hardware.dac_limit (a finite D/A range)")
+        check_hardware(path, where, merged)
         if any(r.name == spec.name for r in runs):
             raise InputError(f"{path}: {where}.name: duplicate run name {spec.name!r}")
         runs.append(spec)

@@ -76,9 +76,13 @@ def stem(job: Job, run: RunSpec) -> str:
 
 
 def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
-    from .laws import build_tables
+    from dataclasses import replace
 
-    return build_tables(job, run, reference)
+    from .laws import build_tables
+    from .plant_config import plant_model
+
+    return replace(build_tables(job, run, reference),
+                   plant_model=plant_model(job, run, axes=reference.J))
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,

@@ -18,37 +18,24 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   table_ = nullptr;
   card_ = nullptr;
   if (!table.loaded()) return err.set(Status::kNotLoaded, "controller: no table loaded");
+  // Only what the core needs to index the table, the card and its options safely. Whether a
+  // table suits a configuration, with the reason, is the host's one check (check_table and the
+  // TableExpect of the load), made before this.
   const bool arm = table.law() == Law::kComputedTorque;
-  if (arm != (opt.source == FeedbackSource::kArmKinematics)) {
-    return err.set(Status::kTableExpectMismatch,
-                   "controller: law %s %s", law_name(table.law()),
-                   arm ? "needs the arm's q, q' sensors" : "cannot run on the arm's q, q' sensors");
-  }
   const int J = table.axes(), nf = table.feedback(), m = table.inputs(), p = table.outputs();
-  if (nf != opt.map_cols || p != opt.map_rows) {
-    return err.set(Status::kTableExpectMismatch,
-                   "controller: table feedback %d and outputs %d per axis, the sensors give %d and %d",
-                   nf, p, opt.map_cols, opt.map_rows);
-  }
   const int nin = arm ? 4 : J * nf, nout = arm ? 2 : J * m;
-  if (card.input_channels() != nin || card.output_channels() != nout ||
-      opt.input_channels != nin || opt.output_channels != nout) {
+  const bool fits =
+      arm == (opt.source == FeedbackSource::kArmKinematics) && nf == opt.map_cols && p == opt.map_rows &&
+      card.input_channels() == nin && card.output_channels() == nout && opt.input_channels == nin &&
+      opt.output_channels == nout && (!opt.watchdog || table.has_trajectory()) &&
+      (!arm || (J == 2 && nf == 2 && m == 1 && p == 1 && table.model_size() == kArmModelParams)) &&
+      opt.rate_hz > 0.0 && std::fabs(table.period() * opt.rate_hz - 1.0) <= 1e-9;
+  if (!fits) {
     return err.set(Status::kTableExpectMismatch,
-                   "controller: the table needs %d input and %d output channels, the card has %d and %d",
-                   nin, nout, card.input_channels(), card.output_channels());
-  }
-  if (arm && (J != 2 || nf != 2 || m != 1 || p != 1 || table.model_size() != kArmModelParams)) {
-    return err.set(Status::kTableExpectMismatch,
-                   "controller: computed_torque needs 2 task axes with feedback [p, p'], m = p = 1 and %d model values",
-                   kArmModelParams);
-  }
-  if (opt.watchdog && !table.has_trajectory()) {
-    return err.set(Status::kTableMissingSection,
-                   "controller: the watchdog needs the predicted trajectory y_opt, the table has none");
-  }
-  if (!(opt.rate_hz > 0.0) || std::fabs(table.period() * opt.rate_hz - 1.0) > 1e-9) {
-    return err.set(Status::kTablePeriodMismatch, "controller: table period %.17g s, rate_hz %.17g",
-                   table.period(), opt.rate_hz);
+                   "controller: table (law %s, %d axes, feedback %d, inputs %d, outputs %d, T %.17g s) does not "
+                   "fit the options (%d/%d channels, rate %.17g Hz) and card (%d/%d channels)",
+                   law_name(table.law()), J, nf, m, p, table.period(), opt.input_channels,
+                   opt.output_channels, opt.rate_hz, card.input_channels(), card.output_channels());
   }
   opt_ = opt;
   arm_ = arm;

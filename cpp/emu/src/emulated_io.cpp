@@ -52,14 +52,6 @@ bool parse_fault_kind(const char* name, FaultKind& k) {
   return false;
 }
 
-void set_all_inputs(IoParams& p, const InputChannelParams& c) {
-  for (auto& in : p.in) in = c;
-}
-
-void set_all_outputs(IoParams& p, const OutputChannelParams& c) {
-  for (auto& out : p.out) out = c;
-}
-
 Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const char* prefix) {
   plant_ = nullptr;
   nin_ = nout_ = 0;
@@ -71,8 +63,8 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
   }
   for (int i = 0; i < nin; ++i) {
     const InputChannelParams& c = p.in[i];
-    if (!(c.quantum >= 0.0) || !std::isfinite(c.quantum)) {
-      return err.set(Status::kConfigRange, "%s.adc_quantum[%d] = %.15g, expected a finite value >= 0 (0 for none)",
+    if (!(c.quantum >= 0.0) || !std::isfinite(c.quantum) || (c.quantum > 0.0 && !std::isnormal(c.quantum))) {
+      return err.set(Status::kConfigRange, "%s.adc_quantum[%d] = %.15g, expected 0 (none) or a finite normal value > 0",
                      prefix, i, c.quantum);
     }
     if (!(c.noise_std >= 0.0) || !std::isfinite(c.noise_std)) {
@@ -99,6 +91,13 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
       return err.set(Status::kConfigRange,
                      "%s.dac_bits[%d] = %d needs a finite range, found [%.15g, %.15g]", prefix, i, c.bits,
                      c.min, c.max);
+    }
+    // The D/A step (max - min) / 2^bits: finite and normal, or the output would be NaN.
+    const double lsb = (c.max - c.min) / std::ldexp(1.0, c.bits);
+    if (c.bits > 0 && (!std::isfinite(lsb) || !std::isnormal(lsb))) {
+      return err.set(Status::kConfigRange,
+                     "%s.dac_min[%d], dac_max[%d] = %.17g, %.17g with dac_bits = %d: the step (dac_max - dac_min) / 2^dac_bits = %.17g is not a finite normal number",
+                     prefix, i, i, c.min, c.max, c.bits, lsb);
     }
   }
   if (p.faults < 0 || p.faults > kMaxFaultEvents) {

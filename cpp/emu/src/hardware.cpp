@@ -1,36 +1,6 @@
 #include "lqtrack/hardware.hpp"
 
-#include <cstring>
-
 namespace lqtrack {
-
-namespace {
-
-struct KindName {
-  PlantKind kind;
-  const char* name;
-};
-constexpr KindName kPlantKinds[] = {
-    {PlantKind::kLinear, "linear"}, {PlantKind::kHydraulic, "hydraulic"}, {PlantKind::kArm, "arm"}};
-
-}  // namespace
-
-const char* plant_kind_name(PlantKind k) {
-  for (const KindName& kn : kPlantKinds) {
-    if (kn.kind == k) return kn.name;
-  }
-  return "unknown";
-}
-
-bool parse_plant_kind(const char* name, PlantKind& k) {
-  for (const KindName& kn : kPlantKinds) {
-    if (std::strcmp(kn.name, name) == 0) {
-      k = kn.kind;
-      return true;
-    }
-  }
-  return false;
-}
 
 Status EmulatedHardware::configure(const HardwareParams& p, Error& err) {
   plant_ = nullptr;

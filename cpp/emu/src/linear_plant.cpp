@@ -109,8 +109,12 @@ Status LinearPlant::configure(const LinearPlantParams& p, Error& err, const char
       for (int c = 0; c < n; ++c) A(r, c) = a.A[r][c];
       for (int c = 0; c < m; ++c) B(r, c) = a.B[r][c];
     }
-    if (zoh_discretize(A, B, p.T, Ad, Bd, err) != Status::kOk) {
-      return err.set(err.status, "%s.axis[%d]: ZOH over T = %.15g failed", prefix, j, p.T);
+    // A T, B T finite first (the exponential of an infinite matrix has no answer), then the ZOH
+    // matrices the plant steps with: a non-finite one would put NaN into every state.
+    if (!(A * p.T).allFinite() || !(B * p.T).allFinite() ||
+        zoh_discretize(A, B, p.T, Ad, Bd, err) != Status::kOk || !Ad.allFinite() || !Bd.allFinite()) {
+      return err.set(Status::kConfigRange, "%s.axis[%d]: the ZOH matrices Ad, Bd over T = %.15g are not finite",
+                     prefix, j, p.T);
     }
     for (int r = 0; r < kMaxStates; ++r) {
       for (int c = 0; c < kMaxStates; ++c) Ad_[j][r][c] = (r < n && c < n) ? Ad(r, c) : 0.0;

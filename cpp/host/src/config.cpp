@@ -2,14 +2,19 @@
 // the line it is on.
 #include "lqtrack/config.hpp"
 
+#include <cfloat>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
 #include <initializer_list>
 #include <limits>
 #include <string>
+#include <vector>
 
+#include "lqtrack/linear_plant.hpp"
+#include "lqtrack/plant_schema.hpp"
 #include "lqtrack/toml.hpp"
+#include "lqtrack/zoh.hpp"
 
 namespace lqtrack {
 
@@ -48,17 +53,20 @@ const char* written(const Value* v, int index, double x, char* buf) {
   return format_shortest(buf, x);
 }
 
-const Range kPositive{0.0, kInf, true, false, false, "a finite number > 0"};
-const Range kPositiveOrInf{0.0, kInf, true, false, true, "a number > 0 or inf"};
-const Range kNonNegative{0.0, kInf, false, false, false, "a finite number >= 0"};
 const Range kAny{-kInf, kInf, false, false, false, "a finite number"};
-const Range kAnyOrInf{-kInf, kInf, false, false, true, "a number (or -inf, inf)"};
 
 class Reader {
  public:
   Reader(const char* file, Error& err) : file_(file), err_(err) {}
 
-  Status unknown_keys(const Value& t, const char* table, std::initializer_list<const char*> ok) {
+  // Every key of t must be a schema key of `section` for plant kind m.
+  Status unknown_keys(const Value& t, const char* table, const char* section, PlantModel m) {
+    std::size_t n = 0;
+    const SchemaKey* rows = plant_schema(n);
+    std::vector<const char*> ok;
+    for (std::size_t i = 0; i < n; ++i) {
+      if (std::strcmp(rows[i].section, section) == 0 && schema_key_for(rows[i], m)) ok.push_back(rows[i].name);
+    }
     for (std::size_t i = 0; i < t.keys.size(); ++i) {
       bool known = false;
       for (const char* k : ok) known = known || t.keys[i] == k;
@@ -71,6 +79,64 @@ class Reader {
       }
     }
     return Status::kOk;
+  }
+
+  static Range range(const SchemaKey& k) {
+    return Range{k.lo, k.hi, k.lo_open, k.hi_open, k.allow_inf, k.expected};
+  }
+  static std::int64_t int_lo(const SchemaKey& k) { return static_cast<std::int64_t>(k.lo); }
+  static std::int64_t int_hi(const SchemaKey& k) {
+    return k.hi >= 9.2e18 ? std::numeric_limits<std::int64_t>::max() : static_cast<std::int64_t>(k.hi);
+  }
+  static const char* what(KeyShape s) {
+    switch (s) {
+      case KeyShape::kPerAxis: return "axis";
+      case KeyShape::kPerInput: return "input channel";
+      case KeyShape::kPerOutput: return "output channel";
+      case KeyShape::kPerJoint: return "joint";
+      default: return "value";
+    }
+  }
+
+  // The schema's default when the key is absent (keys without one leave out as it is).
+  Status number(const Value& t, const char* table, const SchemaKey& k, double& out) {
+    if (!std::isnan(k.default_value)) out = k.default_value;
+    return number(t, table, k.name, out, range(k), k.required);
+  }
+  Status integer(const Value& t, const char* table, const SchemaKey& k, std::int64_t& out) {
+    if (!std::isnan(k.default_value)) out = static_cast<std::int64_t>(k.default_value);
+    return integer(t, table, k.name, out, int_lo(k), int_hi(k), k.expected, k.required);
+  }
+  Status per(const Value& t, const char* table, const SchemaKey& k, int count, double* out) {
+    if (!std::isnan(k.default_value)) {
+      for (int i = 0; i < count; ++i) out[i] = k.default_value;
+    }
+    return per(t, table, k.name, count, what(k.shape), out, range(k));
+  }
+  Status per_int(const Value& t, const char* table, const SchemaKey& k, int count, int* out) {
+    for (int i = 0; i < count; ++i) out[i] = static_cast<int>(k.default_value);
+    return per_int(t, table, k.name, count, what(k.shape), out, int_lo(k), int_hi(k), k.expected);
+  }
+  Status pair(const Value& t, const char* table, const SchemaKey& k, double* out) {
+    out[0] = out[1] = k.default_value;
+    const Value* v = t.find(k.name);
+    return v ? fixed_array(*v, table, k.name, 2, out, range(k)) : Status::kOk;
+  }
+  Status boolean(const Value& t, const char* table, const SchemaKey& k, bool& out) {
+    return boolean(t, table, k.name, out);
+  }
+  // Index into the row's choices; unchanged when absent.
+  Status choice(const Value& t, const char* table, const SchemaKey& k, int& out) {
+    std::vector<std::string> words;
+    for (const char* p = k.choices; *p;) {
+      const char* e = std::strchr(p, ' ');
+      if (e == nullptr) e = p + std::strlen(p);
+      words.emplace_back(p, e);
+      p = *e ? e + 1 : e;
+    }
+    std::vector<const char*> list;
+    for (const std::string& w : words) list.push_back(w.c_str());
+    return choice(t, table, k.name, list, out, k.required);
   }
 
   // A sub-table, or nullptr (absent). Error when present but not a table.
@@ -167,7 +233,7 @@ class Reader {
 
   // A string out of `choices`; index into it.
   Status choice(const Value& t, const char* table, const char* key,
-                std::initializer_list<const char*> choices, int& out, bool required = false) {
+                const std::vector<const char*>& choices, int& out, bool required = false) {
     std::string list;
     for (const char* c : choices) list += (list.empty() ? "\"" : ", \"") + std::string(c) + "\"";
     const Value* v = t.find(key);
@@ -329,11 +395,11 @@ class Reader {
     if ((expr) != Status::kOk) return err.status; \
   } while (0)
 
-const char* const kReactionNames[] = {"zero", "hold", "stop"};
+const SchemaKey& row(const char* section, const char* name) { return *schema_key(section, name); }
 
 Status read_reaction(Reader& rd, const Value& t, const char* key, Reaction& out) {
   int i = -1;
-  if (rd.choice(t, "faults", key, {"zero", "hold", "stop"}, i) != Status::kOk) return rd.err().status;
+  if (rd.choice(t, "faults", row("faults", key), i) != Status::kOk) return rd.err().status;
   if (i >= 0) out = static_cast<Reaction>(i + 1);
   return Status::kOk;
 }
@@ -341,6 +407,7 @@ Status read_reaction(Reader& rd, const Value& t, const char* key, Reaction& out)
 // x0 for a linear kind: n numbers for every axis, or `axes` arrays of n.
 Status read_x0(Reader& rd, const Value& plant, int axes, int n, double (*x0)[kMaxStates]) {
   Error& err = rd.err();
+  const Range r = Reader::range(row("plant", "x0"));
   const Value* v = plant.find("x0");
   if (v == nullptr) return Status::kOk;
   if (v->type == Type::kArray && !v->items.empty() && v->items[0].type == Type::kArray) {
@@ -351,11 +418,11 @@ Status read_x0(Reader& rd, const Value& plant, int axes, int n, double (*x0)[kMa
     for (int j = 0; j < axes; ++j) {
       char key[32];
       std::snprintf(key, sizeof key, "x0[%d]", j);
-      LQ_TRY(rd.fixed_array(v->items[static_cast<std::size_t>(j)], "plant", key, n, x0[j], kAny));
+      LQ_TRY(rd.fixed_array(v->items[static_cast<std::size_t>(j)], "plant", key, n, x0[j], r));
     }
     return Status::kOk;
   }
-  LQ_TRY(rd.fixed_array(*v, "plant", "x0", n, x0[0], kAny));
+  LQ_TRY(rd.fixed_array(*v, "plant", "x0", n, x0[0], r));
   for (int j = 1; j < axes; ++j) {
     for (int i = 0; i < n; ++i) x0[j][i] = x0[0][i];
   }
@@ -365,33 +432,16 @@ Status read_x0(Reader& rd, const Value& plant, int axes, int n, double (*x0)[kMa
 Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   Error& err = rd.err();
   int kind = -1;
-  LQ_TRY(rd.choice(plant, "plant", "kind",
-                   {"hydraulic", "single_integrator", "double_integrator", "lti", "two_link_arm"}, kind,
-                   true));
-  static const char* const kinds[] = {"hydraulic", "single_integrator", "double_integrator", "lti",
-                                      "two_link_arm"};
-  cfg.kind = kinds[kind];
-  const bool arm = kind == 4;
-  switch (kind) {
-    case 0:
-      LQ_TRY(rd.unknown_keys(plant, "plant", {"kind", "axes", "sense", "x0", "omega_h", "zeta", "K", "v_max", "asymmetry"}));
-      break;
-    case 1:
-      LQ_TRY(rd.unknown_keys(plant, "plant", {"kind", "axes", "sense", "x0", "K"}));
-      break;
-    case 2:
-      LQ_TRY(rd.unknown_keys(plant, "plant", {"kind", "axes", "sense", "x0"}));
-      break;
-    case 3:
-      LQ_TRY(rd.unknown_keys(plant, "plant", {"kind", "axes", "sense", "x0", "A", "B", "D"}));
-      break;
-    default:
-      LQ_TRY(rd.unknown_keys(plant, "plant", {"kind", "axes", "l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g", "viscous", "coulomb", "coulomb_velocity", "payload", "tau_max", "sub_rate", "q0", "qd0"}));
-      break;
-  }
+  LQ_TRY(rd.choice(plant, "plant", row("plant", "kind"), kind));
+  const PlantModel model = static_cast<PlantModel>(kind);
+  cfg.model = model;
+  cfg.kind = plant_model_name(model);
+  const bool arm = model == PlantModel::kTwoLinkArm;
+  LQ_TRY(rd.unknown_keys(plant, "plant", "plant", model));
+  LQ_TRY(rd.boolean(plant, "plant", row("plant", "model_mismatch"), cfg.model_mismatch));
   std::int64_t axes = arm ? 2 : 1;
   LQ_TRY(rd.integer(plant, "plant", "axes", axes, arm ? 2 : 1, arm ? 2 : kMaxAxes,
-                    arm ? "2 (the two-link arm has two task axes)" : "an integer 1..8"));
+                    arm ? "2 (the two-link arm has two task axes)" : row("plant", "axes").expected));
   cfg.axes = static_cast<int>(axes);
   const int J = cfg.axes;
   HardwareParams& hw = cfg.hardware;
@@ -401,26 +451,23 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
     hw.kind = PlantKind::kArm;
     ArmPlantParams& a = hw.arm;
     ArmParams& m = a.arm;
-    LQ_TRY(rd.number(plant, "plant", "l1", m.l1, kPositive));
-    LQ_TRY(rd.number(plant, "plant", "l2", m.l2, kPositive));
-    LQ_TRY(rd.number(plant, "plant", "m1", m.m1, kPositive));
-    LQ_TRY(rd.number(plant, "plant", "m2", m.m2, kPositive));
-    LQ_TRY(rd.number(plant, "plant", "lc1", m.lc1, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "lc2", m.lc2, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "I1", m.I1, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "I2", m.I2, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "g", m.g, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "payload", m.payload, kNonNegative));
-    LQ_TRY(rd.number(plant, "plant", "coulomb_velocity", m.coulomb_velocity, kPositive));
+    struct Field {
+      const char* key;
+      double* out;
+    };
+    const Field fields[] = {{"l1", &m.l1},   {"l2", &m.l2},   {"m1", &m.m1},
+                            {"m2", &m.m2},   {"lc1", &m.lc1}, {"lc2", &m.lc2},
+                            {"I1", &m.I1},   {"I2", &m.I2},   {"g", &m.g},
+                            {"payload", &m.payload}, {"coulomb_velocity", &m.coulomb_velocity},
+                            {"sub_rate", &a.sub_rate}};
+    for (const Field& f : fields) LQ_TRY(rd.number(plant, "plant", row("plant", f.key), *f.out));
     LQ_TRY(rd.not_above(plant, "plant", "lc1", m.lc1, "l1", m.l1));
     LQ_TRY(rd.not_above(plant, "plant", "lc2", m.lc2, "l2", m.l2));
-    if (const Value* v = plant.find("viscous")) LQ_TRY(rd.fixed_array(*v, "plant", "viscous", 2, m.viscous, kNonNegative));
-    if (const Value* v = plant.find("coulomb")) LQ_TRY(rd.fixed_array(*v, "plant", "coulomb", 2, m.coulomb, kNonNegative));
-    LQ_TRY(rd.per(plant, "plant", "tau_max", 2, "joint", a.tau_max, kPositiveOrInf));
-    const Range sub{1000.0, 1e7, false, false, false, "a number in [1000, 1e7] Hz"};
-    LQ_TRY(rd.number(plant, "plant", "sub_rate", a.sub_rate, sub));
-    if (const Value* v = plant.find("q0")) LQ_TRY(rd.fixed_array(*v, "plant", "q0", 2, a.q0, kAny));
-    if (const Value* v = plant.find("qd0")) LQ_TRY(rd.fixed_array(*v, "plant", "qd0", 2, a.qd0, kAny));
+    LQ_TRY(rd.pair(plant, "plant", row("plant", "viscous"), m.viscous));
+    LQ_TRY(rd.pair(plant, "plant", row("plant", "coulomb"), m.coulomb));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "tau_max"), 2, a.tau_max));
+    LQ_TRY(rd.pair(plant, "plant", row("plant", "q0"), a.q0));
+    LQ_TRY(rd.pair(plant, "plant", row("plant", "qd0"), a.qd0));
     cfg.states = 4;
     cfg.inputs = 1;
     cfg.outputs = 1;
@@ -434,25 +481,20 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   }
 
   int sense = 0;
-  LQ_TRY(rd.choice(plant, "plant", "sense", {"outputs", "state"}, sense));
+  LQ_TRY(rd.choice(plant, "plant", row("plant", "sense"), sense));
   const SenseMode mode = sense == 1 ? SenseMode::kState : SenseMode::kOutputs;
   LtiAxisParams axis;
-  if (kind == 0) {
+  if (model == PlantModel::kHydraulic) {
     hw.kind = PlantKind::kHydraulic;
     HydraulicParams& h = hw.hydraulic;
     h.joints = J;
     h.sense = mode;
     double omega[kMaxAxes], zeta[kMaxAxes], K[kMaxAxes], vmax[kMaxAxes], asym[kMaxAxes];
-    for (int j = 0; j < kMaxAxes; ++j) {
-      const HydraulicJointParams d;
-      omega[j] = d.omega_h, zeta[j] = d.zeta, K[j] = d.K, vmax[j] = d.v_max, asym[j] = d.asymmetry;
-    }
-    LQ_TRY(rd.per(plant, "plant", "omega_h", J, "axis", omega, kPositive));
-    LQ_TRY(rd.per(plant, "plant", "zeta", J, "axis", zeta, kPositive));
-    LQ_TRY(rd.per(plant, "plant", "K", J, "axis", K, kPositive));
-    LQ_TRY(rd.per(plant, "plant", "v_max", J, "axis", vmax, kPositiveOrInf));
-    const Range a{-1.0, 1.0, true, true, false, "a number in (-1, 1)"};
-    LQ_TRY(rd.per(plant, "plant", "asymmetry", J, "axis", asym, a));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "omega_h"), J, omega));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "zeta"), J, zeta));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "K"), J, K));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "v_max"), J, vmax));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "asymmetry"), J, asym));
     double x0[kMaxAxes][kMaxStates] = {};
     LQ_TRY(read_x0(rd, plant, J, 3, x0));
     for (int j = 0; j < J; ++j) {
@@ -464,12 +506,11 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   } else {
     hw.kind = PlantKind::kLinear;
     LinearPlantParams& L = hw.linear;
-    if (kind == 1) {
+    if (model == PlantModel::kSingleIntegrator) {
       double K[kMaxAxes];
-      for (double& k : K) k = 1.0;
-      LQ_TRY(rd.per(plant, "plant", "K", J, "axis", K, kPositive));
+      LQ_TRY(rd.per(plant, "plant", row("plant", "K"), J, K));
       for (int j = 0; j < J; ++j) L.axis[j] = single_integrator_axis(K[j]);
-    } else if (kind == 2) {
+    } else if (model == PlantModel::kDoubleIntegrator) {
       for (int j = 0; j < J; ++j) L.axis[j] = double_integrator_axis();
     } else {
       LtiAxisParams ax;
@@ -526,23 +567,39 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   return Status::kOk;
 }
 
+// [[card.fault]] or [[card.stall]]: an array of at most kMaxFaultEvents tables (nullptr: none).
+Status events(Reader& rd, const Value& card, const char* key, const Value*& out) {
+  out = card.find(key);
+  if (out == nullptr) return Status::kOk;
+  // [[card.fault]] headers or an array of inline tables: the same TOML data.
+  bool tables = out->type == Type::kArray;
+  for (std::size_t i = 0; tables && i < out->items.size(); ++i) tables = out->items[i].type == Type::kTable;
+  if (!tables) {
+    return rd.err().set(Status::kConfigType, "%s:%d: card.%s must be [[card.%s]] tables", rd.file(),
+                        out->line, key, key);
+  }
+  if (out->items.size() > static_cast<std::size_t>(kMaxFaultEvents)) {
+    return rd.err().set(Status::kConfigRange, "%s:%d: %zu [[card.%s]] events, expected at most %d",
+                        rd.file(), out->items.back().line, out->items.size(), key, kMaxFaultEvents);
+  }
+  return Status::kOk;
+}
+
 Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
   Error& err = rd.err();
-  LQ_TRY(rd.unknown_keys(card, "card", {"adc_quantum", "noise_std", "adc_min", "adc_max", "dac_min",
-                                        "dac_max", "dac_bits", "seed", "fault", "stall"}));
+  LQ_TRY(rd.unknown_keys(card, "card", "card", cfg.model));
   IoParams& io = cfg.hardware.io;
   const int nin = cfg.controller.input_channels, nout = cfg.controller.output_channels;
-  double q[kMaxChannels] = {}, noise[kMaxChannels] = {}, lo[kMaxChannels], hi[kMaxChannels];
+  double q[kMaxChannels], noise[kMaxChannels], lo[kMaxChannels], hi[kMaxChannels];
   double dlo[kMaxChannels], dhi[kMaxChannels];
-  int bits[kMaxChannels] = {};
-  for (int i = 0; i < kMaxChannels; ++i) lo[i] = dlo[i] = -kInf, hi[i] = dhi[i] = kInf;
-  LQ_TRY(rd.per(card, "card", "adc_quantum", nin, "input channel", q, kNonNegative));
-  LQ_TRY(rd.per(card, "card", "noise_std", nin, "input channel", noise, kNonNegative));
-  LQ_TRY(rd.per(card, "card", "adc_min", nin, "input channel", lo, kAnyOrInf));
-  LQ_TRY(rd.per(card, "card", "adc_max", nin, "input channel", hi, kAnyOrInf));
-  LQ_TRY(rd.per(card, "card", "dac_min", nout, "output channel", dlo, kAnyOrInf));
-  LQ_TRY(rd.per(card, "card", "dac_max", nout, "output channel", dhi, kAnyOrInf));
-  LQ_TRY(rd.per_int(card, "card", "dac_bits", nout, "output channel", bits, 0, 24, "an integer 0..24"));
+  int bits[kMaxChannels];
+  LQ_TRY(rd.per(card, "card", row("card", "adc_quantum"), nin, q));
+  LQ_TRY(rd.per(card, "card", row("card", "noise_std"), nin, noise));
+  LQ_TRY(rd.per(card, "card", row("card", "adc_min"), nin, lo));
+  LQ_TRY(rd.per(card, "card", row("card", "adc_max"), nin, hi));
+  LQ_TRY(rd.per(card, "card", row("card", "dac_min"), nout, dlo));
+  LQ_TRY(rd.per(card, "card", row("card", "dac_max"), nout, dhi));
+  LQ_TRY(rd.per_int(card, "card", row("card", "dac_bits"), nout, bits));
   char lo_text[32], hi_text[32];
   for (int i = 0; i < nin; ++i) {
     if (!(lo[i] < hi[i])) {
@@ -576,66 +633,52 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
     io.out[i].min = dlo[i], io.out[i].max = dhi[i], io.out[i].bits = bits[i];
   }
   std::int64_t seed = 1;
-  LQ_TRY(rd.integer(card, "card", "seed", seed, 0, std::numeric_limits<std::int64_t>::max(),
-                    "an integer >= 0"));
+  LQ_TRY(rd.integer(card, "card", row("card", "seed"), seed));
   io.seed = static_cast<std::uint64_t>(seed);
 
-  if (const Value* f = card.find("fault")) {
-    if (f->type != Type::kArray || !f->array_of_tables) {
-      return err.set(Status::kConfigType, "%s:%d: card.fault must be [[card.fault]] tables", rd.file(), f->line);
-    }
-    if (f->items.size() > static_cast<std::size_t>(kMaxFaultEvents)) {
-      return err.set(Status::kConfigRange, "%s:%d: %zu [[card.fault]] events, expected at most %d",
-                     rd.file(), f->items.back().line, f->items.size(), kMaxFaultEvents);
-    }
+  const Value* f = nullptr;
+  LQ_TRY(events(rd, card, "fault", f));
+  if (f != nullptr) {
     io.faults = static_cast<int>(f->items.size());
     for (std::size_t i = 0; i < f->items.size(); ++i) {
       const Value& e = f->items[i];
       char table[48];
       std::snprintf(table, sizeof table, "card.fault[%zu]", i);
-      LQ_TRY(rd.unknown_keys(e, table, {"kind", "tick", "ticks", "channel", "value"}));
+      LQ_TRY(rd.unknown_keys(e, table, "card.fault", cfg.model));
       FaultEvent& ev = io.fault[i];
       int kind = -1;
-      LQ_TRY(rd.choice(e, table, "kind", {"nan", "inf", "-inf", "value", "offset", "stale"}, kind, true));
+      LQ_TRY(rd.choice(e, table, row("card.fault", "kind"), kind));
       const char* names[] = {"nan", "inf", "-inf", "value", "offset", "stale"};
       if (!parse_fault_kind(names[kind], ev.kind)) {
         return err.set(Status::kConfigRange, "%s:%d: %s.kind = \"%s\" not known to the card",
                        rd.file(), e.line, table, names[kind]);
       }
       std::int64_t x = 0;
-      LQ_TRY(rd.integer(e, table, "tick", x, 0, std::int64_t{1} << 50, "an integer >= 0", true));
+      LQ_TRY(rd.integer(e, table, row("card.fault", "tick"), x));
       ev.first_tick = x;
-      x = 1;
-      LQ_TRY(rd.integer(e, table, "ticks", x, 1, std::int64_t{1} << 50, "an integer >= 1"));
+      LQ_TRY(rd.integer(e, table, row("card.fault", "ticks"), x));
       ev.ticks = x;
-      x = kAllChannels;
       char text[64];
       std::snprintf(text, sizeof text, "an input channel 0..%d, or -1 for all", nin - 1);
+      x = kAllChannels;
       LQ_TRY(rd.integer(e, table, "channel", x, -1, nin - 1, text));
       ev.channel = static_cast<int>(x);
-      ev.value = 0.0;
-      LQ_TRY(rd.number(e, table, "value", ev.value, kAny));
+      LQ_TRY(rd.number(e, table, row("card.fault", "value"), ev.value));
     }
   }
-  if (const Value* s = card.find("stall")) {
-    if (s->type != Type::kArray || !s->array_of_tables) {
-      return err.set(Status::kConfigType, "%s:%d: card.stall must be [[card.stall]] tables", rd.file(), s->line);
-    }
-    if (s->items.size() > static_cast<std::size_t>(kMaxFaultEvents)) {
-      return err.set(Status::kConfigRange, "%s:%d: %zu [[card.stall]] events, expected at most %d",
-                     rd.file(), s->items.back().line, s->items.size(), kMaxFaultEvents);
-    }
+  const Value* s = nullptr;
+  LQ_TRY(events(rd, card, "stall", s));
+  if (s != nullptr) {
     cfg.stalls = static_cast<int>(s->items.size());
     for (std::size_t i = 0; i < s->items.size(); ++i) {
       const Value& e = s->items[i];
       char table[48];
       std::snprintf(table, sizeof table, "card.stall[%zu]", i);
-      LQ_TRY(rd.unknown_keys(e, table, {"tick", "seconds"}));
+      LQ_TRY(rd.unknown_keys(e, table, "card.stall", cfg.model));
       std::int64_t x = 0;
-      LQ_TRY(rd.integer(e, table, "tick", x, 0, std::int64_t{1} << 50, "an integer >= 0", true));
+      LQ_TRY(rd.integer(e, table, row("card.stall", "tick"), x));
       cfg.stall[i].tick = x;
-      const Range sec{0.0, 10.0, true, false, false, "a number in (0, 10] s"};
-      LQ_TRY(rd.number(e, table, "seconds", cfg.stall[i].seconds, sec, true));
+      LQ_TRY(rd.number(e, table, row("card.stall", "seconds"), cfg.stall[i].seconds));
     }
   }
   return Status::kOk;
@@ -644,15 +687,14 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
 Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig& cfg) {
   Error& err = rd.err();
   ControllerOptions& c = cfg.controller;
-  LQ_TRY(rd.unknown_keys(t, "controller", {"rate_hz", "delay", "at_end", "u_max", "stop_decel"}));
-  const Range rate{0.0, 1e6, true, false, false, "a number > 0 and <= 1e6, the controller rate in Hz"};
-  LQ_TRY(rd.number(t, "controller", "rate_hz", c.rate_hz, rate, true));
-  LQ_TRY(rd.boolean(t, "controller", "delay", c.delay));
+  LQ_TRY(rd.unknown_keys(t, "controller", "controller", cfg.model));
+  LQ_TRY(rd.number(t, "controller", row("controller", "rate_hz"), c.rate_hz));
+  LQ_TRY(rd.boolean(t, "controller", row("controller", "delay"), c.delay));
   int at_end = 0;
-  LQ_TRY(rd.choice(t, "controller", "at_end", {"hold", "stop", "repeat"}, at_end));
+  LQ_TRY(rd.choice(t, "controller", row("controller", "at_end"), at_end));
   c.at_end = static_cast<AtEnd>(at_end);
-  LQ_TRY(rd.per(t, "controller", "u_max", c.output_channels, "output channel", c.u_max, kPositiveOrInf));
-  LQ_TRY(rd.per(t, "controller", "stop_decel", cfg.axes, "axis", c.stop_decel, kPositive));
+  LQ_TRY(rd.per(t, "controller", row("controller", "u_max"), c.output_channels, c.u_max));
+  LQ_TRY(rd.per(t, "controller", row("controller", "stop_decel"), cfg.axes, c.stop_decel));
   if (cfg.hardware.kind == PlantKind::kArm) {
     const double ratio = cfg.hardware.arm.sub_rate / c.rate_hz;
     if (std::fabs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
@@ -672,10 +714,7 @@ Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig
 Status read_faults(Reader& rd, const Value& t, RunConfig& cfg) {
   Error& err = rd.err();
   ControllerOptions& c = cfg.controller;
-  LQ_TRY(rd.unknown_keys(t, "faults", {"reaction", "sensor_reaction", "dropout_reaction", "watchdog_reaction",
-                                       "saturation_reaction", "overrun_reaction", "post_fault_time",
-                                       "sensor_limit", "dropout_limit", "watchdog_limit", "saturation_time",
-                                       "overrun_limit"}));
+  LQ_TRY(rd.unknown_keys(t, "faults", "faults", cfg.model));
   Reaction all = Reaction::kStop;
   LQ_TRY(read_reaction(rd, t, "reaction", all));
   c.sensor_reaction = c.dropout_reaction = c.watchdog_reaction = c.saturation_reaction =
@@ -685,24 +724,126 @@ Status read_faults(Reader& rd, const Value& t, RunConfig& cfg) {
   LQ_TRY(read_reaction(rd, t, "watchdog_reaction", c.watchdog_reaction));
   LQ_TRY(read_reaction(rd, t, "saturation_reaction", c.saturation_reaction));
   LQ_TRY(read_reaction(rd, t, "overrun_reaction", c.overrun_reaction));
-  const Range post{0.0, 1e6, false, false, false, "a number in [0, 1e6] s"};
-  LQ_TRY(rd.number(t, "faults", "post_fault_time", c.post_fault_time, post));
-  LQ_TRY(rd.per(t, "faults", "sensor_limit", c.input_channels, "input channel", c.sensor_limit, kPositiveOrInf));
+  LQ_TRY(rd.number(t, "faults", row("faults", "post_fault_time"), c.post_fault_time));
+  LQ_TRY(rd.per(t, "faults", row("faults", "sensor_limit"), c.input_channels, c.sensor_limit));
   std::int64_t x = 0;
-  LQ_TRY(rd.integer(t, "faults", "dropout_limit", x, 0, 1 << 30, "an integer >= 0"));
+  LQ_TRY(rd.integer(t, "faults", row("faults", "dropout_limit"), x));
   c.dropout_limit = static_cast<int>(x);
   if (t.find("watchdog_limit") != nullptr) {
     c.watchdog = true;
-    LQ_TRY(rd.per(t, "faults", "watchdog_limit", cfg.axes, "axis", c.watchdog_limit, kPositive));
+    LQ_TRY(rd.per(t, "faults", row("faults", "watchdog_limit"), cfg.axes, c.watchdog_limit));
   }
   if (t.find("saturation_time") != nullptr) {
     c.saturation_check = true;
-    const Range sat{0.0, 1e6, false, false, false, "a number in [0, 1e6] s"};
-    LQ_TRY(rd.number(t, "faults", "saturation_time", c.saturation_time, sat));
+    LQ_TRY(rd.number(t, "faults", row("faults", "saturation_time"), c.saturation_time));
   }
-  x = 0;
-  LQ_TRY(rd.integer(t, "faults", "overrun_limit", x, 0, 1 << 30, "an integer >= 0"));
+  LQ_TRY(rd.integer(t, "faults", row("faults", "overrun_limit"), x));
   c.overrun_limit = static_cast<int>(x);
+  return Status::kOk;
+}
+
+// A result the run would compute from the configuration: finite and, unless zero, normal.
+bool usable(double x) { return std::isfinite(x) && (x == 0.0 || std::fabs(x) >= DBL_MIN); }
+
+// The line of the first of `keys` the table sets (its own line when none).
+int line_of(const Value& t, std::initializer_list<const char*> keys) {
+  for (const char* k : keys) {
+    if (const Value* v = t.find(k)) return v->line;
+  }
+  return t.line;
+}
+
+// Every quantity derived from the configuration, computed as the run will: a non-finite or
+// denormal result is refused here, naming the keys, so no NaN or Inf can reach the plant.
+Status check_derived(Reader& rd, const Value& plant, const Value& card, const Value& controller,
+                     const RunConfig& cfg) {
+  Error& err = rd.err();
+  const IoParams& io = cfg.hardware.io;
+  const int nin = cfg.controller.input_channels, nout = cfg.controller.output_channels;
+  for (int i = 0; i < nin; ++i) {
+    const InputChannelParams& c = io.in[i];
+    // The A/D divides by the quantum: the largest reading over the quantum must stay finite.
+    const double span = std::fmax(std::isfinite(c.min) ? std::fabs(c.min) : 0.0,
+                                  std::isfinite(c.max) ? std::fabs(c.max) : 0.0);
+    if (c.quantum > 0.0 && (!usable(c.quantum) || !usable(span / c.quantum))) {
+      return err.set(Status::kConfigRange,
+                     "%s:%d: card.adc_quantum[%d] = %.17g with card.adc_min/adc_max = %.17g/%.17g: the A/D's "
+                     "reading / quantum is %s, expected a normal quantum whose range / quantum is finite",
+                     rd.file(), line_of(card, {"adc_quantum", "adc_min", "adc_max"}), i, c.quantum,
+                     c.min, c.max, usable(c.quantum) ? "not finite" : "denormal");
+    }
+    if (c.noise_std > 0.0 && !usable(c.noise_std)) {
+      return err.set(Status::kConfigRange,
+                     "%s:%d: card.noise_std[%d] = %.17g is denormal, expected 0 or a normal number",
+                     rd.file(), line_of(card, {"noise_std"}), i, c.noise_std);
+    }
+  }
+  for (int i = 0; i < nout; ++i) {
+    const OutputChannelParams& c = io.out[i];
+    if (c.bits == 0) continue;
+    const double range = c.max - c.min, lsb = range / std::ldexp(1.0, c.bits);
+    if (!usable(range) || !usable(lsb)) {
+      return err.set(Status::kConfigRange,
+                     "%s:%d: card.dac_min/dac_max[%d] = %.17g/%.17g with card.dac_bits = %d: the D/A step "
+                     "(dac_max - dac_min) / 2^dac_bits = %.17g is %s, expected a finite normal step",
+                     rd.file(), line_of(card, {"dac_min", "dac_max", "dac_bits"}), i, c.min, c.max,
+                     c.bits, lsb, std::isfinite(lsb) && std::isfinite(range) ? "denormal" : "not finite");
+    }
+  }
+  const double T = 1.0 / cfg.controller.rate_hz;
+  const HardwareParams& hw = cfg.hardware;
+  if (hw.kind == PlantKind::kArm) {
+    const ArmPlantParams& a = hw.arm;
+    const Vec2 q(a.q0[0], a.q0[1]), qd(a.qd0[0], a.qd0[1]);
+    const Mat2 M = arm_inertia(a.arm, q);
+    const Vec2 n = arm_bias(a.arm, q, qd);
+    const double det = M(0, 0) * M(1, 1) - M(0, 1) * M(1, 0), h = 1.0 / a.sub_rate;
+    if (!M.allFinite() || !n.allFinite() || !(det > 0.0) || !usable(det) || !usable(h)) {
+      return err.set(Status::kConfigRange,
+                     "%s:%d: plant.l1, l2, m1, m2, lc1, lc2, I1, I2, g, payload, q0, qd0: the arm's M(q0) "
+                     "(det %.17g) or n(q0, qd0) is not finite and positive definite, expected physical "
+                     "link parameters",
+                     rd.file(), plant.line, det);
+    }
+    return Status::kOk;
+  }
+  // The plant is advanced by its zero-order-hold matrices over T = 1 / rate_hz.
+  const int J = cfg.axes;
+  for (int j = 0; j < J; ++j) {
+    LtiAxisParams ax;
+    if (hw.kind == PlantKind::kHydraulic) {
+      const HydraulicJointParams& jp = hw.hydraulic.joint[j];
+      ax = hydraulic_axis(jp.omega_h, jp.zeta, jp.K);
+    } else {
+      ax = hw.linear.axis[j];
+    }
+    StateMat A = StateMat::Zero(ax.n, ax.n), Ad;
+    InputMat B = InputMat::Zero(ax.n, ax.m), Bd;
+    for (int r = 0; r < ax.n; ++r) {
+      for (int k = 0; k < ax.n; ++k) A(r, k) = ax.A[r][k];
+      for (int k = 0; k < ax.m; ++k) B(r, k) = ax.B[r][k];
+    }
+    // A T and B T finite first: the matrix exponential of an infinite matrix has no answer.
+    Error zerr;
+    bool ok = (A * T).allFinite() && (B * T).allFinite() &&
+              zoh_discretize(A, B, T, Ad, Bd, zerr) == Status::kOk;
+    for (Eigen::Index r = 0; ok && r < Ad.rows(); ++r) {
+      for (Eigen::Index k = 0; ok && k < Ad.cols(); ++k) ok = usable(Ad(r, k));
+      for (Eigen::Index k = 0; ok && k < Bd.cols(); ++k) ok = usable(Bd(r, k));
+    }
+    if (!ok) {
+      const char* keys = hw.kind == PlantKind::kHydraulic ? "plant.omega_h, zeta, K"
+                         : cfg.model == PlantModel::kLti  ? "plant.A, B"
+                                                          : "plant.K";
+      return err.set(Status::kConfigRange,
+                     "%s:%d: %s with controller.rate_hz = %.17g: the plant's zero-order-hold matrices "
+                     "(Ad, Bd over T = 1 / rate_hz) of axis %d are not finite or are denormal, expected "
+                     "physical plant parameters",
+                     rd.file(), line_of(plant, {"omega_h", "K", "A", "B", "zeta"}), keys,
+                     cfg.controller.rate_hz, j);
+    }
+  }
+  (void)controller;
   return Status::kOk;
 }
 
@@ -710,7 +851,16 @@ Status read_config(const Value& root, const char* file, RunConfig& cfg, Error& e
   cfg = RunConfig();
   cfg.source = file;
   Reader rd(file, err);
-  LQ_TRY(rd.unknown_keys(root, "", {"plant", "card", "controller", "faults"}));
+  static const std::vector<const char*> kSections = {"plant", "card", "controller", "faults"};
+  for (std::size_t i = 0; i < root.keys.size(); ++i) {
+    bool known = false;
+    for (const char* k : kSections) known = known || root.keys[i] == k;
+    if (!known) {
+      return err.set(Status::kConfigUnknownKey,
+                     "%s:%d: unknown key %s (expected one of: plant, card, controller, faults)", file,
+                     root.items[i].line, root.keys[i].c_str());
+    }
+  }
   bool bad = false;
   const Value* plant = rd.table(root, "plant", bad);
   if (bad) return err.status;
@@ -729,6 +879,8 @@ Status read_config(const Value& root, const char* file, RunConfig& cfg, Error& e
   const Value* faults = rd.table(root, "faults", bad);
   if (bad) return err.status;
   LQ_TRY(read_faults(rd, faults ? *faults : empty, cfg));
+  LQ_TRY(check_derived(rd, *plant, card ? *card : empty, *controller, cfg));
+  cfg.plant_model = plant_model_text(cfg);
   return Status::kOk;
 }
 
@@ -745,6 +897,142 @@ Status load_config_file(const char* path, RunConfig& cfg, Error& err) {
   toml::Value root;
   if (toml::parse_file(path, root, err) != Status::kOk) return err.status;
   return read_config(root, path, cfg, err);
+}
+
+namespace {
+
+void add_field(std::string& out, const char* name, const double* v, int count) {
+  char num[40];
+  bool same = true;
+  for (int i = 1; i < count; ++i) same = same && v[i] == v[0];
+  out += ';';
+  out += name;
+  out += '=';
+  for (int i = 0; i < (same ? 1 : count); ++i) {
+    std::snprintf(num, sizeof num, "%.17g", v[i]);
+    if (i) out += ',';
+    out += num;
+  }
+}
+
+// Fields "name=value" of a model text, in order.
+std::vector<std::pair<std::string, std::string>> model_fields(const char* text) {
+  std::vector<std::pair<std::string, std::string>> out;
+  std::string s(text);
+  std::size_t start = 0;
+  while (start <= s.size() && !s.empty()) {
+    std::size_t end = s.find(';', start);
+    if (end == std::string::npos) end = s.size();
+    const std::string f = s.substr(start, end - start);
+    const std::size_t eq = f.find('=');
+    out.emplace_back(f.substr(0, eq), eq == std::string::npos ? "" : f.substr(eq + 1));
+    start = end + 1;
+  }
+  return out;
+}
+
+// Two field values agree: the same text, or the same numbers (comma-separated) to 1e-9 relative.
+bool same_value(const std::string& a, const std::string& b) {
+  if (a == b) return true;
+  const char* pa = a.c_str();
+  const char* pb = b.c_str();
+  while (true) {
+    char* ea = nullptr;
+    char* eb = nullptr;
+    const double x = std::strtod(pa, &ea), y = std::strtod(pb, &eb);
+    if (ea == pa || eb == pb || !std::isfinite(x) || !std::isfinite(y)) return false;
+    if (std::fabs(x - y) > 1e-9 * std::fmax(std::fabs(x), std::fabs(y))) return false;
+    if (*ea != *eb || (*ea != ',' && *ea != '\0')) return false;
+    if (*ea == '\0') return true;
+    pa = ea + 1;
+    pb = eb + 1;
+  }
+}
+
+}  // namespace
+
+std::string plant_model_text(const RunConfig& cfg) {
+  const HardwareParams& hw = cfg.hardware;
+  const int J = cfg.axes;
+  std::string out = "kind=" + cfg.kind;
+  char head[96];
+  std::snprintf(head, sizeof head, ";axes=%d;states=%d;T=%.17g;delay=%d", J, cfg.states,
+                1.0 / cfg.controller.rate_hz, cfg.controller.delay ? 1 : 0);
+  out += head;
+  double v[kMaxAxes * kMaxStates * kMaxStates] = {};
+  switch (cfg.model) {
+    case PlantModel::kHydraulic: {
+      // The valve gain for v < 0: a one-sided imperfection (the job's valve_asymmetry) leaves it
+      // at the model's K; for a symmetric valve it is K.
+      for (int j = 0; j < J; ++j) v[j] = hw.hydraulic.joint[j].K * (1.0 - hw.hydraulic.joint[j].asymmetry);
+      add_field(out, "K", v, J);
+      for (int j = 0; j < J; ++j) v[j] = hw.hydraulic.joint[j].omega_h;
+      add_field(out, "omega_h", v, J);
+      for (int j = 0; j < J; ++j) v[j] = hw.hydraulic.joint[j].zeta;
+      add_field(out, "zeta", v, J);
+      break;
+    }
+    case PlantModel::kSingleIntegrator:
+      for (int j = 0; j < J; ++j) v[j] = hw.linear.axis[j].B[0][0];
+      add_field(out, "K", v, J);
+      break;
+    case PlantModel::kDoubleIntegrator:
+      break;
+    case PlantModel::kLti: {
+      const LtiAxisParams& a = hw.linear.axis[0];
+      int c = 0;
+      for (int r = 0; r < a.n; ++r)
+        for (int k = 0; k < a.n; ++k) v[c++] = a.A[r][k];
+      add_field(out, "A", v, c);
+      c = 0;
+      for (int r = 0; r < a.n; ++r)
+        for (int k = 0; k < a.m; ++k) v[c++] = a.B[r][k];
+      add_field(out, "B", v, c);
+      c = 0;
+      for (int r = 0; r < a.p; ++r)
+        for (int k = 0; k < a.n; ++k) v[c++] = a.D[r][k];
+      add_field(out, "D", v, c);
+      break;
+    }
+    case PlantModel::kTwoLinkArm: {
+      // The model of the computed-torque law (the table's model section): no payload, friction.
+      const ArmParams& m = hw.arm.arm;
+      const std::pair<const char*, double> f[] = {{"l1", m.l1},   {"l2", m.l2},   {"m1", m.m1},
+                                                  {"m2", m.m2},   {"lc1", m.lc1}, {"lc2", m.lc2},
+                                                  {"I1", m.I1},   {"I2", m.I2},   {"g", m.g}};
+      for (const auto& kv : f) add_field(out, kv.first, &kv.second, 1);
+      break;
+    }
+  }
+  return out;
+}
+
+bool plant_model_difference(const char* a, const char* b, std::string& field, std::string& va,
+                            std::string& vb) {
+  const auto fa = model_fields(a), fb = model_fields(b);
+  const std::size_t n = fa.size() > fb.size() ? fa.size() : fb.size();
+  for (std::size_t i = 0; i < n; ++i) {
+    if (i < fa.size() && i < fb.size() && fa[i].first == fb[i].first) {
+      if (same_value(fa[i].second, fb[i].second)) continue;
+      field = fa[i].first, va = fa[i].second, vb = fb[i].second;
+      return true;
+    }
+    field = i < fa.size() ? fa[i].first : fb[i].first;
+    const std::string& name = field;
+    va = vb = "(none)";
+    for (const auto& f : fa) if (f.first == name) va = f.second;
+    for (const auto& f : fb) if (f.first == name) vb = f.second;
+    return true;
+  }
+  return false;
+}
+
+std::string plant_model_log_lines(const RunConfig& cfg, const Table& table) {
+  if (!cfg.model_mismatch) return "";
+  const char* tm = table.plant_model();
+  return std::string("# model_mismatch = true: the tables' plant model and the plant run differ\n") +
+         "# tables plant_model: " + (*tm ? tm : "(none recorded)") + "\n" +
+         "# plant plant_model: " + cfg.plant_model + "\n";
 }
 
 TableExpect table_expect(const RunConfig& cfg) {
@@ -778,6 +1066,15 @@ Status check_table(const RunConfig& cfg, const Table& table, const char* table_n
                    "%s: %d axes with feedback %d, inputs %d, outputs %d; %s (plant.sense) expects %d axes with feedback %d, inputs %d, outputs %d",
                    table_name, table.axes(), table.feedback(), table.inputs(), table.outputs(),
                    cfg.source.c_str(), cfg.axes, cfg.controller.map_cols, cfg.inputs, cfg.outputs);
+  }
+  // Tables without the section (format 1.0) carry no model to compare.
+  std::string field, tv, cv;
+  if (*table.plant_model() != '\0' && !cfg.model_mismatch &&
+      plant_model_difference(table.plant_model(), cfg.plant_model.c_str(), field, tv, cv)) {
+    return err.set(Status::kTableExpectMismatch,
+                   "%.100s: computed for plant %.40s = %.40s, but %.100s has %.40s = %.40s: regenerate the tables "
+                   "for this plant, or set [plant] model_mismatch = true",
+                   table_name, field.c_str(), tv.c_str(), cfg.source.c_str(), field.c_str(), cv.c_str());
   }
   return Status::kOk;
 }

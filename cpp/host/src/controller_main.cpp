@@ -224,7 +224,8 @@ int run(const Args& a) {
   o.stats_interval = a.has_stats ? a.stats_interval : 0.0;
   o.stats_out = stdout;
   lqtrack::CsvLog log;
-  if (a.log != nullptr && log.open(a.log, hil->layout(), err) != lqtrack::Status::kOk) {
+  const std::string models = lqtrack::plant_model_log_lines(hil->config(), hil->table());
+  if (a.log != nullptr && log.open(a.log, hil->layout(), err, models.c_str()) != lqtrack::Status::kOk) {
     return refuse(err.message);
   }
   lqtrack::HilResult res;

@@ -50,7 +50,7 @@ int format_g17(char* buf, double v) {
   return static_cast<int>(res.ptr - buf);
 }
 
-Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
+Status CsvLog::open(const char* path, const LogLayout& layout, Error& err, const char* preamble) {
   abandon();
   // The temp file is renamed onto the path at the end: refuse now what that rename would
   // refuse (a directory) or wreck (a device or pipe replaced by a regular file).
@@ -89,6 +89,12 @@ Status CsvLog::open(const char* path, const LogLayout& layout, Error& err) {
   buf_.assign(kBufferBytes + kRowBytesMax, '\0');
   used_ = 0;
   write_failed_ = false;
+  // "# ..." lines before the column names (e.g. both plant models with plant.model_mismatch).
+  const std::size_t pre = preamble ? std::strlen(preamble) : 0;
+  if (pre > 0 && pre < kBufferBytes / 2) {
+    std::memcpy(buf_.data(), preamble, pre);
+    used_ = pre;
+  }
   for (int c = 0; c < columns_; ++c) {
     const std::string& n = layout.name(c);
     if (c) buf_[used_++] = ',';

@@ -100,10 +100,8 @@ class Parser {
       if (c == '[') {
         current = header(root);
         if (current == nullptr) return err_.status;
-      } else if (is_bare(c)) {
-        if (key_value(*current) != Status::kOk) return err_.status;
-      } else if (c == '"' || c == '\'') {
-        return fail("quoted keys are not supported (use a bare key [A-Za-z0-9_-]+)");
+      } else if (is_bare(c) || c == '"' || c == '\'') {
+        if (key_value(*current, 0) != Status::kOk) return err_.status;
       } else {
         return fail_char("expected a key, a [table] header or a comment");
       }
@@ -257,13 +255,17 @@ class Parser {
       }
       if (child->type == Type::kArray && child->array_of_tables) {
         child = &child->items.back();  // a path through [[x]] continues in its last element
+      } else if (child->type == Type::kTable && child->frozen) {
+        err_.set(Status::kConfigSyntax, "%s:%d: [%s] but %s is an inline table (line %d), complete where it is written",
+                 name_, line, dotted.c_str(), dotted.c_str(), child->line);
+        return nullptr;
       } else if (child->type != Type::kTable) {
         err_.set(Status::kConfigSyntax, "%s:%d: [%s] but %s is already a %s (line %d)", name_, line,
                  dotted.c_str(), dotted.c_str(), type_name(child->type), child->line);
         return nullptr;
       }
       if (last) {
-        if (child->defined) {
+        if (child->defined || child->dotted) {
           err_.set(Status::kConfigSyntax, "%s:%d: table [%s] defined twice (first at line %d)",
                    name_, line, dotted.c_str(), child->line);
           return nullptr;
@@ -283,27 +285,106 @@ class Parser {
     return nullptr;
   }
 
-  Status key_value(Value& table) {
+  // A key, bare or dotted (a.b.c, blanks around the dots allowed).
+  bool key_path(std::vector<std::string>& path) {
+    while (true) {
+      skip_ws();
+      if (!at_end() && (*s_ == '"' || *s_ == '\'')) {
+        fail("quoted keys are not supported (use a bare key [A-Za-z0-9_-]+)");
+        return false;
+      }
+      std::string key;
+      if (!bare_key(key)) return false;
+      path.push_back(key);
+      skip_ws();
+      if (at_end() || *s_ != '.') return true;
+      ++s_;
+    }
+  }
+
+  // key = value into `table`. A dotted key a.b = v defines the tables on the way (TOML 1.0): it
+  // may extend tables made by other dotted keys, never one defined by a header or inline.
+  Status key_value(Value& table, int depth) {
     const int line = line_;
-    std::string key;
-    if (!bare_key(key)) return err_.status;
-    skip_ws();
-    if (!at_end() && *s_ == '.') return fail("dotted keys are not supported (use a [table] header)");
+    std::vector<std::string> path;
+    if (!key_path(path)) return err_.status;
     if (at_end() || *s_ != '=') {
       if (at_end()) return fail("expected '=' after the key, found the end of the file");
       return fail_char("expected '=' after the key");
     }
     ++s_;
     skip_ws();
-    if (Value* old = member(table, key)) {
+    Value* t = &table;
+    std::string dotted;
+    for (std::size_t i = 0; i + 1 < path.size(); ++i) {
+      dotted += (i ? "." : "") + path[i];
+      Value* child = member(*t, path[i]);
+      if (child == nullptr) {
+        t->keys.push_back(path[i]);
+        t->items.emplace_back();
+        child = &t->items.back();
+        child->type = Type::kTable;
+        child->line = line;
+        child->dotted = true;
+      } else if (child->type != Type::kTable || child->frozen || !child->dotted) {
+        return err_.set(Status::kConfigSyntax,
+                        "%s:%d: key %s: %s is already defined as %s (line %d), it cannot take dotted keys",
+                        name_, line, dotted.c_str(), dotted.c_str(),
+                        child->type != Type::kTable ? type_name(child->type)
+                        : child->frozen             ? "an inline table"
+                                                    : "a [table]",
+                        child->line);
+      }
+      t = child;
+    }
+    const std::string& key = path.back();
+    if (Value* old = member(*t, key)) {
       return err_.set(Status::kConfigSyntax, "%s:%d: key %s defined twice (first at line %d)",
                       name_, line, key.c_str(), old->line);
     }
     Value v;
-    if (value(v, 0) != Status::kOk) return err_.status;
-    table.keys.push_back(key);
-    table.items.push_back(std::move(v));
+    if (value(v, depth) != Status::kOk) return err_.status;
+    t->keys.push_back(key);
+    t->items.push_back(std::move(v));
     return Status::kOk;
+  }
+
+  // { k = v, a.b = w } on one line, no trailing comma (TOML 1.0); complete once closed.
+  Status inline_table(Value& v, int depth) {
+    if (depth >= kMaxNesting) return fail("arrays or inline tables nested too deeply");
+    v.type = Type::kTable;
+    v.defined = true;
+    ++s_;
+    skip_ws();
+    if (!at_end() && *s_ == '}') {
+      ++s_;
+      v.frozen = true;
+      return Status::kOk;
+    }
+    while (true) {
+      if (at_end()) return fail("unterminated inline table, expected '}'");
+      if (*s_ == '\n' || *s_ == '\r') return fail("an inline table must be on one line, expected '}'");
+      if (key_value(v, depth + 1) != Status::kOk) return err_.status;
+      skip_ws();
+      if (at_end()) return fail("unterminated inline table, expected '}'");
+      if (*s_ == '\n' || *s_ == '\r') return fail("an inline table must be on one line, expected '}'");
+      if (*s_ == '}') {
+        ++s_;
+        break;
+      }
+      if (*s_ != ',') return fail_char("expected ',' or '}' in the inline table");
+      ++s_;
+      skip_ws();
+      if (!at_end() && *s_ == '}') return fail("trailing comma in an inline table, expected a key");
+    }
+    freeze(v);
+    return Status::kOk;
+  }
+
+  static void freeze(Value& v) {
+    if (v.type != Type::kTable) return;
+    v.frozen = true;
+    for (Value& c : v.items) freeze(c);
   }
 
   Status value(Value& v, int depth) {
@@ -313,7 +394,7 @@ class Parser {
     if (c == '"') return basic_string(v);
     if (c == '\'') return literal_string(v);
     if (c == '[') return array(v, depth);
-    if (c == '{') return fail("inline tables {...} are not supported (use a [table] header)");
+    if (c == '{') return inline_table(v, depth);
     if (c == '\n' || c == '\r' || c == '#') return fail("expected a value after '='");
     return scalar(v);
   }
@@ -363,7 +444,7 @@ class Parser {
   }
 
   Status array(Value& v, int depth) {
-    if (depth >= kMaxNesting) return fail("arrays nested too deeply");
+    if (depth >= kMaxNesting) return fail("arrays or inline tables nested too deeply");
     v.type = Type::kArray;
     ++s_;
     while (true) {

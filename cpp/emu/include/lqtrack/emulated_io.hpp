@@ -65,10 +65,6 @@ struct IoParams {
   FaultEvent fault[kMaxFaultEvents] = {};      // applied in this order when they overlap
 };
 
-// Every input (or output) channel with the same settings.
-void set_all_inputs(IoParams& p, const InputChannelParams& c);
-void set_all_outputs(IoParams& p, const OutputChannelParams& c);
-
 class EmulatedIo : public IoCard {
  public:
   // The card keeps a pointer to plant, which must outlive it. Messages name keys as in

@@ -14,9 +14,6 @@ namespace lqtrack {
 
 enum class PlantKind : std::uint8_t { kLinear = 0, kHydraulic = 1, kArm = 2 };
 
-const char* plant_kind_name(PlantKind k);  // "linear", "hydraulic", "arm"
-bool parse_plant_kind(const char* name, PlantKind& k);
-
 struct HardwareParams {
   PlantKind kind = PlantKind::kHydraulic;
   LinearPlantParams linear;       // used when kind == kLinear

@@ -61,7 +61,8 @@ class CsvLog : public LogSink {
 
   // Creates a temp file beside `path` and writes the header. Refused (nothing created): a path
   // that is a directory or not a regular file, a missing or unwritable directory.
-  Status open(const char* path, const LogLayout& layout, Error& err);
+  // `preamble`: optional "# ..." lines written before the header.
+  Status open(const char* path, const LogLayout& layout, Error& err, const char* preamble = nullptr);
   void append(const double* row) override;
   // Flushes, closes and renames the temp file onto the path.
   Status commit(Error& err);
