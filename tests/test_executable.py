@@ -125,7 +125,8 @@ PLANT_CASES = [
     ('[plant]\nkind = "hydraulic"\n[plant]\n', "plant.toml:3: table [plant] defined twice"),
     ('[plant]\nkind = "hydraulic\n', "plant.toml:2: unterminated string"),
     ('[plant\nkind = "hydraulic"\n', "plant.toml:1: unexpected"),
-    ('plant = {kind = "hydraulic"}\n', "plant.toml:1: inline tables"),
+    # inline tables are read now (issue 15 §4); a malformed one still names its line
+    ('plant = {kind = "hydraulic",}\n', "plant.toml:1: trailing comma in an inline table"),
     ('[plant]\nkind = "lti"\nA = [[0.0, 1.0], [0.0, 0.0]]\nB = [[0.0], [1.0], [2.0]]\n',
      "plant.toml:4: plant.B has 3 rows, expected 2"),
 ]

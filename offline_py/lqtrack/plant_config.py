@@ -115,7 +115,8 @@ def check_hardware(path: Path, where: str, hw: dict[str, Any]) -> None:
 
 
 def _g17(x: float) -> str:
-    return "%.17g" % x
+    """x as C's printf("%.17g") prints it (Python's '%.17g' % x, format(x, ".17g"))."""
+    return format(x, ".17g")
 
 
 def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:

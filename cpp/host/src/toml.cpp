@@ -256,8 +256,10 @@ class Parser {
       if (child->type == Type::kArray && child->array_of_tables) {
         child = &child->items.back();  // a path through [[x]] continues in its last element
       } else if (child->type == Type::kTable && child->frozen) {
+        std::string full;
+        for (const std::string& k : path) full += (full.empty() ? "" : ".") + k;
         err_.set(Status::kConfigSyntax, "%s:%d: [%s] but %s is an inline table (line %d), complete where it is written",
-                 name_, line, dotted.c_str(), dotted.c_str(), child->line);
+                 name_, line, full.c_str(), dotted.c_str(), child->line);
         return nullptr;
       } else if (child->type != Type::kTable) {
         err_.set(Status::kConfigSyntax, "%s:%d: [%s] but %s is already a %s (line %d)", name_, line,
