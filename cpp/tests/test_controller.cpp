@@ -159,12 +159,12 @@ void test_toml() {
     const char* part;
   } bad[] = {
       {"a = 1\na = 2\n", "t.toml:2: key a defined twice (first at line 1)"},
-      {"a = {x = 1}\n", "t.toml:1: inline tables"},
+      {"a = {x = 1,}\n", "t.toml:1: trailing comma in an inline table"},  // {x = 1} is read now
       {"a = \"open\n", "t.toml:1: unterminated string"},
       {"a = 012\n", "'012'"},
       {"a = 0x1F\n", "hexadecimal"},
       {"a = 1979-05-27\n", "dates and times"},
-      {"a.b = 1\n", "dotted keys"},
+      {"a = 1\na.b = 1\n", "t.toml:2: key a: a is already defined as integer"},  // a.b = 1 is read now
       {"\"q\" = 1\n", "quoted keys"},
       {"[t]\n[t]\n", "t.toml:2: table [t] defined twice"},
       {"x = 1\n\n[x]\n", "t.toml:3: [x] but x is already a integer"},
