@@ -107,3 +107,14 @@ def test_job_hardware_limit_keys_accept_inf_as_the_runtime_does(tmp_path):
     p.write_text(job.replace("valve_limit = 10.0", "valve_limit = 0.0"))
     with pytest.raises(InputError, match=r"hardware\.valve_limit: expected a number > 0"):
         jobs.load_job(p)
+
+
+def test_emulated_hardware_refuses_non_finite_derived_quantities_through_the_bindings():
+    """The card's and the plant's own configure() check the derived quantities too, so the
+    bindings (which bypass PLANT.toml) cannot build a card or plant that computes NaN."""
+    with pytest.raises(ValueError, match=r"card\.dac_min\[0\], dac_max\[0\] = .* finite normal"):
+        _runtime.EmulatedIo(_runtime.HydraulicPlant(), dac_min=-1e308, dac_max=1e308, dac_bits=12)
+    with pytest.raises(ValueError, match=r"card\.adc_quantum\[0\] = .*finite normal value"):
+        _runtime.EmulatedIo(_runtime.HydraulicPlant(), adc_quantum=1e-310)
+    with pytest.raises(ValueError, match=r"plant\.linear\.axis\[0\]: the ZOH matrices Ad, Bd"):
+        _runtime.LinearPlant(A=[[1.0]], B=[[1.0]], D=[[1.0]], T=1000.0)
