@@ -68,7 +68,8 @@ class CsvLog : public LogSink {
   // Creates a temp file beside `path` and writes the header. Refused (nothing created): a path
   // that is a directory or not a regular file, a missing or unwritable directory. First removes
   // the temp files of earlier writers of the same path that are no longer alive (SIGKILL).
-  Status open(const char* path, const LogLayout& layout, Error& err);
+  // `preamble`: optional "# ..." lines written before the header.
+  Status open(const char* path, const LogLayout& layout, Error& err, const char* preamble = nullptr);
   bool append(const double* row) override;
   void describe_error(char* buf, std::size_t size) const override;
   // Ends the rows with the line `# truncated: <reason>` (a run cut short by a signal).
