@@ -13,7 +13,7 @@ from typing import NoReturn
 from . import __version__
 from .errors import LqtrackError
 
-COMMANDS: tuple[str, ...] = ("inspect", "export", "generate", "run", "report", "demo")
+COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo")
 
 
 class _Parser(argparse.ArgumentParser):

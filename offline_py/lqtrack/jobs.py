@@ -31,18 +31,28 @@ class _Bad(Exception):
     pass
 
 
+def _shown(v: Any) -> str:
+    """repr of a value, but a huge TOML integer by its size (repr fails past 4300 digits)."""
+    if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
+        return f"an integer of {int(v.bit_length() * math.log10(2)) + 1} digits"
+    return repr(v)
+
+
 def _num(lo: float | None = None, hi: float | None = None, *, lo_open: bool = False,
          hi_open: bool = False) -> Callable[[Any], float]:
     def check(v: Any) -> float:
         if isinstance(v, bool) or not isinstance(v, int | float):
             raise _Bad(f"a number, got {type(v).__name__} {v!r}")
-        x = float(v)
+        try:
+            x = float(v)
+        except OverflowError:  # an integer beyond the double range (a 400-digit T)
+            x = math.inf
         if not math.isfinite(x):
-            raise _Bad(f"a finite number, got {v!r}")
+            raise _Bad(f"a finite number, got {_shown(v)}")
         if lo is not None and (x < lo or (lo_open and x == lo)):
-            raise _Bad(f"a number {'>' if lo_open else '>='} {lo:g}, got {v!r}")
+            raise _Bad(f"a number {'>' if lo_open else '>='} {lo:g}, got {_shown(v)}")
         if hi is not None and (x > hi or (hi_open and x == hi)):
-            raise _Bad(f"a number {'<' if hi_open else '<='} {hi:g}, got {v!r}")
+            raise _Bad(f"a number {'<' if hi_open else '<='} {hi:g}, got {_shown(v)}")
         return x
     return check
 
@@ -52,7 +62,7 @@ def _int(lo: int, hi: int) -> Callable[[Any], int]:
         if isinstance(v, bool) or not isinstance(v, int):
             raise _Bad(f"an integer, got {type(v).__name__} {v!r}")
         if not lo <= v <= hi:
-            raise _Bad(f"an integer in [{lo}, {hi}], got {v!r}")
+            raise _Bad(f"an integer in [{lo}, {hi}], got {_shown(v)}")
         return int(v)
     return check
 
@@ -118,6 +128,7 @@ JOB_KEYS: Schema = {
     "duration": (_POS, None),  # s of controller time per run (default: the table length)
     "unit": (_str(), None),    # of the reference and outputs, for tables and figures
     "u_unit": (_str(), None),  # of the control u
+    "max_table_mb": (_POS, 256.0),  # MB (10^6 bytes) per table file, checked before solving
 }
 
 PLANT_KEYS: dict[str, Schema] = {
@@ -223,6 +234,7 @@ class Job:
     duration: float | None
     unit: str
     u_unit: str
+    max_table_mb: float
     plant: dict[str, Any]
     hardware: dict[str, Any]
     reference: dict[str, Any]
@@ -344,7 +356,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     u_unit = job["u_unit"] or ("m/s²" if arm else "valve units"
                                if plant["kind"] == "hydraulic" else "")
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
-               duration=job["duration"], unit=unit, u_unit=u_unit, plant=plant,
+               duration=job["duration"], unit=unit, u_unit=u_unit,
+               max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest)
 
@@ -413,6 +426,8 @@ def load_job(path: str | Path) -> Job:
         raise InputError(f"{p}: invalid TOML: {exc}") from None
     except RecursionError:
         raise InputError(f"{p}: invalid TOML: arrays or tables nested too deeply") from None
+    except ValueError:  # an integer literal past Python's 4300-digit conversion limit
+        raise InputError(f"{p}: invalid TOML: an integer of more than 4300 digits") from None
     return parse_job(data, p)
 
 

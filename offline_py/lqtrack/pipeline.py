@@ -82,15 +82,20 @@ def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Table
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
-             dtype: str = "float64") -> dict[str, Path]:
+             dtype: str = "float64", prebuilt: dict[str, Tables | None] | None = None
+             ) -> dict[str, Path]:
     """Write one table file per run into directory `out`; returns run name -> path.
 
     Every run is solved before the first file is written, so a run that cannot be solved
-    leaves no tables of the others behind.
+    leaves no tables of the others behind. `prebuilt`: tables already solved per run name
+    (by lqtrack.feasibility.check), not solved again.
     """
     reference = build_reference(job)
     built = []
     for run in run_names(job, only):
+        if prebuilt and prebuilt.get(run.name) is not None:
+            built.append((run, prebuilt[run.name]))
+            continue
         try:
             built.append((run, tables_for(job, run, reference)))
         except (InputError, SolverError) as exc:

@@ -3,6 +3,8 @@ detectability for the steady-state gain. Each failure names the axis and what is
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 from .errors import InputError, SolverError
@@ -111,3 +113,22 @@ def algebraic_riccati(solver, args: tuple, axis: int, check: bool) -> np.ndarray
             raise SolverError(f"axis {axis}: the algebraic Riccati solution is not finite")
         return None
     return 0.5 * (R + R.T)
+
+
+# Every derived quantity of a job must lie within [1/RANGE, RANGE] in magnitude (or be 0):
+# the Riccati recursion and the ZOH form products of a few of them (B^T R B, omega_h^2 T^2,
+# ...), and 1e150 squared still fits a double (1.8e308) where 1e300 squared does not.
+RANGE = 1e150
+
+
+def computable(value: float, what: str, keys: str, advice: str) -> str | None:
+    """None if `value` (a quantity derived from the job keys `keys`) is finite and 0 or within
+    [1/RANGE, RANGE] in magnitude; else the refusal: the keys, the quantity, the range and
+    what to do (`advice`, e.g. the expected unit)."""
+    v = float(value)
+    if math.isfinite(v) and (v == 0.0 or 1.0 / RANGE <= abs(v) <= RANGE):
+        return None
+    got = "overflows" if not math.isfinite(v) or abs(v) > RANGE else "underflows"
+    what = "" if what == "the value" else f" {what} = {v:.6g}"
+    return (f"{keys}:{what} {got}: expected 0 or a magnitude in [{1.0 / RANGE:g}, {RANGE:g}] "
+            f"(the model's arithmetic must stay finite); {advice}")

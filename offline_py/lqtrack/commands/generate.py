@@ -4,15 +4,25 @@ from __future__ import annotations
 
 import argparse
 
+from ..feasibility import Infeasible, check
 from ..jobs import load_job
-from ..pipeline import generate
+from ..pipeline import generate, run_names
 from . import output_dir
+from .check import refuse, warn
 
 
 def run(args: argparse.Namespace) -> int:
     out = output_dir(args.output)
     job = load_job(args.job)
-    written = generate(job, out, args.run, dtype=args.dtype)
+    # the checks of `lqtrack check` first: a refusal writes nothing; their tables are reused
+    try:
+        reports, warnings = check(job, run_names(job, args.run),
+                                  allow_saturation=args.allow_saturation, dtype=args.dtype)
+    except Infeasible as exc:
+        return refuse("generate", exc)
+    warn("generate", warnings)
+    written = generate(job, out, args.run, dtype=args.dtype,
+                       prebuilt={rep.run: rep.tables for rep in reports})
     for name, path in written.items():
         print(f"{name}: {path}")
     return 0
@@ -30,4 +40,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="only this run (repeatable; default: every run)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
                    help="table scalar type (default float64)")
+    p.add_argument("--allow-saturation", action="store_true",
+                   help="write the tables even where the predicted control exceeds a limit "
+                   "(a warning on stderr instead of a refusal)")
     p.set_defaults(func=run)
