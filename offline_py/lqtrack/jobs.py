@@ -34,7 +34,10 @@ class _Bad(Exception):
 def _shown(v: Any) -> str:
     """repr of a value, but a huge TOML integer by its size (repr fails past 4300 digits)."""
     if isinstance(v, int) and not isinstance(v, bool) and v.bit_length() > 64:
-        return f"an integer of {int(v.bit_length() * math.log10(2)) + 1} digits"
+        try:
+            return f"an integer of {len(str(abs(v)))} digits"
+        except ValueError:  # past the 4300 digits str() converts
+            return f"an integer of about {int(v.bit_length() * math.log10(2)) + 1} digits"
     return repr(v)
 
 
