@@ -306,7 +306,7 @@ Q = 100.0
     assert time.monotonic() - t0 < 10.0  # interpreter start on a loaded 2-core machine
     assert proc.returncode == 2
     (line,) = proc.stderr.splitlines()
-    assert "10000001 samples" in line and "times in ms" in line and "max_table_mb" in line
+    assert "10000001 samples" in line and "ms.csv spans 100000 s: are its times in ms" in line and "max_table_mb" in line
     assert not (tmp_path / "out").exists()
 
 

@@ -320,7 +320,9 @@ def check_size(job: Job, run: RunSpec, N: int, J: int, dtype: str, report: RunRe
     where = f"{job.path}: run {run.name!r}"
     what = (f"{N} samples of T = {job.T:g} s ({N * job.T:.6g} s) on {J} ax"
             f"{'is' if J == 1 else 'es'} make a table of {size / MB:.1f} MB ({size} bytes)")
-    hint = " (a CSV with times in ms instead of s?)" if job.reference["kind"] == "csv" else ""
+    hint = ""
+    if job.reference["kind"] == "csv":
+        hint = f" ({job.csv_path()} spans {(N - 1) * job.T:.6g} s: are its times in ms, not s?)"
     if size > MAX_TABLE_BYTES:
         return (f"{where}: {what}, over the table readers' hard limit of {MAX_TABLE_BYTES} "
                 f"bytes (4 GB){hint}: shorten the reference or raise job.T")
