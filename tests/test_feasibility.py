@@ -306,7 +306,8 @@ Q = 100.0
     assert time.monotonic() - t0 < 10.0  # interpreter start on a loaded 2-core machine
     assert proc.returncode == 2
     (line,) = proc.stderr.splitlines()
-    assert "10000001 samples" in line and "ms.csv spans 100000 s: are its times in ms" in line and "max_table_mb" in line
+    assert "10000001 samples" in line and "max_table_mb" in line
+    assert "ms.csv spans 100000 s: are its times in ms" in line
     assert not (tmp_path / "out").exists()
 
 
@@ -337,3 +338,26 @@ horizon = "finite"
     assert "hard limit of 4294967296 bytes" in line, line
     assert wall < 3.0, wall
     assert not (tmp_path / "out").exists()
+
+
+def test_arm_torque_prediction_matches_the_compiled_run(tmp_path):
+    """The peak joint torque the check predicts is the one the compiled controller commands
+    against the emulated arm (its log's tau columns), to the 3 digits the message prints."""
+    text = (EXAMPLES / "arm.toml").read_text(encoding="utf-8")
+    (tmp_path / "arm.toml").write_text(text, encoding="utf-8")
+    ran = cli("run", "arm.toml", "-o", "out", "--run", "lq", cwd=tmp_path)
+    assert ran.returncode == 0, ran.stderr
+    log = np.genfromtxt(tmp_path / "out" / "arm-lq.log.csv", delimiter=",", names=True)
+    tau = np.abs(np.stack([log["tau0"], log["tau1"]], -1))
+    k, j = np.unravel_index(int(np.argmax(tau)), tau.shape)
+    limited = text.replace("sub_rate = 1000.0", "sub_rate = 1000.0\ntorque_limit = 10.0")
+    (tmp_path / "limited.toml").write_text(limited, encoding="utf-8")
+    proc = cli("check", "limited.toml", "--run", "lq", cwd=tmp_path)
+    assert proc.returncode == 2
+    (line,) = proc.stderr.splitlines()
+    m = re.search(r"asks (-?[0-9.]+) N m at t = ([0-9.]+) s on joint (\d); "
+                  r"hardware.torque_limit = 10 N m", line)
+    assert m, line
+    assert abs(float(m.group(1))) == pytest.approx(tau[k, j], rel=0.01)
+    assert int(m.group(3)) == j
+    assert float(m.group(2)) == pytest.approx(log["t"][k], abs=0.05)

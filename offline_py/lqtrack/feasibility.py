@@ -524,6 +524,8 @@ def check_limits(job: Job, run: RunSpec, tables: Tables, report: RunReport) -> l
         v, unit, what = arm_torques(job, tables, x, u), "N m", "joint"
     else:
         v, unit, what = u[:, :, 0], job.u_unit, "axis"
+    if job.duration is not None:  # the runtime runs job.duration, not the whole table
+        v = v[: max(1, min(len(v), math.floor(job.duration / tables.T + 1e-9)))]
     a = np.abs(v)
     k, j = np.unravel_index(int(np.argmax(a)), a.shape)
     t = tables.t0 + k * tables.T
