@@ -361,3 +361,14 @@ def test_arm_torque_prediction_matches_the_compiled_run(tmp_path):
     assert abs(float(m.group(1))) == pytest.approx(tau[k, j], rel=0.01)
     assert int(m.group(3)) == j
     assert float(m.group(2)) == pytest.approx(log["t"][k], abs=0.05)
+
+
+def test_detectability_does_not_depend_on_the_scale_of_q():
+    """(A, c D) is detectable iff (A, D) is, for any c != 0: Q = 1e60 is not 'raise Q'."""
+    from lqtrack import plants
+    from lqtrack.validate import detectable, stabilizable
+
+    pl = plants.hydraulic(62.8, 0.3, 1.0)
+    for c in (1e-30, 1.0, 1e30, 1e60):
+        assert detectable(pl.A, c * pl.D) and stabilizable(pl.A, c * pl.B)
+    assert not detectable(pl.A, 1e30 * np.array([[0.0, 1.0, 0.0]]))  # position unobserved

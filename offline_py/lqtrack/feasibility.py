@@ -35,7 +35,7 @@ from . import references
 from .errors import InputError, SolverError
 from .jobs import Job, RunSpec, servo_gain
 from .tables import ALIGN, DIR_ENTRY_SIZE, HEADER_SIZE, MAX_TABLE_BYTES, Tables, _json_default
-from .validate import computable
+from .validate import RANGE, RICCATI_RANGE, computable
 
 MB = 10**6  # max_table_mb counts decimal megabytes, as file managers show sizes
 P_LAWS = ("p", "p_velff", "lq_simplified", "lq_full")
@@ -77,11 +77,11 @@ def check_numbers(job: Job, runs: Sequence[RunSpec]) -> list[str]:
     pl, T, out = job.plant, job.T, []
     refused: set[str] = set()
 
-    def need(value: float, what: str, keys: str, advice: str) -> None:
+    def need(value: float, what: str, keys: str, advice: str, limit: float = RANGE) -> None:
         names = {k.split(" = ")[0].strip() for k in keys.split(", ")}
         if names & refused:
             return
-        msg = computable(value, what, keys, advice)
+        msg = computable(value, what, keys, advice, limit)
         if msg:
             refused.update(names)
             out.append(f"{job.path}: {msg}")
@@ -187,9 +187,8 @@ def _weight_numbers(job: Job, run: RunSpec, need) -> None:
             need(v, "the value", keys[name], f"{direction} {name}")
             need(job.T * v, f"the Riccati input T·{name}", keys[name], f"{direction} {name}")
     if Q != 0.0:
-        need(Q / P, "Q/P (the bandwidth is (Q/P)^(1/4) on the double integrator)",
-             f"{keys['Q']}, {keys['P']}", "lower Q or raise P" if Q > P else
-             "raise Q or lower P")
+        need(Q / P, "the Riccati weight ratio Q/P", f"{keys['Q']}, {keys['P']}",
+             "lower Q or raise P" if Q > P else "raise Q or lower P", RICCATI_RANGE)
 
 
 # ------------------------------------------------------------------------------- 2. size

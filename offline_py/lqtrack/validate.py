@@ -48,9 +48,17 @@ def _full_rank(M: np.ndarray, n: int) -> bool:
     return s.size >= n and s[n - 1] > 1e-9 * max(1.0, float(s[0]))
 
 
+def _unit_scale(M: np.ndarray) -> np.ndarray:
+    """M / max|M|: the PBH rank of [A - lam I, B] does not depend on the scale of B, but its
+    relative singular-value tolerance does (Q = 1e60 would hide A behind Q^1/2 D)."""
+    big = float(np.abs(M).max()) if M.size else 0.0
+    return M / big if big > 0.0 else M
+
+
 def stabilizable(A: np.ndarray, B: np.ndarray, discrete: bool = False) -> bool:
     """PBH test: rank [A - lam I, B] = n for every eigenvalue that is not strictly stable."""
     n = A.shape[0]
+    B = _unit_scale(B)
     for lam in np.linalg.eigvals(A):
         if _not_stable(lam, discrete) and not _full_rank(np.hstack([A - lam * np.eye(n), B]), n):
             return False
@@ -119,16 +127,20 @@ def algebraic_riccati(solver, args: tuple, axis: int, check: bool) -> np.ndarray
 # the Riccati recursion and the ZOH form products of a few of them (B^T R B, omega_h^2 T^2,
 # ...), and 1e150 squared still fits a double (1.8e308) where 1e300 squared does not.
 RANGE = 1e150
+# The weight ratio Q/P the Riccati solvers resolve in double precision: 1e30 still solves on
+# the hydraulic joint (B = K omega_h^2 ~ 4e3), 1e40 does not ("no finite solution").
+RICCATI_RANGE = 1e24
 
 
-def computable(value: float, what: str, keys: str, advice: str) -> str | None:
+def computable(value: float, what: str, keys: str, advice: str,
+               limit: float = RANGE) -> str | None:
     """None if `value` (a quantity derived from the job keys `keys`) is finite and 0 or within
-    [1/RANGE, RANGE] in magnitude; else the refusal: the keys, the quantity, the range and
+    [1/limit, limit] in magnitude; else the refusal: the keys, the quantity, the range and
     what to do (`advice`, e.g. the expected unit)."""
     v = float(value)
-    if math.isfinite(v) and (v == 0.0 or 1.0 / RANGE <= abs(v) <= RANGE):
+    if math.isfinite(v) and (v == 0.0 or 1.0 / limit <= abs(v) <= limit):
         return None
-    got = "overflows" if not math.isfinite(v) or abs(v) > RANGE else "underflows"
+    got = "overflows" if not math.isfinite(v) or abs(v) > limit else "underflows"
     what = "" if what == "the value" else f" {what} = {v:.6g}"
-    return (f"{keys}:{what} {got}: expected 0 or a magnitude in [{1.0 / RANGE:g}, {RANGE:g}] "
+    return (f"{keys}:{what} {got}: expected 0 or a magnitude in [{1.0 / limit:g}, {limit:g}] "
             f"(the model's arithmetic must stay finite); {advice}")
