@@ -372,3 +372,14 @@ def test_detectability_does_not_depend_on_the_scale_of_q():
     for c in (1e-30, 1.0, 1e30, 1e60):
         assert detectable(pl.A, c * pl.D) and stabilizable(pl.A, c * pl.B)
     assert not detectable(pl.A, 1e30 * np.array([[0.0, 1.0, 0.0]]))  # position unobserved
+
+
+def test_api_refuses_a_weight_the_riccati_recursion_would_overflow():
+    import lqtrack
+    from lqtrack import plants, references
+    from lqtrack.errors import InputError
+
+    ref = references.sawtooth(0.25, 0.5, 1, 0.01)
+    with pytest.raises(InputError, match=r"weight Q: its largest entry = 1e\+300 overflows.*"
+                       r"lower Q$"):
+        lqtrack.solve(plants.double_integrator(), ref, Q=1e300)

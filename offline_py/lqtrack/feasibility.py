@@ -368,10 +368,15 @@ def sampled_kp_bound(Ad: np.ndarray, Bd: np.ndarray, D: np.ndarray, delay: bool,
     def stable(kp: float) -> bool:
         return spectral_radius(closed_loop(Ad, Bd, -kp * D, delay)) < _STABLE
 
-    lo, hi = 0.0, Kp_hi
-    if not stable(hi * 1e-6):
+    lo, hi = Kp_hi * 1e-6, Kp_hi
+    if not stable(lo):
         return None
-    lo = hi * 1e-6
+    for _ in range(60):  # find an unstable Kp above
+        if not stable(hi):
+            break
+        lo, hi = hi, 2.0 * hi
+    else:
+        return math.inf
     for _ in range(60):
         mid = 0.5 * (lo + hi)
         lo, hi = (mid, hi) if stable(mid) else (lo, mid)
@@ -522,7 +527,7 @@ def check_limits(job: Job, run: RunSpec, tables: Tables, report: RunReport) -> l
     if tables.law == "computed_torque":
         v, unit, what = arm_torques(job, tables, x, u), "N m", "joint"
     else:
-        v, unit, what = u[:, :, 0], job.u_unit, "axis"
+        v, unit, what = u[:, :, 0], job.u_unit or "(units of u)", "axis"
     if job.duration is not None:  # the runtime runs job.duration, not the whole table
         v = v[: max(1, min(len(v), math.floor(job.duration / tables.T + 1e-9)))]
     a = np.abs(v)

@@ -8,6 +8,7 @@ import numpy as np
 
 from .errors import InputError
 from .plants import Plant, is_double_integrator
+from .validate import computable
 
 
 def per_axis(value: Any, J: int, size: int, name: str) -> np.ndarray:
@@ -45,6 +46,11 @@ def per_axis(value: Any, J: int, size: int, name: str) -> np.ndarray:
     out = np.array(out, dtype=np.float64)
     if not np.all(np.isfinite(out)):
         raise InputError(f"weight {name}: contains NaN or Inf")
+    big = float(np.abs(out).max()) if out.size else 0.0
+    msg = computable(big, "its largest entry", f"weight {name}",
+                     f"{'lower' if big > 1.0 else 'raise'} {name}")
+    if msg:  # the Riccati recursion squares it: 1e300 would overflow to inf
+        raise InputError(msg)
     return out
 
 
