@@ -14,7 +14,7 @@ from typing import NoReturn
 from . import __version__
 from .errors import EXIT_IO, EXIT_SIGNAL, LqtrackError, OutputError, printable
 
-COMMANDS: tuple[str, ...] = ("inspect", "export", "generate", "run", "report", "demo")
+COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo")
 
 
 class _Parser(argparse.ArgumentParser):

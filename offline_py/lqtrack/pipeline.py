@@ -112,11 +112,14 @@ def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Table
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
-             dtype: str = "float64") -> dict[str, Path]:
+             dtype: str = "float64", prebuilt: dict[str, Tables | None] | None = None
+             ) -> dict[str, Path]:
     """Write one table file per run into directory `out`; returns run name -> path.
 
     Every output path is checked, and every run solved, before the first file is written; the
     tables are staged and renamed together, so a refusal leaves no table of the others behind.
+    `prebuilt`: tables already solved per run name (by lqtrack.feasibility.check), not solved
+    again.
     """
     runs = run_names(job, only)
     outs = files.OutputSet(job_inputs(job))
@@ -124,6 +127,9 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
     reference = build_reference(job)
     built = []
     for run in runs:
+        if prebuilt and prebuilt.get(run.name) is not None:
+            built.append((run, prebuilt[run.name]))
+            continue
         try:
             built.append((run, tables_for(job, run, reference)))
         except (InputError, SolverError) as exc:
