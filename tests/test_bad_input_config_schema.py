@@ -9,6 +9,7 @@ import subprocess
 import sys
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 from lqtrack.runner import find_controller
@@ -68,11 +69,11 @@ DERIVED = [
     # the D/A range overflows: (1e308 - -1e308) / 2^12 = inf (today the card wrote NaN)
     ("dac-range-overflow",
      hydraulic_toml(card="dac_min = -1e308\ndac_max = 1e308\ndac_bits = 12"),
-     ("plant.toml:9:", "card.dac_min/dac_max[0]", "card.dac_bits = 12", "inf")),
+     ("plant.toml:9:", "card.dac_min[0], dac_max[0]", "dac_bits[0] = 12", "inf")),
     # a finite range whose 2^-24 step is denormal
     ("dac-step-denormal",
      hydraulic_toml(card="dac_min = -1e-302\ndac_max = 1e-302\ndac_bits = 24"),
-     ("card.dac_min/dac_max[0]", "card.dac_bits = 24", "denormal")),
+     ("card.dac_min[0], dac_max[0]", "dac_bits[0] = 24", "denormal")),
     ("adc-quantum-denormal", hydraulic_toml(card="adc_quantum = 1e-310"),
      ("plant.toml:9:", "card.adc_quantum[0]", "denormal")),
     ("adc-range-over-quantum",
@@ -181,6 +182,12 @@ def test_model_mismatch_true_runs_and_the_log_records_both_models(generated, tmp
     assert head[1].startswith("# tables plant_model: kind=hydraulic;") and "omega_h=80;" in head[1]
     assert head[2].startswith("# plant plant_model: kind=hydraulic;") and "omega_h=60;" in head[2]
     assert head[3].startswith("tick,t,")
+    # the log reader takes the preamble as such: the rows are the controller's ticks
+    from lqtrack.runner import read_log
+
+    run = read_log(log)
+    assert run.preamble[0].startswith("model_mismatch = true") and len(run.preamble) == 3
+    assert run["tick"][0] == 0 and np.all(np.diff(run["tick"]) == 1)
 
 
 def test_tables_without_a_plant_model_are_accepted_unchecked(tmp_path):
@@ -247,3 +254,29 @@ def test_utf8_bom_accepted(tmp_path):
     plant.write_bytes(b"\xef\xbb\xbf" + hydraulic_toml().encode())
     assert controller("--check", tables, "--plant", plant).returncode == 0
 
+
+
+@pytest.mark.parametrize("text,wanted", [
+    ('[plant]\nkind = "hydraulic"\nomgea_h = 80.0\n',
+     "unknown key plant.omgea_h (did you mean omega_h?"),
+    ('[plnt]\nkind = "hydraulic"\n', "unknown key plnt (did you mean plant?"),
+    ('[plant]\nkind = "hydraulic"\n[card]\nnoise_sd = 1e-4\n',
+     "unknown key card.noise_sd (did you mean noise_std?"),
+])
+def test_unknown_plant_key_suggests_the_nearest(tmp_path, text, wanted):
+    plant = tmp_path / "plant.toml"
+    plant.write_text(text)
+    table = write(tmp_path / "p.lqt", p_tables(ramp(20, 0.5), 8.0))
+    proc = controller("--tables", table, "--plant", plant, "--log", tmp_path / "l.csv")
+    refused(proc, wanted, prefix="lqtrack-controller:")
+    assert not (tmp_path / "l.csv").exists()
+
+
+def test_a_far_key_gets_no_suggestion(tmp_path):
+    plant = tmp_path / "plant.toml"
+    plant.write_text('[plant]\nkind = "hydraulic"\nbanana_split = 1\n')
+    table = write(tmp_path / "p.lqt", p_tables(ramp(20, 0.5), 8.0))
+    proc = controller("--tables", table, "--plant", plant, "--log", tmp_path / "l.csv")
+    msg = refused(proc, "unknown key plant.banana_split (expected one of:",
+                  prefix="lqtrack-controller:")
+    assert "did you mean" not in msg

@@ -112,6 +112,11 @@ def test_check_refuses_omega_h_given_in_hz(tmp_path):
     assert sorted(p.name for p in tmp_path.iterdir()) == ["tr400.toml"]
     gen = cli("generate", job.name, "-o", "out", cwd=tmp_path)
     assert gen.returncode == 2 and not (tmp_path / "out").exists()
+    # `lqtrack run` without --tables generates them: the same checks, the same refusal
+    run = cli("run", job.name, "-o", "out", cwd=tmp_path)
+    assert run.returncode == 2 and not (tmp_path / "out").exists()
+    assert [line.split(": error: ", 1)[1] for line in run.stderr.splitlines()] == \
+        [line.split(": error: ", 1)[1] for line in lines]
 
 
 def test_p_loop_on_a_double_integrator_is_never_stable(tmp_path):

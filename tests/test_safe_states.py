@@ -76,8 +76,8 @@ def run(tmp_path, case: str, reaction: str, delay: bool):
     assert info.value.returncode == 3
     assert f"fault at tick {tick} " in str(info.value), str(info.value)
     log = read_log(tmp_path / "log.csv")
-    assert np.all(log["fault"][:tick] == 0)
-    assert np.all(log["fault"][tick:] == REACTION_CODE[reaction])
+    assert np.all(log["reaction"][:tick] == 0)
+    assert np.all(log["reaction"][tick:] == REACTION_CODE[reaction])
     assert log["tick"][-1] == tick + round(POST / T)
     return log, tick
 

@@ -122,7 +122,8 @@ def _run(args: argparse.Namespace) -> int:
     except LqtrackError as exc:
         if isinstance(exc, OutputError) and str(exc).startswith("standard output:"):
             _discard_stdout()
-        print(f"lqtrack {args.command}: error: {exc}", file=sys.stderr)
+        for line in [printable(x) for x in getattr(exc, "lines", ())] or [str(exc)]:
+            print(f"lqtrack {args.command}: error: {line}", file=sys.stderr)
         return exc.returncode
     except OSError as exc:
         name = exc.filename2 or exc.filename

@@ -287,18 +287,23 @@ def layout(job: Job, run: RunSpec, N: int, J: int) -> dict[str, int]:
     return dict(J=J, n=2, nf=2, m=1, p=1, N=N, Ng=Ng, traj=1, model=9)  # computed torque
 
 
-def table_bytes(d: dict[str, int], provenance_bytes: int, itemsize: int = 8) -> int:
+def table_bytes(d: dict[str, int], provenance_bytes: int, itemsize: int = 8,
+                plant_model_bytes: int = 0) -> int:
     """File size of a table with dimensions d, as tables.encode_tables lays it out: the header,
-    the directory, then each section at the next multiple of ALIGN (docs/table-format.md)."""
+    the directory, then each section at the next multiple of ALIGN (docs/table-format.md), the
+    provenance and (format 1.1) the plant_model text last."""
     J, n, nf, m, p, N, Ng = (d[k] for k in ("J", "n", "nf", "m", "p", "N", "Ng"))
     counts = [Ng * J * m * nf, J * m * p, J * m * p, N * J * p, N * J * m, N * J * n]
     if d["traj"]:
         counts += [N * J * n, N * J * p, N * J * m]
     if d["model"]:
         counts.append(d["model"])
-    offset = _align(HEADER_SIZE + (len(counts) + 1) * DIR_ENTRY_SIZE)
+    texts = 1 + (plant_model_bytes > 0)
+    offset = _align(HEADER_SIZE + (len(counts) + texts) * DIR_ENTRY_SIZE)
     for c in counts:
         offset = _align(offset + c * itemsize)
+    if plant_model_bytes:
+        return _align(offset + provenance_bytes) + plant_model_bytes
     return offset + provenance_bytes
 
 
@@ -309,7 +314,10 @@ def _align(x: int) -> int:
 def planned_bytes(job: Job, run: RunSpec, N: int, J: int, dtype: str = "float64") -> int:
     prov = json.dumps(_provenance(job, run), sort_keys=True, ensure_ascii=False,
                       allow_nan=False, default=_json_default).encode("utf-8")
-    return table_bytes(layout(job, run, N, J), len(prov), 8 if dtype == "float64" else 4)
+    from .plant_config import plant_model
+
+    return table_bytes(layout(job, run, N, J), len(prov), 8 if dtype == "float64" else 4,
+                       len(plant_model(job, run, axes=J)))
 
 
 def check_size(job: Job, run: RunSpec, N: int, J: int, dtype: str, report: RunReport

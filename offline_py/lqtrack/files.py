@@ -33,7 +33,7 @@ MAX_JOB_BYTES = 16 << 20
 MAX_CSV_BYTES = 1 << 30
 MAX_LOG_BYTES = 1 << 33
 MAX_SIDE_BYTES = 1 << 20
-MAX_TABLE_BYTES = 1 << 32  # lqtrack::kMaxTableBytes
+# (table files are opened by the compiled reader, which bounds them itself)
 
 NAME_MAX = 255  # bytes in one file name (Linux, macOS)
 TEMP_PREFIX, TEMP_SUFFIX = ".lqt-", ".tmp"

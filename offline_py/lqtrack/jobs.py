@@ -428,8 +428,9 @@ def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) ->
     bytes, [weights], [servo]), the run's own section, and its [hardware] with the run's
     overrides applied. docs/job-format.md defines it for users."""
     own = {k: v for k, v in run.__dict__.items() if k != "hardware"}
+    # an unlimited hardware limit (inf) is written Infinity: the text is hashed, never parsed
     canon = json.dumps({**depends, "run": own, "hardware": hardware}, sort_keys=True,
-                       ensure_ascii=True, allow_nan=False, separators=(",", ":"))
+                       ensure_ascii=True, allow_nan=True, separators=(",", ":"))
     return hashlib.sha256(b"lqtrack run hash 1\n" + canon.encode("ascii")).hexdigest()
 
 

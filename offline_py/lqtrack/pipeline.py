@@ -41,7 +41,7 @@ def _csv_named_in(raw: bytes, path: Path) -> Path | None:
     """The reference CSV a job's bytes name, if they parse (else jobs.py refuses them)."""
     try:
         ref = tomllib.loads(raw.decode("utf-8-sig")).get("reference")
-    except (UnicodeDecodeError, tomllib.TOMLDecodeError, RecursionError):
+    except (ValueError, RecursionError):  # TOMLDecodeError, bad UTF-8, a 5000-digit integer
         return None
     if not (isinstance(ref, dict) and ref.get("kind") == "csv"
             and isinstance(ref.get("path"), str)):
@@ -159,10 +159,13 @@ def arm_initial_q(job: Job, p: np.ndarray) -> tuple[float, float]:
 def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         only: Sequence[str] | None = None, realtime: bool = False,
         duration: float | None = None,
-        on_realtime: Callable[[str, dict[str, Any] | None], None] | None = None
+        on_realtime: Callable[[str, dict[str, Any] | None], None] | None = None,
+        allow_saturation: bool = False, on_warning: Callable[[str], None] | None = None
         ) -> dict[str, Path]:
     """Run the compiled controller for each run of `job`; returns run name -> log path.
     With `realtime`, on_realtime(run name, the controller's timing report) follows each run.
+    Without `tables_dir` the tables are generated first, after the checks of `lqtrack check`
+    (lqtrack.feasibility; `allow_saturation` and on_warning as for `lqtrack generate`).
 
     Tables are read from `tables_dir` (as written by generate), or generated into `out` first.
     A run that faults (the controller's exit 3: its log shows the fault) does not stop the
@@ -192,7 +195,6 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         if not os.path.lexists(tab):
             raise InputError(f"{tab}: no table file for run {spec.name!r} "
                              f"(run `lqtrack generate {job.path} -o {tables_dir}` first)")
-        files.check_input(tab, "table file", files.MAX_TABLE_BYTES)
         check_made_for(job, spec, read_tables(tab).provenance.get("run_hash"), tab,
                        "the job was edited after `lqtrack generate`",
                        f"run `lqtrack generate {job.path} -o {tables_dir}` again")
@@ -202,7 +204,14 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
                              (".run.json", "run side file")):
             outs.add(out / f"{stem(job, spec)}{suffix}", what)
     if generating:  # the run outputs were checked first; generate solves all, then writes
-        generate(job, out, [r.name for r in runs])
+        from .feasibility import check
+
+        reports, warnings = check(job, runs, allow_saturation=allow_saturation)
+        for line in warnings:
+            if on_warning is not None:
+                on_warning(line)
+        generate(job, out, [r.name for r in runs],
+                 prebuilt={rep.run: rep.tables for rep in reports})
     out.mkdir(parents=True, exist_ok=True)
     logs = {}
     faults = []

@@ -181,8 +181,10 @@ def run_controller(
 
 class RunLog(dict[str, np.ndarray]):
     """The columns of a run log by name; ``truncated`` is the reason from the log's last line
-    ``# truncated: REASON`` when a signal cut the run short, else None."""
+    ``# truncated: REASON`` when a signal cut the run short, else None; ``preamble`` the text of
+    the ``# ...`` lines before the header (both plant models of a model_mismatch run)."""
 
+    preamble: tuple[str, ...] = ()
     truncated: str | None = None
 
 
@@ -212,21 +214,26 @@ def read_log(path: str | os.PathLike[str]) -> RunLog:
     if not lines:
         raise InputError(f"{p}: empty file, expected an lqtrack run log with the header "
                          f"'{LOG_HEADER},...'")
-    names = _header(p, lines[0].rstrip("\r"))
-    body = [line.rstrip("\r") for line in lines[1:]]  # CRLF rows too
+    # "# ..." lines before the header: the preamble (both plant models with model_mismatch)
+    lead = 0
+    while lead < len(lines) - 1 and lines[lead].startswith("#"):
+        lead += 1
+    out = RunLog()
+    out.preamble = tuple(line.rstrip("\r")[1:].strip() for line in lines[:lead])
+    names = _header(p, lines[lead].rstrip("\r"), lead + 1)
+    body = [line.rstrip("\r") for line in lines[lead + 1:]]  # CRLF rows too
     truncated = None
     if body and body[-1].startswith(TRUNCATED_PREFIX):
         truncated = body.pop()[len(TRUNCATED_PREFIX):].strip() or "no reason given"
     for i, line in enumerate(body):
         if line.count(",") != len(names) - 1:
-            raise InputError(f"{p}:{i + 2}: {line.count(',') + 1} columns, expected "
+            raise InputError(f"{p}:{i + lead + 2}: {line.count(',') + 1} columns, expected "
                              f"{len(names)} as in the header")
     try:  # numpy's C parser for the usual, valid log; Python's float() to name a bad cell
         rows = (np.loadtxt(body, delimiter=",", comments=None, dtype=np.float64, ndmin=2)
                 if body else np.zeros((0, len(names))))
     except ValueError:
-        rows = _parse_rows(p, names, body)
-    out = RunLog()
+        rows = _parse_rows(p, names, body, lead + 2)
     out.truncated = truncated
     for j, name in enumerate(names):
         col = np.ascontiguousarray(rows[:, j])
@@ -234,35 +241,35 @@ def read_log(path: str | os.PathLike[str]) -> RunLog:
             whole = np.isfinite(col) & (col == np.round(col))
             if not whole.all():
                 i = int(np.argmin(whole))
-                raise InputError(f"{p}:{i + 2}: {body[i].split(',')[j][:40]!r} in column "
+                raise InputError(f"{p}:{i + lead + 2}: {body[i].split(',')[j][:40]!r} in column "
                                  f"{name} is not an integer")
             col = col.astype(np.int64)
         out[name] = col
     return out
 
 
-def _header(p: Path, header: str) -> list[str]:
-    """The column names of line 1, checked: the contract's first four, no blank or repeated."""
+def _header(p: Path, header: str, line: int = 1) -> list[str]:
+    """The header line's column names, checked: the first four, no blank or repeated."""
     names = header.split(",")
     if names[:4] == _OLD_HEADER.split(","):
         names[2:4] = LOG_HEADER.split(",")[2:4]
     if names[:4] != LOG_HEADER.split(","):
         if all(_is_number(v) for v in names):
-            raise InputError(f"{p}:1: missing header line, expected '{LOG_HEADER},...' "
+            raise InputError(f"{p}:{line}: missing header line, expected '{LOG_HEADER},...' "
                              "before the first row")
-        raise InputError(f"{p}:1: not an lqtrack run log (header starts {header[:40]!r}, "
+        raise InputError(f"{p}:{line}: not an lqtrack run log (header starts {header[:40]!r}, "
                          f"expected '{LOG_HEADER}')")
     seen: set[str] = set()
     for k, name in enumerate(names):
         if not name.strip():
-            raise InputError(f"{p}:1: header column {k + 1} has no name")
+            raise InputError(f"{p}:{line}: header column {k + 1} has no name")
         if name in seen:
-            raise InputError(f"{p}:1: header names column {name!r} twice")
+            raise InputError(f"{p}:{line}: header names column {name!r} twice")
         seen.add(name)
     return names
 
 
-def _parse_rows(p: Path, names: list[str], body: list[str]) -> np.ndarray:
+def _parse_rows(p: Path, names: list[str], body: list[str], first: int = 2) -> np.ndarray:
     """The rows by float(); raises InputError at the first cell that is not a number."""
     rows = np.empty((len(body), len(names)))
     for i, line in enumerate(body):
@@ -270,7 +277,7 @@ def _parse_rows(p: Path, names: list[str], body: list[str]) -> np.ndarray:
             try:
                 rows[i, j] = float(v)
             except ValueError:
-                raise InputError(f"{p}:{i + 2}: {v[:40]!r} in column {names[j]} is not a "
+                raise InputError(f"{p}:{i + first}: {v[:40]!r} in column {names[j]} is not a "
                                  "number") from None
     return rows
 

@@ -92,13 +92,6 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
                      "%s.dac_bits[%d] = %d needs a finite range, found [%.15g, %.15g]", prefix, i, c.bits,
                      c.min, c.max);
     }
-    // The D/A step (max - min) / 2^bits: finite and normal, or the output would be NaN.
-    const double lsb = (c.max - c.min) / std::ldexp(1.0, c.bits);
-    if (c.bits > 0 && (!std::isfinite(lsb) || !std::isnormal(lsb))) {
-      return err.set(Status::kConfigRange,
-                     "%s.dac_min[%d], dac_max[%d] = %.17g, %.17g with dac_bits = %d: the step (dac_max - dac_min) / 2^dac_bits = %.17g is not a finite normal number",
-                     prefix, i, i, c.min, c.max, c.bits, lsb);
-    }
   }
   if (p.faults < 0 || p.faults > kMaxFaultEvents) {
     return err.set(Status::kConfigRange, "%s.fault: %d events, expected 0..%d", prefix, p.faults,

@@ -3,6 +3,7 @@
 #include "lqtrack/config.hpp"
 
 #include <cfloat>
+#include <algorithm>
 #include <cmath>
 #include <cstdio>
 #include <cstring>
@@ -55,6 +56,35 @@ const char* written(const Value* v, int index, double x, char* buf) {
 
 const Range kAny{-kInf, kInf, false, false, false, "a finite number"};
 
+// Levenshtein distance, for "did you mean" (keys are short: the rows fit on the stack).
+std::size_t edit_distance(const std::string& a, const char* b) {
+  const std::size_t nb = std::strlen(b);
+  if (a.size() > 64 || nb > 64) return 1000;
+  std::size_t prev[65], cur[65];
+  for (std::size_t j = 0; j <= nb; ++j) prev[j] = j;
+  for (std::size_t i = 1; i <= a.size(); ++i) {
+    cur[0] = i;
+    for (std::size_t j = 1; j <= nb; ++j) {
+      const std::size_t sub = prev[j - 1] + (a[i - 1] == b[j - 1] ? 0 : 1);
+      cur[j] = std::min({prev[j] + 1, cur[j - 1] + 1, sub});
+    }
+    std::copy(cur, cur + nb + 1, prev);
+  }
+  return prev[nb];
+}
+
+// "did you mean X? " for the closest valid key within a third of its length, else "".
+std::string did_you_mean(const std::string& name, const std::vector<const char*>& valid) {
+  const char* best = nullptr;
+  std::size_t best_d = 0;
+  for (const char* k : valid) {
+    const std::size_t d = edit_distance(name, k);
+    if (best == nullptr || d < best_d) best = k, best_d = d;
+  }
+  if (best == nullptr || best_d > std::max<std::size_t>(1, std::strlen(best) / 3)) return "";
+  return std::string("did you mean ") + best + "? ";
+}
+
 class Reader {
  public:
   Reader(const char* file, Error& err) : file_(file), err_(err) {}
@@ -73,9 +103,9 @@ class Reader {
       if (!known) {
         std::string list;
         for (const char* k : ok) list += (list.empty() ? "" : ", ") + std::string(k);
-        return err_.set(Status::kConfigUnknownKey, "%s:%d: unknown key %s%s%s (expected one of: %s)",
+        return err_.set(Status::kConfigUnknownKey, "%s:%d: unknown key %s%s%s (%sexpected one of: %s)",
                         file_, t.items[i].line, table, *table ? "." : "", t.keys[i].c_str(),
-                        list.c_str());
+                        did_you_mean(t.keys[i], ok).c_str(), list.c_str());
       }
     }
     return Status::kOk;
@@ -784,10 +814,11 @@ Status check_derived(Reader& rd, const Value& plant, const Value& card, const Va
     const double range = c.max - c.min, lsb = range / std::ldexp(1.0, c.bits);
     if (!usable(range) || !usable(lsb)) {
       return err.set(Status::kConfigRange,
-                     "%s:%d: card.dac_min/dac_max[%d] = %.17g/%.17g with card.dac_bits = %d: the D/A step "
-                     "(dac_max - dac_min) / 2^dac_bits = %.17g is %s, expected a finite normal step",
-                     rd.file(), line_of(card, {"dac_min", "dac_max", "dac_bits"}), i, c.min, c.max,
-                     c.bits, lsb, std::isfinite(lsb) && std::isfinite(range) ? "denormal" : "not finite");
+                     "%s:%d: card.dac_min[%d], dac_max[%d] = %.15g, %.15g with dac_bits[%d] = %d: the D/A "
+                     "code step (dac_max - dac_min) / 2^%d = %.15g is %s, expected a finite normal number",
+                     rd.file(), line_of(card, {"dac_min", "dac_max", "dac_bits"}), i, i, c.min, c.max, i,
+                     c.bits, c.bits, lsb,
+                     std::isfinite(lsb) && std::isfinite(range) ? "denormal" : "not finite");
     }
   }
   const double T = 1.0 / cfg.controller.rate_hz;
@@ -857,8 +888,8 @@ Status read_config(const Value& root, const char* file, RunConfig& cfg, Error& e
     for (const char* k : kSections) known = known || root.keys[i] == k;
     if (!known) {
       return err.set(Status::kConfigUnknownKey,
-                     "%s:%d: unknown key %s (expected one of: plant, card, controller, faults)", file,
-                     root.items[i].line, root.keys[i].c_str());
+                     "%s:%d: unknown key %s (%sexpected one of: plant, card, controller, faults)", file,
+                     root.items[i].line, root.keys[i].c_str(), did_you_mean(root.keys[i], kSections).c_str());
     }
   }
   bool bad = false;

@@ -90,7 +90,6 @@ def run(args: argparse.Namespace) -> int:
     csv_dir = output_dir(args.csv, "--csv") if args.csv else None
     if args.npz:  # checked before the table is read
         files.OutputSet([args.file]).add(args.npz, "--npz file")
-    files.check_input(args.file, "table file", files.MAX_TABLE_BYTES)
     t = read_tables(args.file)
     if csv_dir is not None:
         for p in export_csv(t, csv_dir, args.file):

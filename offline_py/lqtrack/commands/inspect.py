@@ -7,7 +7,6 @@ import json
 import math
 from typing import Any
 
-from .. import files
 from ..errors import TableError
 from ..tables import TableFile, load_table_file
 
@@ -72,7 +71,6 @@ def _json(path: str, s: dict[str, Any]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    files.check_input(args.file, "table file", files.MAX_TABLE_BYTES)  # a FIFO never blocks
     f = load_table_file(args.file)
     s = summary(f)
     print(_json(args.file, s) if args.json else _text(args.file, s))

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -40,7 +41,10 @@ def run(args: argparse.Namespace) -> int:
     logs = run_job(job, out, tables_dir=Path(args.tables) if args.tables else None,
                    only=args.run, realtime=args.realtime, duration=args.duration,
                    on_realtime=lambda name, rep: print(realtime_line(f"{job.name}/{name}", rep),
-                                                       flush=True))
+                                                       flush=True),
+                   allow_saturation=args.allow_saturation,
+                   on_warning=lambda line: print(f"lqtrack run: warning: {line}",
+                                                 file=sys.stderr))
     for name, path in logs.items():
         print(f"{name}: {path}")
     return 0
@@ -59,6 +63,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "them into the output directory first)")
     p.add_argument("--run", action="append", metavar="NAME", help="only this run (repeatable)")
     p.add_argument("--realtime", action="store_true", help="pace the ticks at real time")
+    p.add_argument("--allow-saturation", action="store_true",
+                   help="when generating the tables: run even where the predicted control "
+                   "exceeds a limit (a warning instead of a refusal, as for generate)")
     p.add_argument("--duration", type=seconds, metavar="S",
                    help="seconds of controller time (default: the table length)")
     p.set_defaults(func=run)
