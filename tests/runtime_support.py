@@ -59,3 +59,31 @@ def single_integrator_toml(*, K: float = 1.0, controller: str = "", faults: str 
     """The single integrator z1' = K v (39) with a 100 Hz controller."""
     return (f"[plant]\nkind = \"single_integrator\"\nK = {K!r}\n[card]\n{card}\n"
             f"[controller]\nrate_hz = 100.0\n{controller}\n[faults]\n{faults}\n")
+
+
+def sawtooth_job(name: str) -> str:
+    """A small valid job (the TR400 joint, one saw-tooth, one P run) that bad-input tests edit
+    one key at a time; `name` is its [job] name."""
+    return f"""\
+[job]
+name = "{name}"
+T = 0.01
+
+[plant]
+kind = "hydraulic"
+omega_h = 62.8
+zeta = 0.3
+K = 1.0
+
+[reference]
+kind = "sawtooth"
+amplitude = 0.25
+velocity = 0.5
+periods = 1
+t_start = 0.2
+
+[[run]]
+name = "p"
+law = "p"
+Kp = 18.5
+"""

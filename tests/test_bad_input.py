@@ -30,6 +30,7 @@ import pytest
 
 from conftest import SANITIZER_ENV
 from lqtrack.tables import Tables, encode_tables
+from runtime_support import sawtooth_job
 
 BIN = Path(sys.executable).parent
 LQTRACK = str(BIN / "lqtrack")
@@ -40,29 +41,7 @@ TIMEOUT = 60  # s; a hang is a failure too
 # Every case is one small edit of a valid input; test_base_inputs_are_accepted shows that the
 # unedited inputs go through, so each refusal is caused by the edit alone.
 
-JOB = """\
-[job]
-name = "bad"
-T = 0.01
-
-[plant]
-kind = "hydraulic"
-omega_h = 62.8
-zeta = 0.3
-K = 1.0
-
-[reference]
-kind = "sawtooth"
-amplitude = 0.25
-velocity = 0.5
-periods = 1
-t_start = 0.2
-
-[[run]]
-name = "p"
-law = "p"
-Kp = 18.5
-"""
+JOB = sawtooth_job("bad")
 
 CSV_JOB = JOB.replace("""kind = "sawtooth"
 amplitude = 0.25

@@ -20,33 +20,12 @@ import numpy as np
 import pytest
 
 from lqtrack.tables import read_tables
+from runtime_support import sawtooth_job
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 TIMEOUT = 60
 
-JOB = """\
-[job]
-name = "msg"
-T = 0.01
-
-[plant]
-kind = "hydraulic"
-omega_h = 62.8
-zeta = 0.3
-K = 1.0
-
-[reference]
-kind = "sawtooth"
-amplitude = 0.25
-velocity = 0.5
-periods = 1
-t_start = 0.2
-
-[[run]]
-name = "p"
-law = "p"
-Kp = 18.5
-"""
+JOB = sawtooth_job("msg")
 
 SAWTOOTH = """kind = "sawtooth"
 amplitude = 0.25

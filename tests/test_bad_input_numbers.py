@@ -15,31 +15,11 @@ from pathlib import Path
 
 import pytest
 
+from runtime_support import sawtooth_job
+
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 
-JOB = """\
-[job]
-name = "num"
-T = 0.01
-
-[plant]
-kind = "hydraulic"
-omega_h = 62.8
-zeta = 0.3
-K = 1.0
-
-[reference]
-kind = "sawtooth"
-amplitude = 0.25
-velocity = 0.5
-periods = 1
-t_start = 0.2
-
-[[run]]
-name = "p"
-law = "p"
-Kp = 18.5
-"""
+JOB = sawtooth_job("num")
 
 LQ = JOB.replace('law = "p"\nKp = 18.5', 'law = "lq"\nQ = 1e4')
 POLY = JOB.replace('kind = "sawtooth"\namplitude = 0.25\nvelocity = 0.5\nperiods = 1\n'

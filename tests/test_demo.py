@@ -130,8 +130,11 @@ def test_a_faulted_run_keeps_its_log_and_fails_the_command(tmp_path, capsys):
     # every run still runs and keeps its log, the command fails with one line naming them.
     job = tmp_path / "csv_import.toml"
     text = (EXAMPLES / "csv_import.toml").read_text()
+    # (the table's last 0.5 s, run only past duration = 6, asks 10.1 V of lq_full: a valve of
+    # 10.5 V keeps `lqtrack run`'s feasibility check out of a test of the end-of-tables fault)
     text = text.replace("duration = 6.0", "duration = 7.0").replace(
-        "[hardware]", '[hardware]\nat_end = "stop"')
+        "[hardware]", '[hardware]\nat_end = "stop"').replace("valve_limit = 10.0",
+                                                            "valve_limit = 10.5")
     job.write_text(text)
     shutil.copy(EXAMPLES / "csv_import.csv", tmp_path / "csv_import.csv")
     out = tmp_path / "out"
