@@ -1,5 +1,6 @@
 """The runtime's own C++ unit tests (cpp/tests), run under ASan+UBSan with -Werror."""
 
+import math
 import subprocess
 from pathlib import Path
 
@@ -7,7 +8,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, SANITIZER_ENV
-from lqtrack.tables import Tables, write_tables
+from lqtrack.tables import Tables, replace, write_tables
 
 CPP_TESTS = sorted(p.stem for p in (ROOT / "cpp" / "tests").glob("*.cpp"))
 
@@ -22,6 +23,87 @@ def _layout_tables() -> Tables:
                   provenance={"tool": "cpp test"})
 
 
+def _p_table(J: int, N: int, Kp: float, Kv: float, r: np.ndarray, T: float = 0.01) -> Tables:
+    """A P-law table (44)/(46) for J axes: G = -Kp, F = Kp, Kv, reference r (N, J), u_ff = 0."""
+    return Tables(law="p_feedback", T=T, t0=0.0, G=np.full((1, J, 1, 1), -Kp),
+                  F=np.full((J, 1, 1), Kp), Kv=np.full((J, 1, 1), Kv),
+                  r=np.asarray(r, dtype=float).reshape(N, J, 1), u_ff=np.zeros((N, J, 1)),
+                  h=np.zeros((N, J, 1)), provenance={"tool": "cpp test"})
+
+
+def _ramp(N: int, J: int, slope: float, T: float) -> np.ndarray:
+    """r[k, j] = slope (j + 1) k T, in the C++ tests' order of operations."""
+    return (slope * (np.arange(J) + 1.0))[None, :] * np.arange(N, dtype=float)[:, None] * T
+
+
+def _libm(f, x: np.ndarray) -> np.ndarray:
+    """f (math.sin, math.cos: the C library's, as the C++ tests call it) elementwise."""
+    return np.array([f(v) for v in x.ravel()]).reshape(x.shape)
+
+
+def _wave(N: int, J: int, T: float) -> np.ndarray:
+    """r[k, j] = 0.3 sin(0.7 (j + 1) k T) (test_no_alloc.cpp)."""
+    return 0.3 * _libm(math.sin, (0.7 * (np.arange(J) + 1.0))[None, :]
+                       * np.arange(N, dtype=float)[:, None] * T)
+
+
+def _controller_tables() -> dict[str, Tables]:
+    """cpp/tests/test_controller.cpp's tables; the values it expects are worked out there."""
+    T = 0.01
+    arm = [0.9, 0.7, 2.0, 1.5, 0.4, 0.3, 0.1, 0.05, 9.81]  # l1 l2 m1 m2 lc1 lc2 I1 I2 g
+    watchdog = _p_table(1, 50, 5.0, 0.0, _ramp(50, 1, 1.0, T))
+    return {
+        "controller_p_velocity.lqt": _p_table(1, 5, 2.0, 0.5, [0.0, 0.01, 0.03, 0.06, 0.10]),
+        "controller_repeat.lqt": _p_table(1, 4, 4.0, 0.25, [1.0, 2.0, 3.0, 4.0]),
+        "controller_state_feedback.lqt": Tables(
+            law="lq_discrete", T=T, t0=0.0, G=-np.arange(1.0, 13.0).reshape(3, 2, 1, 2),
+            F=np.zeros((2, 1, 1)), Kv=np.zeros((2, 1, 1)),
+            r=np.array([0, 0, 0.1, 0.2, 0.2, 0.4]).reshape(3, 2, 1),
+            u_ff=np.array([0.5, 0.6, 0.7, 0.8, 0.9, 1.0]).reshape(3, 2, 1),
+            h=np.zeros((3, 2, 2)), provenance={"tool": "cpp test"}),
+        "controller_faults.lqt": _p_table(1, 100, 5.0, 0.0, _ramp(100, 1, 0.5, T)),
+        "controller_safe_states.lqt": _p_table(1, 60, 5.0, 0.0, _ramp(60, 1, 0.5, T)),
+        "controller_watchdog.lqt": replace(
+            watchdog, x_opt=np.zeros((50, 1, 1)),
+            y_opt=(0.5 * np.arange(50.0) * T).reshape(50, 1, 1), u_opt=np.zeros((50, 1, 1))),
+        "controller_huge_gain.lqt": _p_table(1, 10, 1e308, 0.0, np.zeros(10)),
+        "controller_computed_torque.lqt": Tables(
+            law="computed_torque", T=T, t0=0.0,
+            G=np.array([-100.0, -14.1, -100.0, -14.1]).reshape(1, 2, 1, 2),
+            F=np.zeros((2, 1, 1)), Kv=np.zeros((2, 1, 1)),
+            r=np.array([1.0, 0.5, 1.01, 0.5, 1.02, 0.51]).reshape(3, 2, 1),
+            u_ff=np.array([0.3, -0.2, 0.1, 0.0, 0.0, 0.0]).reshape(3, 2, 1),
+            h=np.zeros((3, 2, 2)), model=np.array(arm), provenance={"tool": "cpp test"}),
+        "controller_hil_ramp.lqt": _p_table(1, 400, 10.0, 0.0, _ramp(400, 1, 0.5, T)),
+    }
+
+
+def _no_alloc_tables() -> dict[str, Tables]:
+    """cpp/tests/test_no_alloc.cpp's tables: N = 3000 samples at T = 0.01 for every law."""
+    T, N = 0.01, 3000
+    t = np.arange(N, dtype=float) * T
+    wave3 = _wave(N, 3, T).reshape(N, 3, 1)
+    return {
+        "no_alloc_p_6_joints.lqt": _p_table(6, N, 8.0, 1.0, _wave(N, 6, T)),
+        "no_alloc_lq_discrete.lqt": Tables(
+            law="lq_discrete", T=T, t0=0.0,
+            G=np.broadcast_to([-8.0, -0.05, -1e-4], (N, 3, 1, 3)).copy(),
+            F=np.full((3, 1, 1), 8.0), Kv=np.zeros((3, 1, 1)), r=wave3,
+            u_ff=np.full((N, 3, 1), 0.01), h=np.zeros((N, 3, 3)), x_opt=np.zeros((N, 3, 3)),
+            y_opt=wave3, u_opt=np.zeros((N, 3, 1)), provenance={"tool": "cpp test"}),
+        "no_alloc_computed_torque.lqt": Tables(
+            law="computed_torque", T=T, t0=0.0,
+            G=np.array([-100.0, -14.1, -100.0, -14.1]).reshape(1, 2, 1, 2),
+            F=np.full((2, 1, 1), 100.0), Kv=np.full((2, 1, 1), 14.1),
+            r=np.stack([1.2 + 0.2 * _libm(math.cos, t), 0.6 + 0.2 * _libm(math.sin, t)],
+                       axis=1).reshape(N, 2, 1),
+            u_ff=np.zeros((N, 2, 1)), h=np.zeros((N, 2, 2)),
+            model=np.array([1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.0833, 0.0833, 9.81]),
+            provenance={"tool": "cpp test"}),
+        "no_alloc_p_2_joints.lqt": _p_table(2, N, 8.0, 0.0, _wave(N, 2, T)),
+    }
+
+
 @pytest.fixture(scope="module")
 def table_fixtures(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """The C++ tests' tables, written by the Python writer (the one writer of the format)."""
@@ -34,6 +116,8 @@ def table_fixtures(tmp_path_factory: pytest.TempPathFactory) -> Path:
         F=np.full((2, 1, 1), 20.0), Kv=np.zeros((2, 1, 1)), r=r, u_ff=np.zeros((5, 2, 1)),
         h=np.zeros((5, 2, 1)), provenance={"tool": "cpp test"},
         plant_model="double_integrator J=2 T=0.01"))
+    for name, tables in {**_controller_tables(), **_no_alloc_tables()}.items():
+        write_tables(d / name, tables)
     return d
 
 

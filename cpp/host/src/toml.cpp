@@ -10,6 +10,8 @@
 #include <cstring>
 #include <limits>
 
+#include "lqtrack/json_check.hpp"
+
 namespace lqtrack::toml {
 
 const char* type_name(Type t) {
@@ -40,37 +42,6 @@ constexpr int kMaxNesting = 32;
 bool is_bare(char c) {
   return (c >= 'A' && c <= 'Z') || (c >= 'a' && c <= 'z') || (c >= '0' && c <= '9') || c == '_' ||
          c == '-';
-}
-
-// Offset of the first byte that is not valid UTF-8, or size when all of it is.
-std::size_t utf8_invalid_at(const unsigned char* s, std::size_t size) {
-  std::size_t i = 0;
-  while (i < size) {
-    const unsigned char c = s[i];
-    int extra = 0;
-    std::uint32_t cp = 0;
-    if (c < 0x80) {
-      ++i;
-      continue;
-    } else if ((c & 0xE0) == 0xC0) {
-      extra = 1, cp = c & 0x1F;
-    } else if ((c & 0xF0) == 0xE0) {
-      extra = 2, cp = c & 0x0F;
-    } else if ((c & 0xF8) == 0xF0) {
-      extra = 3, cp = c & 0x07;
-    } else {
-      return i;
-    }
-    if (i + static_cast<std::size_t>(extra) >= size) return i;
-    for (int e = 1; e <= extra; ++e) {
-      if ((s[i + e] & 0xC0) != 0x80) return i;
-      cp = (cp << 6) | (s[i + e] & 0x3F);
-    }
-    const std::uint32_t min_cp = extra == 1 ? 0x80 : extra == 2 ? 0x800 : 0x10000;
-    if (cp < min_cp || cp > 0x10FFFF || (cp >= 0xD800 && cp <= 0xDFFF)) return i;
-    i += static_cast<std::size_t>(extra) + 1;
-  }
-  return size;
 }
 
 class Parser {
@@ -561,8 +532,8 @@ class Parser {
 Status parse(const char* text, std::size_t size, const char* name, Value& root, Error& err) {
   root = Value();
   const auto* u = reinterpret_cast<const unsigned char*>(text);
-  const std::size_t bad = utf8_invalid_at(u, size);
-  if (bad < size) {
+  std::size_t bad = 0;
+  if (!utf8_valid(u, size, bad)) {  // core's one strict UTF-8 validator (json_check.hpp)
     int line = 1;
     for (std::size_t i = 0; i < bad; ++i) line += u[i] == '\n';
     return err.set(Status::kConfigSyntax, "%s:%d: not valid UTF-8 (byte 0x%02x at offset %zu)", name,
