@@ -231,19 +231,28 @@ void Controller::watchdog(std::int64_t row, bool meas_ok) {
 }
 
 void Controller::law(const Row& rw) {
+  if (table_->stored_as_float32()) {
+    law_as<float>(rw);
+  } else {
+    law_as<double>(rw);
+  }
+}
+
+template <class Elem>
+void Controller::law_as(const Row& rw) {
   const Table& tb = *table_;
-  const TableRow G = tb.G(rw.row);
-  const TableRow F = tb.F();
-  const TableRow Kv = tb.Kv();
-  const TableRow r = tb.r(rw.row);
-  const TableRow rp = tb.r(rw.prev);
-  const TableRow uff = tb.u_ff(rw.row);
+  const auto G = tb.G(rw.row).as<Elem>();
+  const auto F = tb.F().as<Elem>();
+  const auto Kv = tb.Kv().as<Elem>();
+  const auto r = tb.r(rw.row).as<Elem>();
+  const auto rp = tb.r(rw.prev).as<Elem>();
+  const auto uff = tb.u_ff(rw.row).as<Elem>();
   for (int j = 0; j < J_; ++j) {
-    const TableRow rj = r + j * p_;
-    const TableRow rpj = rp + j * p_;
-    const TableRow Gj = G + j * m_ * nf_;
-    const TableRow Fj = F + j * m_ * p_;
-    const TableRow Kj = Kv + j * m_ * p_;
+    const auto rj = r + j * p_;
+    const auto rpj = rp + j * p_;
+    const auto Gj = G + j * m_ * nf_;
+    const auto Fj = F + j * m_ * p_;
+    const auto Kj = Kv + j * m_ * p_;
     for (int a = 0; a < m_; ++a) {
       double s = uff[j * m_ + a];
       for (int c = 0; c < nf_; ++c) s += Gj[a * nf_ + c] * x_[j](c);

@@ -97,6 +97,8 @@ class Controller {
   Row table_row(std::int64_t k);         // row index, end of table / repeat / stop
   void watchdog(std::int64_t row, bool meas_ok);
   void law(const Row& row);              // u = G x + F r + Kv dr/T + u_ff (per axis)
+  template <class Elem>
+  void law_as(const Row& row);           // law() over the table's stored element type
   bool safe_state(bool meas_ok);         // zero / hold / stop; true if the outputs are forced to 0
   void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
   void limit_and_check();                // finiteness, u_max, saturation check

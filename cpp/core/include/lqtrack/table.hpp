@@ -79,6 +79,27 @@ inline float load_le_f32(const std::uint8_t* p) {
 // Consecutive elements of one section in the file's element type, read as double (float32
 // widens exactly). Indexing and offsetting work like a const double*, so the tick's loops
 // read the stored values directly.
+// A row of one stored element type, known at compile time: the control law's inner loops use
+// it so that the float32/float64 choice is made once per tick, not once per value.
+template <class Elem>
+class TypedRow {
+ public:
+  explicit TypedRow(const std::uint8_t* bytes) : p_(bytes) {}
+  double operator[](std::ptrdiff_t i) const {
+    if constexpr (sizeof(Elem) == 4) {
+      return static_cast<double>(load_le_f32(p_ + i * 4));
+    } else {
+      return load_le_f64(p_ + i * 8);
+    }
+  }
+  TypedRow operator+(std::ptrdiff_t i) const {
+    return TypedRow(p_ + i * static_cast<std::ptrdiff_t>(sizeof(Elem)));
+  }
+
+ private:
+  const std::uint8_t* p_;
+};
+
 class TableRow {
  public:
   TableRow() = default;
@@ -89,6 +110,11 @@ class TableRow {
   TableRow operator+(std::ptrdiff_t i) const { return TableRow(p_ + i * (f32_ ? 4 : 8), f32_); }
   const std::uint8_t* bytes() const { return p_; }
   bool float32() const { return f32_; }
+  // The same row as a TypedRow<float> or TypedRow<double>; Elem must match float32().
+  template <class Elem>
+  TypedRow<Elem> as() const {
+    return TypedRow<Elem>(p_);
+  }
 
  private:
   const std::uint8_t* p_ = nullptr;
