@@ -1,6 +1,8 @@
 // Controller, TOML reader, PLANT.toml reader, run log and HIL loop. Expected values are worked
 // out here from the control law (contract B), the paper's closed forms ((45): the P loop's ramp
-// error) and the rigid-body equation (1); none comes from an earlier run of this code.
+// error) and the rigid-body equation (1); none comes from an earlier run of this code. The tables
+// are written at test time by the Python writer (lqtrack.tables.write_tables) into
+// $LQTRACK_TABLE_FIXTURES; tests/test_cpp_unit.py gives the values each one holds.
 #include <unistd.h>
 
 #include <Eigen/Cholesky>
@@ -8,7 +10,6 @@
 #include <cstdio>
 #include <cstdlib>
 #include <cstring>
-#include <deque>
 #include <limits>
 #include <memory>
 #include <string>
@@ -20,12 +21,11 @@
 #include "lqtrack/hil.hpp"
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/table.hpp"
+#include "lqtrack/table_file.hpp"
 #include "lqtrack/toml.hpp"
 #include "check.hpp"
-#include "table_writer.hpp"
 
 using namespace lqtrack;  // a test's main file, not a header
-using lqtrack::testing::TableSpec;
 
 namespace {
 
@@ -70,14 +70,27 @@ ControllerOptions channel_options(int J, int nf, int m, int p) {
   return o;
 }
 
-bool load(Table& t, const TableSpec& s) {
-  // The table is a view: its bytes live as long as the test program.
-  static std::deque<std::vector<std::uint8_t>> buffers;
-  const std::vector<std::uint8_t>& b = buffers.emplace_back(lqtrack::testing::encode_table(s));
+std::string fixture(const char* name) {
+  const char* dir = std::getenv("LQTRACK_TABLE_FIXTURES");
+  return std::string(dir ? dir : ".") + "/" + name;
+}
+
+// Maps the fixture table `name`; the view f.table() lives as long as f.
+bool load(TableFile& f, const char* name) {
+  const std::string path = fixture(name);
   Error err;
-  if (t.load_buffer(b.data(), b.size(), TableExpect{}, err) != Status::kOk) {
+  if (f.load(path.c_str(), TableExpect{}, err) != Status::kOk) {
     std::fprintf(stderr, "table refused: %s\n", err.message);
     return false;
+  }
+  return true;
+}
+
+// The fixture holds the reference the expected values below are worked out from (J = 1).
+bool holds_reference(const Table& t, const std::vector<double>& r) {
+  if (!t.loaded() || t.samples() != static_cast<std::int64_t>(r.size())) return false;
+  for (std::int64_t k = 0; k < t.samples(); ++k) {
+    if (t.r(k)[0] != r[static_cast<std::size_t>(k)]) return false;
   }
   return true;
 }
@@ -293,8 +306,10 @@ void test_p_law_and_velocity_term() {
   const double T = 0.01, Kp = 2.0, Kv = 0.5;
   const std::int64_t N = 5;
   std::vector<double> r = {0.0, 0.01, 0.03, 0.06, 0.10};
-  Table t;
-  check(load(t, lqtrack::testing::p_table(1, N, T, Kp, Kv, r)), "p-law table loads");
+  TableFile f;
+  check(load(f, "controller_p_velocity.lqt"), "p-law table loads");
+  const Table& t = f.table();
+  check(holds_reference(t, r), "p-law table: the reference r");
   ScriptCard card(1, 1);
   ControllerOptions o = channel_options(1, 1, 1, 1);
   Controller c;
@@ -320,8 +335,10 @@ void test_delay_limits_repeat() {
   const double T = 0.01, Kp = 4.0;
   const std::int64_t N = 4;
   std::vector<double> r = {1.0, 2.0, 3.0, 4.0};
-  Table t;
-  check(load(t, lqtrack::testing::p_table(1, N, T, Kp, 0.25, r)), "repeat table loads");
+  TableFile f;
+  check(load(f, "controller_repeat.lqt"), "repeat table loads");
+  const Table& t = f.table();
+  check(holds_reference(t, r), "repeat table: the reference r");
   ScriptCard card(1, 1);
   ControllerOptions o = channel_options(1, 1, 1, 1);
   o.delay = true;
@@ -346,17 +363,14 @@ void test_delay_limits_repeat() {
 
 void test_state_feedback_with_uff_and_per_sample_gains() {
   // lq_discrete: J = 2 axes, n = nf = 2, m = 1, p = 1, G per sample, u = G_k x + u_ff_k.
-  TableSpec s;
-  s.law = 2;
-  s.J = 2, s.n = 2, s.nf = 2, s.m = 1, s.p = 1, s.N = 3, s.Ng = 3;
-  s.G = {-1, -2, -3, -4, -5, -6, -7, -8, -9, -10, -11, -12};
-  s.F = {0, 0};
-  s.Kv = {0, 0};
-  s.r = {0, 0, 0.1, 0.2, 0.2, 0.4};
-  s.u_ff = {0.5, 0.6, 0.7, 0.8, 0.9, 1.0};
-  s.h.assign(12, 0.0);
-  Table t;
-  check(load(t, s), "state-feedback table loads");
+  // The fixture's G (Ng = 3, J = 2, m = 1, nf = 2) and u_ff (N = 3, J = 2, m = 1); F = Kv = 0.
+  const std::vector<double> G_table = {-1, -2, -3, -4, -5, -6, -7, -8, -9, -10, -11, -12};
+  const std::vector<double> u_ff = {0.5, 0.6, 0.7, 0.8, 0.9, 1.0};
+  TableFile f;
+  check(load(f, "controller_state_feedback.lqt"), "state-feedback table loads");
+  const Table& t = f.table();
+  check(t.per_sample_gains() && t.samples() == 3 && t.G(2)[3] == G_table[11] && t.u_ff(2)[1] == u_ff[5],
+        "state-feedback table: per-sample G and u_ff");
   ScriptCard card(4, 2);
   ControllerOptions o = channel_options(2, 2, 1, 1);
   Controller c;
@@ -367,8 +381,8 @@ void test_state_feedback_with_uff_and_per_sample_gains() {
   for (int k = 0; k < 3; ++k) {
     c.tick();
     for (int j = 0; j < 2; ++j) {
-      const double* G = &s.G[static_cast<std::size_t>(k * 4 + j * 2)];
-      const double u = G[0] * x[j * 2] + G[1] * x[j * 2 + 1] + s.u_ff[static_cast<std::size_t>(k * 2 + j)];
+      const double* G = &G_table[static_cast<std::size_t>(k * 4 + j * 2)];
+      const double u = G[0] * x[j * 2] + G[1] * x[j * 2 + 1] + u_ff[static_cast<std::size_t>(k * 2 + j)];
       check_close(card.out[j], u, 1e-14, "u = G_k x + u_ff_k per axis");
       check_close(c.measured()[j], x[j * 2], 0.0, "y = D x = position");
     }
@@ -380,8 +394,10 @@ void test_faults_zero_hold_stop() {
   const std::int64_t N = 100;
   const double v = 0.5;
   std::vector<double> r = ramp(N, 1, v, T);
-  Table t;
-  check(load(t, lqtrack::testing::p_table(1, N, T, Kp, 0.0, r)), "fault table loads");
+  TableFile f;
+  check(load(f, "controller_faults.lqt"), "fault table loads");
+  const Table& t = f.table();
+  check(holds_reference(t, r), "fault table: the reference r");
 
   {  // Sensor NaN, reaction zero.
     ScriptCard card(1, 1);
@@ -485,8 +501,10 @@ void test_safe_states_hold_where_the_axis_is() {
   const double T = 0.01, Kp = 5.0;
   const std::int64_t N = 60;
   std::vector<double> r = ramp(N, 1, 0.5, T);
-  Table t;
-  check(load(t, lqtrack::testing::p_table(1, N, T, Kp, 0.0, r)), "safe-state table loads");
+  TableFile f;
+  check(load(f, "controller_safe_states.lqt"), "safe-state table loads");
+  const Table& t = f.table();
+  check(holds_reference(t, r), "safe-state table: the reference r");
   const double nan = std::numeric_limits<double>::quiet_NaN();
   for (Reaction reaction : {Reaction::kHold, Reaction::kStop}) {
     // NaN at tick 0, the joint at 0.3 and the reference at 0: nothing valid to hold yet.
@@ -597,13 +615,14 @@ void test_safe_states_hold_where_the_axis_is() {
 void test_watchdog_saturation_nonfinite() {
   const double T = 0.01;
   const std::int64_t N = 50;
-  TableSpec s = lqtrack::testing::p_table(1, N, T, 5.0, 0.0, ramp(N, 1, 1.0, T));
-  s.x_opt.assign(static_cast<std::size_t>(N), 0.0);
-  s.y_opt.assign(static_cast<std::size_t>(N), 0.0);
-  s.u_opt.assign(static_cast<std::size_t>(N), 0.0);
-  for (std::int64_t k = 0; k < N; ++k) s.y_opt[static_cast<std::size_t>(k)] = 0.5 * static_cast<double>(k) * T;
-  Table t;
-  check(load(t, s), "watchdog table loads");
+  // Kp = 5, Kv = 0, r = ramp(N, 1, 1.0, T); x_opt = u_opt = 0 and y_opt:
+  std::vector<double> y_opt(static_cast<std::size_t>(N));
+  for (std::int64_t k = 0; k < N; ++k) y_opt[static_cast<std::size_t>(k)] = 0.5 * static_cast<double>(k) * T;
+  TableFile f;
+  check(load(f, "controller_watchdog.lqt"), "watchdog table loads");
+  const Table& t = f.table();
+  check(holds_reference(t, ramp(N, 1, 1.0, T)) && t.has_trajectory() && t.y_opt(N - 1)[0] == y_opt.back(),
+        "watchdog table: the reference r and y_opt");
   {
     ScriptCard card(1, 1);
     ControllerOptions o = channel_options(1, 1, 1, 1);
@@ -615,7 +634,7 @@ void test_watchdog_saturation_nonfinite() {
     check(c.configure(o, t, card, err) == Status::kOk, "watchdog configure");
     // The measured output drifts from y_opt by 0.004 k: |e| > 0.05 first at k = 13.
     for (int k = 0; k < 20 && !c.faulted(); ++k) {
-      card.y_[0] = s.y_opt[static_cast<std::size_t>(k)] + 0.004 * k;
+      card.y_[0] = y_opt[static_cast<std::size_t>(k)] + 0.004 * k;
       c.tick();
     }
     check(c.status().fault == Status::kFaultWatchdog && c.status().fault_tick == 13 &&
@@ -642,9 +661,9 @@ void test_watchdog_saturation_nonfinite() {
     check(card.out[0] == 0.0, "saturation reaction zero from the next tick");
   }
   {
-    TableSpec big = lqtrack::testing::p_table(1, 10, T, 1e308, 0.0, std::vector<double>(10, 0.0));
-    Table tb;
-    check(load(tb, big), "huge-gain table loads");
+    TableFile fb;  // Kp = 1e308, r = 0, N = 10
+    check(load(fb, "controller_huge_gain.lqt"), "huge-gain table loads");
+    const Table& tb = fb.table();
     ScriptCard card(1, 1);
     ControllerOptions o = channel_options(1, 1, 1, 1);
     Controller c;
@@ -660,22 +679,18 @@ void test_watchdog_saturation_nonfinite() {
 void test_computed_torque() {
   // The torque the controller computes, applied to the arm it models, must give the commanded
   // task acceleration: p'' = J q'' + J' q' with q'' = M^-1 (n + tau)  (1).
-  const double T = 0.01;
-  const std::int64_t N = 3;
+  // The fixture: N = 3, G = [-100 -14.1] per axis, F = Kv = 0, u_ff(0) = (0.3, -0.2), and the
+  // arm model a below.
   ArmParams a;
   a.l1 = 0.9, a.l2 = 0.7, a.m1 = 2.0, a.m2 = 1.5, a.lc1 = 0.4, a.lc2 = 0.3, a.I1 = 0.1, a.I2 = 0.05, a.g = 9.81;
-  TableSpec s;
-  s.law = 5;
-  s.J = 2, s.n = 2, s.nf = 2, s.m = 1, s.p = 1, s.N = N, s.Ng = 1, s.T = T;
-  s.G = {-100.0, -14.1, -100.0, -14.1};
-  s.F = {0, 0};
-  s.Kv = {0, 0};
-  s.r = {1.0, 0.5, 1.01, 0.5, 1.02, 0.51};
-  s.u_ff = {0.3, -0.2, 0.1, 0.0, 0.0, 0.0};
-  s.h.assign(static_cast<std::size_t>(N * 2 * 2), 0.0);
-  s.model = {a.l1, a.l2, a.m1, a.m2, a.lc1, a.lc2, a.I1, a.I2, a.g};
-  Table t;
-  check(load(t, s), "computed-torque table loads");
+  TableFile f;
+  check(load(f, "controller_computed_torque.lqt"), "computed-torque table loads");
+  const Table& t = f.table();
+  const double model[9] = {a.l1, a.l2, a.m1, a.m2, a.lc1, a.lc2, a.I1, a.I2, a.g};
+  bool same_model = t.loaded() && t.model_size() == 9;
+  for (int i = 0; same_model && i < 9; ++i) same_model = t.model()[i] == model[i];
+  check(same_model && t.G(0)[1] == -14.1 && t.u_ff(0)[0] == 0.3 && t.u_ff(0)[1] == -0.2,
+        "computed-torque table: the arm model, G and u_ff");
   ScriptCard card(4, 2);
   ControllerOptions o;
   o.source = FeedbackSource::kArmKinematics;
@@ -774,14 +789,15 @@ void test_log_format() {
 void test_hil_p_loop_ramp_error() {
   // (45): a P loop on the single integrator z' = K v tracking a ramp of slope rdot settles to
   // e = rdot / (K Kp). Sampled with ZOH the discrete loop has the same steady ramp error.
-  const std::string dir = temp_dir();
   const double T = 0.01, Kp = 10.0, K = 2.0, slope = 0.5;
   const std::int64_t N = 400;
   std::vector<double> r(static_cast<std::size_t>(N));
   for (std::int64_t k = 0; k < N; ++k) r[static_cast<std::size_t>(k)] = slope * static_cast<double>(k) * T;
-  const std::string tpath = dir + "/p.lqt";
-  check(lqtrack::testing::write_file(tpath, lqtrack::testing::encode_table(lqtrack::testing::p_table(1, N, T, Kp, 0.0, r))),
-        "write table");
+  const std::string tpath = fixture("controller_hil_ramp.lqt");  // Kp, Kv = 0, the ramp r
+  {
+    TableFile f;
+    check(load(f, "controller_hil_ramp.lqt") && holds_reference(f.table(), r), "HIL table: the ramp r");
+  }
   const char* text = "[plant]\nkind = \"single_integrator\"\nK = 2.0\n[controller]\nrate_hz = 100\n";
   auto cfg = std::make_unique<RunConfig>();
   Error err;
@@ -808,8 +824,6 @@ void test_hil_p_loop_ramp_error() {
   load_config_text(fast, std::strlen(fast), "fast.toml", *cfg3, err);
   auto hil3 = std::make_unique<HilRun>();
   check(hil3->setup(*cfg3, tpath.c_str(), err) == Status::kTablePeriodMismatch, "period mismatch refused");
-  std::string cmd = "rm -rf " + dir;
-  check(std::system(cmd.c_str()) == 0, "cleanup");
 }
 
 }  // namespace

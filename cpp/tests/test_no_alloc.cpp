@@ -4,7 +4,9 @@
 // realloc and free on glibc's), so Eigen's aligned_malloc and stdio buffers are caught too.
 // Across thousands of HIL ticks of every law (P feedback, state feedback with per-sample gains,
 // computed torque), with faults firing and both log sinks taking rows, the count must not move.
-// Setup (configure, load, opening the log) may allocate.
+// Setup (configure, load, opening the log) may allocate. The tables are written at test time by
+// the Python writer (lqtrack.tables.write_tables) into $LQTRACK_TABLE_FIXTURES; their values are
+// given in tests/test_cpp_unit.py (N = 3000 samples at T = 0.01).
 #include <unistd.h>
 
 #include <atomic>
@@ -21,7 +23,6 @@
 #include "lqtrack/hil.hpp"
 #include "lqtrack/run_log.hpp"
 #include "check.hpp"
-#include "table_writer.hpp"
 
 #if defined(__SANITIZE_ADDRESS__)
 // Declared here: gcc's libasan exports it, but gcc ships no <sanitizer/allocator_interface.h>.
@@ -102,34 +103,27 @@ void operator delete[](void* p, std::size_t) noexcept {
   std::free(p);
 }
 
-using lqtrack::testing::TableSpec;
-
 namespace {
 
 using lqtrack::test::check;
 
 struct Case {
   const char* name;
-  TableSpec table;
+  const char* table;  // the fixture file
   std::string toml;
   std::int64_t fault_tick = -1;  // where the injected fault must latch (-1: not checked)
 };
 
-std::vector<double> wave(std::int64_t N, int J, double T) {
-  std::vector<double> r(static_cast<std::size_t>(N * J));
-  for (std::int64_t k = 0; k < N; ++k) {
-    for (int j = 0; j < J; ++j) {
-      r[static_cast<std::size_t>(k * J + j)] = 0.3 * std::sin(0.7 * (j + 1) * static_cast<double>(k) * T);
-    }
-  }
-  return r;
+std::string fixture(const char* name) {
+  const char* dir = std::getenv("LQTRACK_TABLE_FIXTURES");
+  return std::string(dir ? dir : ".") + "/" + name;
 }
 
 void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
   char what[sizeof(lqtrack::Error::message) + 200];
-  const std::string tpath = dir + "/" + c.name + ".lqt";
-  std::snprintf(what, sizeof what, "%s: the table is written", c.name);
-  if (!check(lqtrack::testing::write_file(tpath, lqtrack::testing::encode_table(c.table)), what)) return;
+  const std::string tpath = fixture(c.table);
+  std::snprintf(what, sizeof what, "%s: the table %s is there", c.name, c.table);
+  if (!check(access(tpath.c_str(), R_OK) == 0, what)) return;
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   lqtrack::Error err;
   auto hil = std::make_unique<lqtrack::HilRun>();
@@ -194,61 +188,37 @@ int main() {
   const char* d = mkdtemp(tmpl);
   if (!d) return 1;
   const std::string dir = d;
-  const double T = 0.01;
-  const std::int64_t N = 3000, ticks = 5000;  // past the table's end: at_end paths too
+  const std::int64_t ticks = 5000;  // past the tables' end (N = 3000): at_end paths too
   std::vector<Case> cases;
 
-  // P feedback on 6 hydraulic joints with a noisy, quantising card and velocity feedforward.
+  // P feedback on 6 hydraulic joints with a noisy, quantising card and velocity feedforward
+  // (Kp = 8, Kv = 1, r = 0.3 sin(0.7 (j + 1) t)).
   {
-    TableSpec s = lqtrack::testing::p_table(6, N, T, 8.0, 1.0, wave(N, 6, T));
+    const char* s = "no_alloc_p_6_joints.lqt";
     cases.push_back({"p_feedback_6_joints", s,
                      "[plant]\nkind = \"hydraulic\"\naxes = 6\n[card]\nnoise_std = 1e-4\nadc_quantum = 1e-5\n"
                      "dac_min = -10\ndac_max = 10\ndac_bits = 12\n[controller]\nrate_hz = 100\ndelay = true\n"
                      "at_end = \"repeat\"\nu_max = 2.0\n"});
   }
-  // State feedback (lq_discrete) with per-sample gains on 3 hydraulic joints measuring the state.
+  // State feedback (lq_discrete) with per-sample gains on 3 hydraulic joints measuring the state
+  // (G_k = [-8 -0.05 -1e-4], F = 8, u_ff = 0.01, the wave as r and y_opt).
   {
-    TableSpec s;
-    s.law = 2;
-    s.J = 3, s.n = 3, s.nf = 3, s.m = 1, s.p = 1, s.N = N, s.Ng = N;
-    s.G.resize(static_cast<std::size_t>(N * 3 * 3));
-    for (std::size_t i = 0; i < s.G.size(); i += 3) s.G[i] = -8.0, s.G[i + 1] = -0.05, s.G[i + 2] = -1e-4;
-    s.F.assign(3, 8.0);
-    s.Kv.assign(3, 0.0);
-    s.r = wave(N, 3, T);
-    s.u_ff.assign(static_cast<std::size_t>(N * 3), 0.01);
-    s.h.assign(static_cast<std::size_t>(N * 3 * 3), 0.0);
-    s.x_opt.assign(static_cast<std::size_t>(N * 3 * 3), 0.0);
-    s.y_opt = s.r;
-    s.u_opt.assign(static_cast<std::size_t>(N * 3), 0.0);
+    const char* s = "no_alloc_lq_discrete.lqt";
     cases.push_back({"lq_discrete_state_feedback", s,
                      "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                      "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   }
-  // Computed torque on the 2-link arm (1 kHz RK4 plant), payload mismatch, stopping at the end.
+  // Computed torque on the 2-link arm (1 kHz RK4 plant), payload mismatch, stopping at the end
+  // (G = [-100 -14.1], F = 100, Kv = 14.1, a circle of radius 0.2 about (1.2, 0.6)).
   {
-    TableSpec s;
-    s.law = 5;
-    s.J = 2, s.n = 2, s.nf = 2, s.m = 1, s.p = 1, s.N = N, s.Ng = 1;
-    s.G = {-100.0, -14.1, -100.0, -14.1};
-    s.F = {100.0, 100.0};
-    s.Kv = {14.1, 14.1};
-    s.r.resize(static_cast<std::size_t>(N * 2));
-    for (std::int64_t k = 0; k < N; ++k) {
-      const double t = static_cast<double>(k) * T;
-      s.r[static_cast<std::size_t>(2 * k)] = 1.2 + 0.2 * std::cos(t);
-      s.r[static_cast<std::size_t>(2 * k + 1)] = 0.6 + 0.2 * std::sin(t);
-    }
-    s.u_ff.assign(static_cast<std::size_t>(N * 2), 0.0);
-    s.h.assign(static_cast<std::size_t>(N * 4), 0.0);
-    s.model = {1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.0833, 0.0833, 9.81};
+    const char* s = "no_alloc_computed_torque.lqt";
     cases.push_back({"computed_torque_arm", s,
                      "[plant]\nkind = \"two_link_arm\"\npayload = 0.2\nq0 = [0.2, 1.2]\n[controller]\nrate_hz = 100\n"
                      "at_end = \"stop\"\n[faults]\npost_fault_time = 100.0\n"});
   }
   // Faults firing mid-run: sensor NaN with hold, then the run continues in the safe state.
   {
-    TableSpec s = lqtrack::testing::p_table(2, N, T, 8.0, 0.0, wave(N, 2, T));
+    const char* s = "no_alloc_p_2_joints.lqt";  // Kp = 8, Kv = 0, the wave
     cases.push_back({"sensor_fault_hold", s,
                      "[plant]\nkind = \"hydraulic\"\naxes = 2\n[[card.fault]]\nkind = \"nan\"\ntick = 700\nticks = 20\n"
                      "[controller]\nrate_hz = 100\n[faults]\nreaction = \"hold\"\npost_fault_time = 100.0\n"});
@@ -262,7 +232,7 @@ int main() {
   // The safe states' own paths: a target still to be taken (tick 0, after a dropout, after a
   // stale run), stale samples in the safe state, and the delayed output dropped at the fault.
   {
-    TableSpec s = lqtrack::testing::p_table(2, N, T, 8.0, 0.0, wave(N, 2, T));
+    const char* s = "no_alloc_p_2_joints.lqt";  // Kp = 8, Kv = 0, the wave
     const std::string plant = "[plant]\nkind = \"hydraulic\"\naxes = 2\nx0 = [0.3, 0.0, 0.0]\n";
     for (const char* reaction : {"hold", "stop"}) {
       const std::string faults = std::string("[faults]\nreaction = \"") + reaction + "\"\npost_fault_time = 100.0\n";
