@@ -188,7 +188,7 @@ void bind_runtime(py::module_& m) {
            "Run n controller ticks alone: the card is not resampled and the plant does not\n"
            "move (for timing the tick; the log row is not updated).")
       .def_property_readonly("row", &Hil::row, "Log row of the last tick (see columns).")
-      .def_property_readonly("columns", &Hil::columns, "Log column names (contract C).")
+      .def_property_readonly("columns", &Hil::columns, "Log column names (docs/runtime-config.md).")
       .def("run", &Hil::run, py::kw_only(), py::arg("duration") = py::none(),
            py::arg("ticks") = py::none(), py::arg("log") = py::none(),
            py::arg("stats_interval") = 0.0, py::arg("realtime") = false,

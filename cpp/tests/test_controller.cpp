@@ -1,5 +1,5 @@
 // Controller, TOML reader, PLANT.toml reader, run log and HIL loop. Expected values are worked
-// out here from the control law (contract B), the paper's closed forms ((45): the P loop's ramp
+// out here from the control law (docs/table-format.md), the paper's closed forms ((45): the P loop's ramp
 // error) and the rigid-body equation (1); none comes from an earlier run of this code. The tables
 // are written at test time by the Python writer (lqtrack.tables.write_tables) into
 // $LQTRACK_TABLE_FIXTURES; tests/test_cpp_unit.py gives the values each one holds.

@@ -1,4 +1,4 @@
-"""One run of a job -> controller tables (contract B shows each law as a table).
+"""One run of a job -> controller tables (each law's gains: docs/job-format.md, "Laws").
 
 TR400 laws on one joint (m = p = nf = 1), the table encoding u_k = G x_k + F r_k
 + Kv (r_k - r_{k-1}) / T + u_ff_k:

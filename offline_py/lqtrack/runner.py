@@ -1,7 +1,7 @@
 """Start the compiled controller, ``lqtrack-controller``, and read its per-tick log.
 
 The executable, not the bindings, is what a user deploys, so end-to-end runs go through it.
-The log (contract C, docs/runtime-config.md) has the header ``tick,t,fault_code,reaction`` and
+The log (docs/runtime-config.md) has the header ``tick,t,fault_code,reaction`` and
 per axis ``r{j},y{j},ytrue{j},u{j},uff{j}`` (the arm adds ``q{i},tau{i}``), numbers as
 ``%.17g``; a run ended by a signal has the last line ``# truncated: REASON``.
 

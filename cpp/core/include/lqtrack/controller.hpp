@@ -1,5 +1,5 @@
 // The 100 Hz tracking controller: configured once from a loaded Table and the options, then one
-// tick() per period. Per axis j at tick k (contract B; x the feedback vector):
+// tick() per period. Per axis j at tick k (docs/table-format.md; x the feedback vector):
 //   u_k = G_k x_k + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k,  r_{-1} := r_0
 // the Kv term being the 1988 controller's reference velocity by finite difference (46). For
 // computed torque u is the task-space acceleration command of (34) and the joint torques are

@@ -1,4 +1,4 @@
-// The per-tick run log (contract C): header `tick,t,fault_code,reaction`, then per axis j
+// The per-tick run log (docs/runtime-config.md): header `tick,t,fault_code,reaction`, then per axis j
 // `r{j},y{j},ytrue{j},u{j},uff{j}` (with p or m > 1: `r{j}.{i}` ...), and for the arm per joint i
 // `q{i},tau{i}`. The HIL loop fills one row of doubles after each tick; sinks store it. The CSV
 // sink formats the row after the tick into a buffer it flushes now and then (never inside the
