@@ -32,7 +32,7 @@ import numpy as np
 from scipy.signal import cont2discrete
 
 from lqtrack import _runtime
-from lqtrack.runner import find_controller
+from lqtrack.run.runner import find_controller
 from lqtrack.tables import Tables, write_tables
 
 T = 0.01

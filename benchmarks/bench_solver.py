@@ -25,8 +25,8 @@ import numpy as np
 from scipy.linalg import expm
 
 import lqtrack
-from lqtrack import plants
-from lqtrack import references as refs
+from lqtrack.model import plants
+from lqtrack.model import references as refs
 
 
 def timed(fn, runs: int) -> tuple[float, float]:

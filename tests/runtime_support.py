@@ -1,6 +1,6 @@
 """Helpers for the runtime tests: small tables written with lqtrack.tables.write_tables and
-PLANT.toml files. The tables hold the gains of the paper's laws (docs/job-format.md, "Laws"), never values
-taken from an earlier run of the runtime."""
+PLANT.toml files. The tables hold the gains of the paper's laws (docs/job-format.md, "Laws"),
+never values taken from an earlier run of the runtime."""
 
 from __future__ import annotations
 

@@ -687,7 +687,7 @@ READ_LOG_CASES = {
 @pytest.mark.parametrize("kind", list(READ_LOG_CASES))
 def test_read_log_message(kind: str, tmp_path: Path) -> None:
     from lqtrack.errors import InputError
-    from lqtrack.runner import read_log
+    from lqtrack.run.runner import read_log
 
     data, message = READ_LOG_CASES[kind]
     path = tmp_path / "log.csv"
@@ -700,7 +700,7 @@ def test_read_log_message(kind: str, tmp_path: Path) -> None:
 def test_read_log_reads_what_the_contract_allows(tmp_path: Path) -> None:
     """The positive control of the cases above: CRLF, no final newline, nan/inf cells (a
     sensor fault logs them) and a header-only log (no ticks run)."""
-    from lqtrack.runner import read_log
+    from lqtrack.run.runner import read_log
 
     path = tmp_path / "log.csv"
     path.write_bytes(LOG_HEADER.replace(b"\n", b"\r\n") + b"0,0,0,0,0.5,nan,0,-inf,0\r\n"

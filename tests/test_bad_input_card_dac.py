@@ -7,7 +7,7 @@ from __future__ import annotations
 import pytest
 
 from lqtrack.errors import EXIT_BAD_INPUT, RuntimeFault
-from lqtrack.runner import run_controller
+from lqtrack.run.runner import run_controller
 from runtime_support import hydraulic_toml, p_tables, plant_file, ramp, write
 
 

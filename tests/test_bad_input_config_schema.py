@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lqtrack.runner import find_controller
+from lqtrack.run.runner import find_controller
 from runtime_support import hydraulic_toml, p_tables, plant_file, ramp, write
 
 EXE = str(find_controller())
@@ -183,7 +183,7 @@ def test_model_mismatch_true_runs_and_the_log_records_both_models(generated, tmp
     assert head[2].startswith("# plant plant_model: kind=hydraulic;") and "omega_h=60;" in head[2]
     assert head[3].startswith("tick,t,")
     # the log reader takes the preamble as such: the rows are the controller's ticks
-    from lqtrack.runner import read_log
+    from lqtrack.run.runner import read_log
 
     run = read_log(log)
     assert run.preamble[0].startswith("model_mismatch = true") and len(run.preamble) == 3

@@ -15,7 +15,7 @@ import pytest
 
 from lqtrack.cli import main
 from lqtrack.demo import job_path
-from lqtrack.jobs import load_job
+from lqtrack.job.jobs import load_job
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 RUN_KEYS = {"job", "job_hash", "run", "law", "title", "unit", "u_unit", "samples", "faulted",

@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from lqtrack.errors import RuntimeFault
-from lqtrack.runner import find_controller, read_log, run_controller
+from lqtrack.run.runner import find_controller, read_log, run_controller
 from runtime_support import hydraulic_toml, p_tables, plant_file, ramp, write
 
 EXE = str(find_controller())

@@ -1,5 +1,5 @@
 """Feasibility before anything runs (issue 11 C): `lqtrack check` and the checks `lqtrack
-generate` makes first. Numbers come from outside lqtrack.feasibility: closed loops built by
+generate` makes first. Numbers come from outside lqtrack.job.feasibility: closed loops built by
 hand here and their eigenvalues from numpy, a brute-force scan for the sampled Kp bound, the
 hydraulic loop simulated here for the predicted valve signal, the steady ramp's v/K, and the
 sizes of tables really written."""
@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 from scipy.linalg import expm
 
-from lqtrack import feasibility
-from lqtrack.jobs import load_job
+from lqtrack.job import feasibility
+from lqtrack.job.jobs import load_job
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 EXAMPLES = Path(__file__).resolve().parent.parent / "examples"
@@ -69,8 +69,8 @@ def test_closed_loop_modulus_matches_a_hand_built_loop(delay):
     T, Kp = 0.01, 46.25
     Ad, Bd = hydraulic_zoh(12.7, 0.3, 0.4, T)
     expected = p_loop_modulus(Ad, Bd, Kp, delay)
-    import lqtrack.plants as plants
-    from lqtrack.discrete import zoh
+    import lqtrack.model.plants as plants
+    from lqtrack.solution.discrete import zoh
 
     pl = plants.hydraulic(12.7, 0.3, 0.4)
     Ad2, Bd2 = (a[0] for a in zoh(pl.A[None], pl.B[None], T))
@@ -266,7 +266,7 @@ horizon = "finite"
 
 def test_arm_table_size_is_planned_exactly(tmp_path):
     job = load_job(EXAMPLES / "arm.toml")
-    from lqtrack.pipeline import build_reference, tables_for
+    from lqtrack.run.pipeline import build_reference, tables_for
     from lqtrack.tables import encode_tables
 
     ref = build_reference(job)
@@ -370,8 +370,8 @@ def test_arm_torque_prediction_matches_the_compiled_run(tmp_path):
 
 def test_detectability_does_not_depend_on_the_scale_of_q():
     """(A, c D) is detectable iff (A, D) is, for any c != 0: Q = 1e60 is not 'raise Q'."""
-    from lqtrack import plants
-    from lqtrack.validate import detectable, stabilizable
+    from lqtrack.job.validate import detectable, stabilizable
+    from lqtrack.model import plants
 
     pl = plants.hydraulic(62.8, 0.3, 1.0)
     for c in (1e-30, 1.0, 1e30, 1e60):
@@ -381,8 +381,8 @@ def test_detectability_does_not_depend_on_the_scale_of_q():
 
 def test_api_refuses_a_weight_the_riccati_recursion_would_overflow():
     import lqtrack
-    from lqtrack import plants, references
     from lqtrack.errors import InputError
+    from lqtrack.model import plants, references
 
     ref = references.sawtooth(0.25, 0.5, 1, 0.01)
     with pytest.raises(InputError, match=r"weight Q: its largest entry = 1e\+300 overflows.*"

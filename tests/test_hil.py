@@ -12,7 +12,7 @@ import pytest
 
 from lqtrack import _runtime
 from lqtrack.errors import RuntimeFault
-from lqtrack.runner import read_log, run_controller
+from lqtrack.run.runner import read_log, run_controller
 from lqtrack.tables import Tables, write_tables
 from runtime_support import T, hydraulic_toml, p_tables, plant_file, ramp, write
 
@@ -182,7 +182,7 @@ def slow_stdout_run(tmp_path, *flags: str, hold: float = 1.0):
     import subprocess
     import time
 
-    from lqtrack.runner import find_controller
+    from lqtrack.run.runner import find_controller
 
     tables = write(tmp_path / "p.lqt", p_tables(ramp(200, 0.5), 8.0))
     plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(faults="overrun_limit = 1000"))
@@ -247,7 +247,7 @@ def test_a_signal_ends_a_run_whose_writer_is_stuck(tmp_path):
     import subprocess
     import time
 
-    from lqtrack.runner import find_controller
+    from lqtrack.run.runner import find_controller
 
     tables = write(tmp_path / "p.lqt", p_tables(ramp(200, 0.5), 8.0))
     plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(faults="overrun_limit = 1000"))

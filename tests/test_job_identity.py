@@ -16,7 +16,7 @@ from pathlib import Path
 
 import pytest
 
-from lqtrack.jobs import load_job
+from lqtrack.job.jobs import load_job
 from lqtrack.tables import read_tables, replace, write_tables
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")

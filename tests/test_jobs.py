@@ -5,13 +5,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lqtrack import plants
 from lqtrack.demo import EXPERIMENTS, job_path
 from lqtrack.errors import InputError
-from lqtrack.jobs import load_job, servo_gain
-from lqtrack.laws import build_tables
-from lqtrack.pipeline import arm_initial_q, build_reference
-from lqtrack.plant_config import plant_toml, valve_gains
+from lqtrack.job.jobs import load_job, servo_gain
+from lqtrack.job.plant_config import plant_toml, valve_gains
+from lqtrack.model import plants
+from lqtrack.run.pipeline import arm_initial_q, build_reference
+from lqtrack.solution.laws import build_tables
 
 MINIMAL = """
 [job]

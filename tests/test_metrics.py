@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from lqtrack import metrics
+from lqtrack.report import metrics
 
 T = 0.01
 A, V = 0.5, 0.5  # apex and ramp speed of the test triangle

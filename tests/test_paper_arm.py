@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from lqtrack.demo import job_path
-from lqtrack.jobs import load_job
-from lqtrack.pipeline import build_reference, run
-from lqtrack.report import motion_start, report
-from lqtrack.runner import read_log
+from lqtrack.job.jobs import load_job
+from lqtrack.report.summary import motion_start, report
+from lqtrack.run.pipeline import build_reference, run
+from lqtrack.run.runner import read_log
 from lqtrack.tables import read_tables
 
 JOB = load_job(job_path("arm"))
@@ -204,7 +204,7 @@ def test_sharp_corner_lq_versus_two_step(runs):
 def test_baseline_blend_on_the_line_arc_path():
     # The blended path: continuous velocity, the parabola's constant acceleration dv/tb at the
     # corner, the centripetal v^2/R on the arc, nothing elsewhere.
-    from lqtrack.baseline import blend_corners
+    from lqtrack.solution.baseline import blend_corners
 
     tb = JOB.run("two_step").blend
     b = blend_corners(REF, tb)

@@ -9,9 +9,9 @@ from pathlib import Path
 import pytest
 
 from lqtrack.demo import job_path
-from lqtrack.jobs import load_job
-from lqtrack.pipeline import run
-from lqtrack.report import report
+from lqtrack.job.jobs import load_job
+from lqtrack.report.summary import report
+from lqtrack.run.pipeline import run
 
 JOB = load_job(job_path("tr400"))
 K = JOB.plant["K"]
@@ -113,12 +113,13 @@ def test_two_step_baseline_is_almost_the_same(m):
 
 
 def test_baseline_blend_is_the_parabolic_blend_of_the_waypoint_path():
-    # The two-step's corner rounding, built generically by lqtrack.baseline from the saw-tooth,
-    # equals the polyline through the same waypoints blended by lqtrack.references (an
-    # independent implementation of Paul/Craig blends), and passes each apex at |dv| tb / 8.
-    from lqtrack import references
-    from lqtrack.baseline import blend_corners
-    from lqtrack.pipeline import build_reference
+    # The two-step's corner rounding, built generically by lqtrack.solution.baseline from the
+    # saw-tooth, equals the polyline through the same waypoints blended by
+    # lqtrack.model.references (an independent implementation of Paul/Craig blends), and
+    # passes each apex at |dv| tb / 8.
+    from lqtrack.model import references
+    from lqtrack.run.pipeline import build_reference
+    from lqtrack.solution.baseline import blend_corners
 
     saw = build_reference(JOB)
     tb = JOB.run("two_step").blend

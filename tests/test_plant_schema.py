@@ -10,8 +10,9 @@ from pathlib import Path
 
 import pytest
 
-from lqtrack import _runtime, jobs, plant_config
+from lqtrack import _runtime
 from lqtrack.errors import InputError
+from lqtrack.job import jobs, plant_config
 
 ROOT = Path(__file__).parents[1]
 DOC = ROOT / "docs" / "runtime-config.md"
@@ -22,7 +23,7 @@ def test_committed_doc_tables_equal_the_schema_rendering():
     assert text.count("<!-- schema ") == 10
     assert plant_config.render_doc(text) == text, (
         "docs/runtime-config.md is out of date: "
-        "python -m lqtrack.plant_config docs/runtime-config.md")
+        "python -m lqtrack.job.plant_config docs/runtime-config.md")
     # every schema key appears in exactly one rendered table
     for row in plant_config.schema():
         assert len(re.findall(rf"^\| `{re.escape(row['name'])}` \|", text, re.M)) >= 1, row["name"]
@@ -43,7 +44,7 @@ def test_hardware_mapping_takes_names_ranges_and_defaults_from_the_schema():
 
 
 def test_plant_toml_written_for_the_demo_jobs_uses_only_schema_keys():
-    from lqtrack.jobs import load_job
+    from lqtrack.job.jobs import load_job
 
     rows = {(r["section"], r["name"]) for r in plant_config.schema()}
     for name in ("tr400.toml", "arm.toml"):

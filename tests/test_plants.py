@@ -4,10 +4,10 @@ import numpy as np
 import pytest
 
 import lqtrack
-from lqtrack import plants
-from lqtrack import references as refs
 from lqtrack.errors import InputError
-from lqtrack.weights import bandwidth_to_weights, per_axis
+from lqtrack.model import plants
+from lqtrack.model import references as refs
+from lqtrack.solution.weights import bandwidth_to_weights, per_axis
 
 
 def test_models_are_the_papers_equations():

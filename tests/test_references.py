@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from lqtrack import references as refs
 from lqtrack.errors import InputError
+from lqtrack.model import references as refs
 
 
 def test_polyline_timing_speed_and_corners():

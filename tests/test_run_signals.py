@@ -14,7 +14,7 @@ from pathlib import Path
 
 import pytest
 
-from lqtrack.runner import read_log
+from lqtrack.run.runner import read_log
 
 EXAMPLES = Path(__file__).resolve().parents[1] / "examples"
 LQTRACK = str(Path(sys.executable).with_name("lqtrack"))

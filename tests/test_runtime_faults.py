@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lqtrack.errors import RuntimeFault
-from lqtrack.runner import read_log, run_controller
+from lqtrack.run.runner import read_log, run_controller
 from runtime_support import (
     T,
     hydraulic_toml,

@@ -13,8 +13,8 @@ import pytest
 from scipy.linalg import expm
 
 from lqtrack.errors import RuntimeFault
-from lqtrack.plants import hydraulic
-from lqtrack.runner import read_log, run_controller
+from lqtrack.model.plants import hydraulic
+from lqtrack.run.runner import read_log, run_controller
 from runtime_support import T, hydraulic_toml, p_tables, plant_file, ramp, write
 
 OMEGA, ZETA, K = 62.8, 0.3, 1.0

@@ -6,9 +6,9 @@ from scipy.integrate import solve_ivp
 from scipy.signal import cont2discrete
 
 import lqtrack
-from lqtrack import plants
-from lqtrack import references as refs
 from lqtrack.errors import InputError, SolverError
+from lqtrack.model import plants
+from lqtrack.model import references as refs
 
 
 def test_double_integrator_steady_gains_match_section_4():

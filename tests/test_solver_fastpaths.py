@@ -1,14 +1,15 @@
-"""The solver's fast paths against independent references: the chunked modal recursions of
-lqtrack.scan against plain loops, the early stop of the discrete Riccati sweep against the full
-recursion."""
+"""The solver's fast paths against independent references: the chunked modal
+recursions of lqtrack.solution.scan against plain loops, the early stop of the discrete
+Riccati sweep against the full recursion."""
 
 import numpy as np
 import pytest
 from scipy.linalg import expm
 
 import lqtrack
-from lqtrack import plants, scan
-from lqtrack import references as refs
+from lqtrack.model import plants
+from lqtrack.model import references as refs
+from lqtrack.solution import scan
 
 
 def _loop_backward(Phi, E1, E0, r, hN):

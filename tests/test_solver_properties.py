@@ -6,8 +6,8 @@ from hypothesis import strategies as st
 from scipy.signal import cont2discrete
 
 import lqtrack
-from lqtrack import plants
-from lqtrack import references as refs
+from lqtrack.model import plants
+from lqtrack.model import references as refs
 
 SETTINGS = settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 

@@ -1,9 +1,9 @@
-"""The blocked recursion of lqtrack.scan equals the plain loop it replaces."""
+"""The blocked recursion of lqtrack.solution.scan equals the plain loop it replaces."""
 
 import numpy as np
 import pytest
 
-from lqtrack import scan
+from lqtrack.solution import scan
 
 
 def _loop(Phi, c, x0):

@@ -127,7 +127,11 @@ import lqtrack
 names = dir(lqtrack)
 from lqtrack import Solution, plants, references, solve
 assert lqtrack.solve is solve and lqtrack.Solution is Solution and callable(solve)
-assert plants is sys.modules["lqtrack.plants"] and references is sys.modules["lqtrack.references"]
+assert plants is sys.modules["lqtrack.model.plants"]
+assert references is sys.modules["lqtrack.model.references"]
+import lqtrack.jobs, lqtrack.runner  # the flat names of earlier releases
+assert lqtrack.jobs is sys.modules["lqtrack.job.jobs"] is sys.modules["lqtrack.jobs"]
+assert lqtrack.runner.__spec__.name == "lqtrack.run.runner"
 seen["dir"] = sorted(n for n in lqtrack.__all__ if n not in names)
 seen["after solve"] = heavy()
 print(json.dumps(seen))

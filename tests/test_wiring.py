@@ -9,7 +9,7 @@ from lqtrack import _runtime
 
 
 def hydraulic_abd(omega_h: float, zeta: float, K: float):
-    """The hydraulic joint (7)-(9), written out independently of lqtrack.plants."""
+    """The hydraulic joint (7)-(9), written out independently of lqtrack.model.plants."""
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [0.0, -(omega_h**2), -2 * zeta * omega_h]])
     B = np.array([[0.0], [0.0], [K * omega_h**2]])
     return A, B

@@ -11,8 +11,8 @@ import sys
 import threading
 from typing import NoReturn
 
-from . import __version__
-from .errors import EXIT_IO, EXIT_SIGNAL, LqtrackError, OutputError, printable
+from lqtrack import __version__
+from lqtrack.errors import EXIT_IO, EXIT_SIGNAL, LqtrackError, OutputError, printable
 
 COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo")
 

@@ -10,8 +10,8 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
-from .pipeline import load_job, run
-from .report import report
+from lqtrack.report.summary import report
+from lqtrack.run.pipeline import load_job, run
 
 EXPERIMENTS = ("tr400", "arm")
 # a source tree (PYTHONPATH=offline_py) has no installed copy: examples/ of the repository

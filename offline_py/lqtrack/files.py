@@ -26,7 +26,7 @@ from contextlib import contextmanager
 from pathlib import Path
 from typing import IO, Any
 
-from .errors import InputError, OutputError
+from lqtrack.errors import InputError, OutputError
 
 # Size bounds of the inputs, bytes (a bound is far above any real file of its kind).
 MAX_JOB_BYTES = 16 << 20

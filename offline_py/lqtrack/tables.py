@@ -22,8 +22,8 @@ from typing import Any
 
 import numpy as np
 
-from . import files
-from .errors import InputError, TableError
+from lqtrack import files
+from lqtrack.errors import InputError, TableError
 
 MAGIC = b"\x89LQT\r\n\x1a\n"
 VERSION_MAJOR = 1
@@ -256,7 +256,7 @@ def _table_error(message: str, status: str) -> TableError:
 
 
 def _c_expect(expect: TableExpect | None) -> Any:
-    from . import _runtime
+    from lqtrack import _runtime
 
     e = expect or TableExpect()
     return _runtime.TableExpect(axes=e.axes, feedback=e.feedback, inputs=e.inputs,
@@ -266,7 +266,7 @@ def _c_expect(expect: TableExpect | None) -> Any:
 
 def _refused(exc: Exception, prefix: str) -> TableError:
     """The C++ reader's refusal as a TableError with the status's name."""
-    from . import _runtime
+    from lqtrack import _runtime
 
     status = _runtime.TABLE_STATUS_NAMES.get(getattr(exc, "status", 0), "kTableIo")
     return _table_error(f"{prefix}{exc}", status)
@@ -313,7 +313,7 @@ def decode_table_file(data: bytes, source: str = "<bytes>",
                       expect: TableExpect | None = None) -> TableFile:
     """Validate and decode the bytes of a table file with the C++ reader (lqtrack::Table);
     TableError names `source` and the field, with the check's status name in `.status`."""
-    from . import _runtime
+    from lqtrack import _runtime
 
     try:
         view = _runtime.load_table_bytes(bytes(data), _c_expect(expect))
@@ -326,7 +326,7 @@ def load_table_file(path: str | os.PathLike[str],
                     expect: TableExpect | None = None) -> TableFile:
     """Map and validate a table file with the C++ reader (lqtrack::TableFile): a regular file
     of at most MAX_TABLE_BYTES, refused from its header before the rest is read."""
-    from . import _runtime
+    from lqtrack import _runtime
 
     source = str(Path(path))
     try:
@@ -345,7 +345,7 @@ def read_tables(path: str | os.PathLike[str], expect: TableExpect | None = None)
 # Writing
 
 
-def _json_default(obj: Any) -> Any:
+def json_default(obj: Any) -> Any:
     if isinstance(obj, np.ndarray | np.generic):
         return obj.tolist()
     if isinstance(obj, Path):
@@ -405,7 +405,7 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
         raise InputError("tables: provenance must be a dict")
     try:
         prov = json.dumps(tables.provenance, sort_keys=True, ensure_ascii=False,
-                          allow_nan=False, default=_json_default).encode("utf-8")
+                          allow_nan=False, default=json_default).encode("utf-8")
     except (TypeError, ValueError) as exc:
         raise InputError(f"tables: provenance is not JSON-serialisable: {exc}") from None
     payload.append(("provenance", prov))

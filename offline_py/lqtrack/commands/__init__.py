@@ -2,6 +2,6 @@
 
 from __future__ import annotations
 
-from ..files import output_dir
+from lqtrack.files import output_dir
 
 __all__ = ["output_dir"]

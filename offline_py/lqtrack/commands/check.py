@@ -1,12 +1,12 @@
-"""`lqtrack check JOB`: every feasibility check of lqtrack.feasibility, writing nothing."""
+"""`lqtrack check JOB`: every feasibility check of lqtrack.job.feasibility, writing nothing."""
 
 from __future__ import annotations
 
 import argparse
 import sys
 
-from ..feasibility import Infeasible, check, describe
-from ..pipeline import load_job, run_names
+from lqtrack.job.feasibility import Infeasible, check, describe
+from lqtrack.run.pipeline import load_job, run_names
 
 
 def refuse(command: str, exc: Infeasible) -> int:

@@ -4,9 +4,9 @@ from __future__ import annotations
 
 import argparse
 
-from ..demo import EXPERIMENTS, run_demo
-from ..report import format_table
-from . import output_dir
+from lqtrack.commands import output_dir
+from lqtrack.demo import EXPERIMENTS, run_demo
+from lqtrack.report.summary import format_table
 
 
 def run(args: argparse.Namespace) -> int:

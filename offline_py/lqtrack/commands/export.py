@@ -11,10 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .. import files
-from ..errors import InputError
-from ..tables import ARRAY_SECTIONS, Tables, read_tables
-from . import output_dir
+from lqtrack import files
+from lqtrack.commands import output_dir
+from lqtrack.errors import InputError
+from lqtrack.tables import ARRAY_SECTIONS, Tables, read_tables
 
 ARM_MODEL_NAMES = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
 PER_SAMPLE = ("r", "u_ff", "h", "x_opt", "y_opt", "u_opt")

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 
-from ..feasibility import Infeasible, check
-from ..pipeline import generate, load_job, run_names
-from . import output_dir
-from .check import refuse, warn
+from lqtrack.commands import output_dir
+from lqtrack.commands.check import refuse, warn
+from lqtrack.job.feasibility import Infeasible, check
+from lqtrack.run.pipeline import generate, load_job, run_names
 
 
 def run(args: argparse.Namespace) -> int:

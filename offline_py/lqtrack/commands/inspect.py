@@ -7,8 +7,8 @@ import json
 import math
 from typing import Any
 
-from ..errors import TableError
-from ..tables import TableFile, load_table_file
+from lqtrack.errors import TableError
+from lqtrack.tables import TableFile, load_table_file
 
 
 def summary(f: TableFile) -> dict[str, Any]:

@@ -5,9 +5,9 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from ..pipeline import load_job
-from ..report import format_table, report
-from . import output_dir
+from lqtrack.commands import output_dir
+from lqtrack.report.summary import format_table, report
+from lqtrack.run.pipeline import load_job
 
 
 def run(args: argparse.Namespace) -> int:

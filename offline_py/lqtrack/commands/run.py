@@ -9,9 +9,9 @@ import sys
 from pathlib import Path
 from typing import Any
 
-from ..pipeline import load_job
-from ..pipeline import run as run_job
-from . import output_dir
+from lqtrack.commands import output_dir
+from lqtrack.run.pipeline import load_job
+from lqtrack.run.pipeline import run as run_job
 
 
 def seconds(text: str) -> float:

@@ -31,11 +31,11 @@ from typing import Any
 
 import numpy as np
 
-from . import references
-from .errors import InputError, SolverError
-from .jobs import Job, RunSpec, servo_gain
-from .tables import ALIGN, DIR_ENTRY_SIZE, HEADER_SIZE, MAX_TABLE_BYTES, Tables, _json_default
-from .validate import RANGE, RICCATI_RANGE, computable
+from lqtrack.errors import InputError, SolverError
+from lqtrack.job.jobs import Job, RunSpec, servo_gain
+from lqtrack.job.validate import RANGE, RICCATI_RANGE, computable
+from lqtrack.model import references
+from lqtrack.tables import ALIGN, DIR_ENTRY_SIZE, HEADER_SIZE, MAX_TABLE_BYTES, Tables, json_default
 
 MB = 10**6  # max_table_mb counts decimal megabytes, as file managers show sizes
 P_LAWS = ("p", "p_velff", "lq_simplified", "lq_full")
@@ -158,7 +158,7 @@ def _reference_numbers(job: Job, need) -> None:
 
 
 def _weight_numbers(job: Job, run: RunSpec, need) -> None:
-    from .laws import weights
+    from lqtrack.solution.laws import weights
 
     law = run.law
     Kp = None
@@ -195,7 +195,7 @@ def _weight_numbers(job: Job, run: RunSpec, need) -> None:
 
 
 def sample_count(job: Job) -> tuple[int, int] | None:
-    """(N, J) of the job's reference on t_k = k T, computed as lqtrack.references builds it
+    """(N, J) of the job's reference on t_k = k T, computed as lqtrack.model.references builds it
     but without building it; None when only the builder can say (it then names the error)."""
     ref, T = job.reference, job.T
     kind = ref["kind"]
@@ -249,8 +249,8 @@ def _csv_count(job: Job) -> tuple[int, int] | None:
 
 
 def _provenance(job: Job, run: RunSpec) -> dict[str, Any]:
-    """The provenance lqtrack.laws (and lqtrack.baseline) write for `run`."""
-    from .laws import model_plant, provenance, weights
+    """The provenance lqtrack.solution.laws (and lqtrack.solution.baseline) write for `run`."""
+    from lqtrack.solution.laws import model_plant, provenance, weights
 
     law, kind = run.law, job.plant["kind"]
     if law in ("p", "p_velff"):
@@ -313,8 +313,8 @@ def _align(x: int) -> int:
 
 def planned_bytes(job: Job, run: RunSpec, N: int, J: int, dtype: str = "float64") -> int:
     prov = json.dumps(_provenance(job, run), sort_keys=True, ensure_ascii=False,
-                      allow_nan=False, default=_json_default).encode("utf-8")
-    from .plant_config import plant_model
+                      allow_nan=False, default=json_default).encode("utf-8")
+    from lqtrack.job.plant_config import plant_model
 
     return table_bytes(layout(job, run, N, J), len(prov), 8 if dtype == "float64" else 4,
                        len(plant_model(job, run, axes=J)))
@@ -346,8 +346,8 @@ def check_size(job: Job, run: RunSpec, N: int, J: int, dtype: str, report: RunRe
 def _zoh(job: Job) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The runtime's plant per axis, ZOH at T: the hydraulic joint (7)-(9), the single
     integrator, or the double integrator (the arm's task axes under computed torque)."""
-    from .discrete import zoh
-    from .laws import model_plant
+    from lqtrack.solution.discrete import zoh
+    from lqtrack.solution.laws import model_plant
 
     pl = model_plant(job)
     Ad, Bd = zoh(pl.A[None], pl.B[None], job.T)
@@ -454,7 +454,7 @@ def predicted_control(job: Job, run: RunSpec, tables: Tables
     plant model closed by the table's law from the runtime's initial state (at rest at zero;
     the arm on the path's first point): u_k = G y_k + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k
     (P laws, y = D x) or u_k = G_k x_k + u_ff_k; with delay, u_k reaches the plant at k+1."""
-    from .discrete import simulate
+    from lqtrack.solution.discrete import simulate
 
     Ad, Bd, D = _zoh(job)
     hw = job.run_hardware(run)
@@ -568,7 +568,7 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
                  if (m := check_size(job, r, *counted, dtype, rep))]
         if lines:
             raise Infeasible(lines)
-    from .pipeline import build_reference, tables_for
+    from lqtrack.run.pipeline import build_reference, tables_for
 
     reference = build_reference(job)
     if counted is None:  # the CSV's count, now that the builder has read it

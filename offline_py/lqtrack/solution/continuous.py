@@ -20,9 +20,9 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
-from . import scan
-from .errors import SolverError
-from .validate import algebraic_riccati, steady_state_solvable, symmetric
+from lqtrack.errors import SolverError
+from lqtrack.job.validate import algebraic_riccati, steady_state_solvable, symmetric
+from lqtrack.solution import scan
 
 _CONVERGED = 1e-13  # relative distance of R(t) to the algebraic solution at which G is constant
 

@@ -18,10 +18,10 @@ from __future__ import annotations
 import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
-from . import scan
-from .continuous import Problem, mv, tr
-from .errors import SolverError
-from .validate import algebraic_riccati, steady_state_solvable
+from lqtrack.errors import SolverError
+from lqtrack.job.validate import algebraic_riccati, steady_state_solvable
+from lqtrack.solution import scan
+from lqtrack.solution.continuous import Problem, mv, tr
 
 _CONVERGED = 1e-13
 

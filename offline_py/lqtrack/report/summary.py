@@ -14,17 +14,18 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, files, metrics
-from .errors import InputError, with_context
-from .jobs import Job, RunSpec, servo_gain
-from .pipeline import arm_initial_q, build_reference, job_for_log, job_inputs, run_meta
+from lqtrack import __version__, files
+from lqtrack.errors import InputError, with_context
+from lqtrack.job.jobs import Job, RunSpec, servo_gain
+from lqtrack.report import metrics
+from lqtrack.run.pipeline import arm_initial_q, build_reference, job_for_log, job_inputs, run_meta
 
 
 class _LazyPlots:
-    """lqtrack.plots on first use: importing matplotlib costs about 1 s per CLI start."""
+    """lqtrack.report.plots on first use: importing matplotlib costs about 1 s per CLI start."""
 
     def __getattr__(self, name: str) -> Any:
-        from . import plots as module
+        from lqtrack.report import plots as module
 
         return getattr(module, name)
 
@@ -50,7 +51,7 @@ def motion_start(reference: Any) -> float:
 
 
 def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, Any]:
-    """Every metric of one run (see lqtrack.metrics for the definitions)."""
+    """Every metric of one run (see lqtrack.report.metrics for the definitions)."""
     J = reference.J
     t = np.asarray(log["t"], float)
     N = min(len(t), reference.N)
@@ -201,7 +202,7 @@ def _milli(unit: str) -> tuple[float, str]:
 
 def _sharp_corner(reference: Any) -> np.ndarray | None:
     """The first corner where the path turns (a velocity jump between two moving segments)."""
-    from .baseline import blend_events
+    from lqtrack.solution.baseline import blend_events
 
     for _tc, pc, v1, v2 in blend_events(reference):
         if np.linalg.norm(v1) > 0 and np.linalg.norm(v2) > 0:
@@ -211,7 +212,7 @@ def _sharp_corner(reference: Any) -> np.ndarray | None:
 
 def _inside(reference: Any) -> np.ndarray | None:
     """Unit vector into the first sharp corner (bisecting the turn)."""
-    from .baseline import blend_events
+    from lqtrack.solution.baseline import blend_events
 
     for _tc, _pc, v1, v2 in blend_events(reference):
         n1, n2 = np.linalg.norm(v1), np.linalg.norm(v2)
@@ -222,7 +223,7 @@ def _inside(reference: Any) -> np.ndarray | None:
 
 
 def _first_reversal(reference: Any) -> float | None:
-    from .baseline import blend_events
+    from lqtrack.solution.baseline import blend_events
 
     for tc, _pc, v1, v2 in blend_events(reference):
         if float(np.dot(v1, v2)) < 0:
@@ -285,7 +286,7 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
     leaves nothing behind. metrics.json has one entry per job and run: two logs of the same
     run are refused (which one counts would otherwise depend on the argument order).
     """
-    from .runner import read_log
+    from lqtrack.run.runner import read_log
 
     by_job: dict[str, tuple[Job, Any, dict[str, Log]]] = {}
     measured: list[tuple[Job, RunSpec, Any, Log, dict[str, Any]]] = []

@@ -16,10 +16,12 @@ from typing import Any
 
 import numpy as np
 
-from . import files, jobs, references
-from .errors import EXIT_FAULT, InputError, RuntimeFault, SolverError, with_context
-from .jobs import Job, RunSpec, check_made_for
-from .tables import Tables, read_tables, write_tables
+from lqtrack import files
+from lqtrack.errors import EXIT_FAULT, InputError, RuntimeFault, SolverError, with_context
+from lqtrack.job import jobs
+from lqtrack.job.jobs import Job, RunSpec, check_made_for
+from lqtrack.model import references
+from lqtrack.tables import Tables, read_tables, write_tables
 
 
 def load_job(path: str | os.PathLike[str]) -> Job:
@@ -104,8 +106,8 @@ def stem(job: Job, run: RunSpec) -> str:
 def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
     from dataclasses import replace
 
-    from .laws import build_tables
-    from .plant_config import plant_model
+    from lqtrack.job.plant_config import plant_model
+    from lqtrack.solution.laws import build_tables
 
     return replace(build_tables(job, run, reference),
                    plant_model=plant_model(job, run, axes=reference.J))
@@ -118,7 +120,7 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
 
     Every output path is checked, and every run solved, before the first file is written; the
     tables are staged and renamed together, so a refusal leaves no table of the others behind.
-    `prebuilt`: tables already solved per run name (by lqtrack.feasibility.check), not solved
+    `prebuilt`: tables already solved per run name (by lqtrack.job.feasibility.check), not solved
     again.
     """
     runs = run_names(job, only)
@@ -165,14 +167,14 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     """Run the compiled controller for each run of `job`; returns run name -> log path.
     With `realtime`, on_realtime(run name, the controller's timing report) follows each run.
     Without `tables_dir` the tables are generated first, after the checks of `lqtrack check`
-    (lqtrack.feasibility; `allow_saturation` and on_warning as for `lqtrack generate`).
+    (lqtrack.job.feasibility; `allow_saturation` and on_warning as for `lqtrack generate`).
 
     Tables are read from `tables_dir` (as written by generate), or generated into `out` first.
     A run that faults (the controller's exit 3: its log shows the fault) does not stop the
     others; after the last one RuntimeFault names every faulted run.
     """
-    from .plant_config import plant_toml
-    from .runner import realtime_report, run_controller
+    from lqtrack.job.plant_config import plant_toml
+    from lqtrack.run.runner import realtime_report, run_controller
 
     if duration is not None and not (math.isfinite(duration) and duration > 0.0):
         raise InputError(f"--duration {duration!r}: expected a number of seconds > 0")
@@ -204,7 +206,7 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
                              (".run.json", "run side file")):
             outs.add(out / f"{stem(job, spec)}{suffix}", what)
     if generating:  # the run outputs were checked first; generate solves all, then writes
-        from .feasibility import check
+        from lqtrack.job.feasibility import check
 
         reports, warnings = check(job, runs, allow_saturation=allow_saturation)
         for line in warnings:

@@ -18,11 +18,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from . import _runtime
-from .errors import InputError
+from lqtrack import _runtime
+from lqtrack.errors import InputError
 
 if TYPE_CHECKING:
-    from .jobs import Job, RunSpec
+    from lqtrack.job.jobs import Job, RunSpec
 
 # Job [hardware] key -> the PLANT.toml key (section.name) it writes and takes its range and
 # default from. valve_asymmetry is the job's own (a one-sided imperfection, written as the
@@ -254,6 +254,6 @@ def render_doc(text: str) -> str:
     return _MARK.sub(block, text)
 
 
-if __name__ == "__main__":  # python -m lqtrack.plant_config docs/runtime-config.md
+if __name__ == "__main__":  # python -m lqtrack.job.plant_config docs/runtime-config.md
     doc = Path(sys.argv[1])
     doc.write_text(render_doc(doc.read_text(encoding="utf-8")), encoding="utf-8")

@@ -28,8 +28,8 @@ from typing import Any
 
 import numpy as np
 
-from .errors import EXIT_FAULT, EXIT_SIGNAL, InputError, RuntimeFault
-from .files import MAX_LOG_BYTES, read_input
+from lqtrack.errors import EXIT_FAULT, EXIT_SIGNAL, InputError, RuntimeFault
+from lqtrack.files import MAX_LOG_BYTES, read_input
 
 EXECUTABLE = "lqtrack-controller"
 INTEGER_COLUMNS = ("tick", "fault_code", "reaction")

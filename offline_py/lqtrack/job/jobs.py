@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .errors import InputError
-from .plant_config import check_hardware
-from .references import refuse_lone_cr
+from lqtrack.errors import InputError
+from lqtrack.job.plant_config import check_hardware
+from lqtrack.model.references import refuse_lone_cr
 
 LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step")
 PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "two_link_arm")
@@ -184,7 +184,7 @@ def _hardware_keys() -> Schema:
     """The emulated hardware and controller options, written into PLANT.toml: each key takes
     its range and default from the PLANT.toml key it maps to (plant_config.HARDWARE_MAP, from
     the runtime's schema); valve_asymmetry is the job's own."""
-    from .plant_config import hardware_specs
+    from lqtrack.job.plant_config import hardware_specs
 
     out: Schema = {}
     for key, spec in hardware_specs().items():

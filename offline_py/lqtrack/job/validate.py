@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from .errors import InputError, SolverError
+from lqtrack.errors import InputError, SolverError
 
 _EPS = np.finfo(np.float64).eps
 

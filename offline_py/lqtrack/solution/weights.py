@@ -6,9 +6,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .plants import Plant, is_double_integrator
-from .validate import computable
+from lqtrack.errors import InputError
+from lqtrack.job.validate import computable
+from lqtrack.model.plants import Plant, is_double_integrator
 
 
 def per_axis(value: Any, J: int, size: int, name: str) -> np.ndarray:

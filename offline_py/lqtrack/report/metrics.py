@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from lqtrack.errors import InputError
 
 
 def _trapz(f: np.ndarray, x: np.ndarray) -> float:

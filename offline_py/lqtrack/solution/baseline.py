@@ -26,9 +26,9 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
-from .jobs import Job, RunSpec, servo_gain
-from .tables import Tables
+from lqtrack.errors import InputError
+from lqtrack.job.jobs import Job, RunSpec, servo_gain
+from lqtrack.tables import Tables
 
 _JUMP = 1e-6  # velocity change, relative to the peak speed, that counts as a discontinuity
 
@@ -109,7 +109,7 @@ def blend_corners(reference: Any, tb: float) -> Any:
 
 def two_step_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
     """Tables of the two-step baseline for `run` (blend time run.blend) on `reference`."""
-    from . import laws, solver
+    from lqtrack.solution import laws, solver
 
     assert run.blend is not None
     rb = blend_corners(reference, run.blend)

@@ -2,7 +2,7 @@
 
 The control law the tables encode is u_k = G_k x_k + u_ff_k (13): in continuous time
 u_ff = -P^-1 B^T h with G from (14)-(16) and h from (17)-(18); the discrete counterpart is in
-lqtrack.discrete. See docs/method.md.
+lqtrack.solution.discrete. See docs/method.md.
 """
 
 from __future__ import annotations
@@ -14,14 +14,19 @@ from typing import Any
 
 import numpy as np
 
-from . import continuous as ct
-from . import discrete as dt
-from . import scan
-from .errors import InputError
-from .plants import Plant, is_double_integrator
-from .references import Reference
-from .validate import finite, positive_definite, positive_semidefinite, stable_closed_loop
-from .weights import per_axis
+from lqtrack.errors import InputError
+from lqtrack.job.validate import (
+    finite,
+    positive_definite,
+    positive_semidefinite,
+    stable_closed_loop,
+)
+from lqtrack.model.plants import Plant, is_double_integrator
+from lqtrack.model.references import Reference
+from lqtrack.solution import continuous as ct
+from lqtrack.solution import discrete as dt
+from lqtrack.solution import scan
+from lqtrack.solution.weights import per_axis
 
 
 class RiccatiTable:
@@ -155,7 +160,7 @@ def solve(
     """Solve the LQ tracking problem (10)-(19) for every axis of `reference`.
 
     method "continuous": the paper's (15)-(18), sampled exactly for a reference affine between
-    samples; "discrete": the ZOH plant at the sample period (lqtrack.discrete). horizon
+    samples; "discrete": the ZOH plant at the sample period (lqtrack.solution.discrete). horizon
     "finite": time-varying G from R(t_f) = D^T S D (16); "infinite": the steady G. feedback: a
     fixed gain (m, n) or (J, m, n), u = G x, with h from the adjoint of A + B G (§6). accel_ff:
     §4's acceleration feedforward (21)-(25), u = rddot + G (x - x_ref), on the double integrator.
@@ -175,7 +180,7 @@ def solve(
     if terminal == "hold" and horizon == "finite" and feedback is None:
         raise InputError("solve: terminal='hold' needs horizon='infinite' or a fixed feedback")
     if not isinstance(reference, Reference):
-        raise InputError("solve: reference must be an lqtrack.references.Reference")
+        raise InputError("solve: reference must be an lqtrack.model.references.Reference")
     J = reference.J
     plants = _plants(plant, J)
     n, m, p = plants[0].n, plants[0].m, plants[0].p

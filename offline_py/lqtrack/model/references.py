@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from lqtrack.errors import InputError
 
 
 @dataclass(frozen=True)

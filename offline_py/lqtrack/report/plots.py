@@ -16,7 +16,7 @@ import matplotlib.pyplot as plt
 import numpy as np
 from matplotlib.figure import Figure
 
-from . import files
+from lqtrack import files
 
 Log = Mapping[str, np.ndarray]
 _DPI = 110

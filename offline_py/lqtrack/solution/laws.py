@@ -12,7 +12,7 @@ TR400 laws on one joint (m = p = nf = 1), the table encoding u_k = G x_k + F r_k
 - ``lq``: the LQ law (13) on the job's plant with the full state fed back;
 - ``computed_torque`` (34)-(38): per task axis the double integrator (33), u = G x + u_ff, the
   controller turning u into torques with its model of the arm;
-- ``two_step``: the baseline (lqtrack.baseline).
+- ``two_step``: the baseline (lqtrack.solution.baseline).
 """
 
 from __future__ import annotations
@@ -21,10 +21,11 @@ from typing import Any
 
 import numpy as np
 
-from . import __version__, plants
-from .errors import InputError
-from .jobs import Job, RunSpec, servo_gain
-from .tables import Tables
+from lqtrack import __version__
+from lqtrack.errors import InputError
+from lqtrack.job.jobs import Job, RunSpec, servo_gain
+from lqtrack.model import plants
+from lqtrack.tables import Tables
 
 ARM_MODEL_KEYS = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
 
@@ -69,8 +70,8 @@ def _const(J: int, value: float) -> np.ndarray:
 
 
 def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
-    """Tables for `run` on `reference` (a lqtrack.references.Reference)."""
-    from . import baseline, solver
+    """Tables for `run` on `reference` (a lqtrack.model.references.Reference)."""
+    from lqtrack.solution import baseline, solver
 
     N, J, T = reference.N, reference.J, reference.T
     r = np.asarray(reference.r, float).reshape(N, J, 1)

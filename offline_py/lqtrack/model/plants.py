@@ -7,7 +7,7 @@ from typing import Any
 
 import numpy as np
 
-from .errors import InputError
+from lqtrack.errors import InputError
 
 
 def _matrix(value: Any, name: str) -> np.ndarray:

@@ -1,0 +1,1 @@
+"""The problem: plant models (A, B, D) and reference trajectories."""

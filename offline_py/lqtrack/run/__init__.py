@@ -1,0 +1,1 @@
+"""Running a job: its tables through `lqtrack-controller`, and reading the logs back."""
