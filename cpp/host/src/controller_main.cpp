@@ -21,6 +21,7 @@
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/table.hpp"
 #include "lqtrack/table_check.hpp"
+#include "lqtrack/udp.hpp"
 
 namespace {
 
@@ -41,6 +42,13 @@ const char kUsage[] =
     "                        (then --log is optional: long runs without a per-tick log)\n"
     "  --log-buffer S        --realtime: seconds of log rows the writer thread may fall behind\n"
     "                        before the run stops as an I/O error (default 10)\n"
+    "  --io udp://HOST:PORT  the plant is a process at HOST:PORT (lqtrack-plant, or the real\n"
+    "                        hardware's gateway) instead of the built-in emulation\n"
+    "                        (docs/io-protocol.md); HOST must be a loopback address unless\n"
+    "                        --allow-remote\n"
+    "  --io-timeout S        --io: seconds to wait for each tick's sample before it counts as\n"
+    "                        stale (default 1; with --realtime at most the period)\n"
+    "  --allow-remote        --io: allow a plant address outside 127.0.0.0/8\n"
     "  --check FILE          validate a table file (against --plant if given) and exit 0, or\n"
     "                        non-zero with the reason\n"
     "  --help                show this help\n"
@@ -150,6 +158,10 @@ struct Args {
   double log_buffer = 10.0;
   const char* log_buffer_text = nullptr;
   bool has_log_buffer = false;
+  const char* io = nullptr;
+  double io_timeout = 1.0;
+  bool has_io_timeout = false;
+  bool allow_remote = false;
 };
 
 // A decimal number of seconds: from_chars, unlike strtod, takes no hex, no leading blanks and
@@ -185,8 +197,9 @@ int parse_args(int argc, char** argv, Args& a) {
     else if (std::strcmp(f, "--plant") == 0) slot = &a.plant;
     else if (std::strcmp(f, "--log") == 0) slot = &a.log;
     else if (std::strcmp(f, "--check") == 0) slot = &a.check;
+    else if (std::strcmp(f, "--io") == 0) slot = &a.io;
     if (slot != nullptr || std::strcmp(f, "--duration") == 0 || std::strcmp(f, "--stats-interval") == 0 ||
-        std::strcmp(f, "--log-buffer") == 0) {
+        std::strcmp(f, "--log-buffer") == 0 || std::strcmp(f, "--io-timeout") == 0) {
       if (i + 1 >= argc) {
         std::snprintf(msg, sizeof msg, "%s needs a value (see --help)", f);
         return refuse(msg);
@@ -216,6 +229,10 @@ int parse_args(int argc, char** argv, Args& a) {
         if (!parse_seconds(f, v, a.log_buffer, msg, sizeof msg)) return refuse(msg);
         a.log_buffer_text = v;
         a.has_log_buffer = true;
+      } else if (std::strcmp(f, "--io-timeout") == 0) {
+        if (a.has_io_timeout) return refuse("--io-timeout given twice");
+        if (!parse_seconds(f, v, a.io_timeout, msg, sizeof msg)) return refuse(msg);
+        a.has_io_timeout = true;
       } else {
         if (a.has_stats) return refuse("--stats-interval given twice");
         if (!parse_seconds(f, v, a.stats_interval, msg, sizeof msg)) return refuse(msg);
@@ -225,6 +242,9 @@ int parse_args(int argc, char** argv, Args& a) {
     } else if (std::strcmp(f, "--realtime") == 0) {
       if (a.realtime) return refuse("--realtime given twice");
       a.realtime = true;
+    } else if (std::strcmp(f, "--allow-remote") == 0) {
+      if (a.allow_remote) return refuse("--allow-remote given twice");
+      a.allow_remote = true;
     } else {
       std::snprintf(msg, sizeof msg, "%s '%.60s' (see --help)",
                     f[0] == '-' ? "unknown option" : "unexpected argument", f);
@@ -232,7 +252,8 @@ int parse_args(int argc, char** argv, Args& a) {
     }
   }
   if (a.check != nullptr) {
-    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer) {
+    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer || a.io ||
+        a.has_io_timeout || a.allow_remote) {
       return refuse("--check takes only a table file and optionally --plant (see --help)");
     }
     return -1;
@@ -241,6 +262,9 @@ int parse_args(int argc, char** argv, Args& a) {
   if (a.plant == nullptr) return refuse("missing --plant PLANT.toml (see --help)");
   if (a.log == nullptr && !a.has_stats) return refuse("missing --log LOG.csv (or --stats-interval S; see --help)");
   if (a.has_log_buffer && !a.realtime) return refuse("--log-buffer needs --realtime (batch runs write inline)");
+  if ((a.has_io_timeout || a.allow_remote) && a.io == nullptr) {
+    return refuse(a.allow_remote ? "--allow-remote needs --io udp://HOST:PORT" : "--io-timeout needs --io udp://HOST:PORT");
+  }
   if (a.log != nullptr) {
     const char* inputs[][2] = {{"--tables", a.tables}, {"--plant", a.plant}};
     for (const auto& in : inputs) {
@@ -273,8 +297,23 @@ int run(const Args& a) {
   }
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
+  lqtrack::RemoteIo remote;
+  if (a.io != nullptr) {
+    if (lqtrack::parse_udp_url("--io", a.io, a.allow_remote, false, remote.plant, err) != lqtrack::Status::kOk) {
+      return refuse(err.message);
+    }
+    remote.timeout = a.io_timeout;
+    if (a.realtime && a.io_timeout > 1.0 / cfg->controller.rate_hz) {
+      if (a.has_io_timeout) {
+        std::snprintf(msg, sizeof msg, "--io-timeout %g s with --realtime: expected at most the period, %g s",
+                      a.io_timeout, 1.0 / cfg->controller.rate_hz);
+        return refuse(msg);
+      }
+      remote.timeout = 0.5 / cfg->controller.rate_hz;  // half a period: the rest is the tick's
+    }
+  }
   auto hil = std::make_unique<lqtrack::HilRun>();
-  if (hil->setup(*cfg, a.tables, err) != lqtrack::Status::kOk) return refuse(err.message);
+  if (hil->setup(*cfg, a.tables, err, a.io ? &remote : nullptr) != lqtrack::Status::kOk) return refuse(err.message);
   lqtrack::HilOptions o;
   lqtrack::format_shortest(rate, cfg->controller.rate_hz);
   // The flags' messages quote the text as given (the HIL run's own would print the parsed value).
@@ -319,6 +358,7 @@ int run(const Args& a) {
                  res.realtime.jitter_median, res.realtime.jitter_max,
                  static_cast<long long>(res.realtime.backlog_max));
   }
+  if (a.io != nullptr) lqtrack::print_link_counters(stderr, "controller", hil->link_counters());
   // Output errors first, the fault line last: a fault is never lost behind an I/O error, and
   // the last line is what a caller shows.
   int status = faulted ? kExitFault : kExitOk;

@@ -197,9 +197,10 @@ constexpr std::int64_t kDrainWaitNs = 2000000000;  // 2 s
 
 }  // namespace
 
-Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
+Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err, const RemoteIo* remote) {
   cfg_ = cfg;
   k_ = 0;
+  remote_ = remote != nullptr;
   if (table_file_.load(table_path, table_expect(cfg_), err) != Status::kOk) return err.status;
   if (check_table(cfg_, table_, table_path, err) != Status::kOk) return err.status;
   HardwareParams& hw = cfg_.hardware;
@@ -211,7 +212,12 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
     std::memcpy(inner, err.message, sizeof inner);
     return err.set(err.status, "%s: %s", cfg_.source.c_str(), inner);
   }
-  if (ctl_.configure(cfg_.controller, table_, hw_.io(), err) != Status::kOk) {
+  if (remote_ && udp_.open(remote->plant, hw_.io().input_channels(), hw_.io().output_channels(),
+                           hw_.plant().outputs(), remote->timeout, err) != Status::kOk) {
+    return err.status;
+  }
+  IoCard& card = remote_ ? static_cast<IoCard&>(udp_) : hw_.io();
+  if (ctl_.configure(cfg_.controller, table_, card, err) != Status::kOk) {
     char inner[sizeof err.message];
     std::memcpy(inner, err.message, sizeof inner);
     return err.set(err.status, "%s with %s: %s", table_path, cfg_.source.c_str(), inner);
@@ -236,6 +242,14 @@ std::int64_t HilRun::post_fault_ticks() const {
 }
 
 void HilRun::step() {
+  if (remote_) {  // the sample (and the true outputs for the log) of tick k from the plant
+    udp_.exchange(k_, table_.period(), table_.t0());
+    std::memcpy(ytrue_, udp_.truth(), sizeof(double) * static_cast<std::size_t>(hw_.plant().outputs()));
+    ctl_.tick();
+    fill_row();
+    ++k_;
+    return;
+  }
   EmulatedIo& io = hw_.io();
   io.sample(k_);
   hw_.plant().true_outputs(ytrue_);  // before the plant moves on: same instant as the sample
@@ -422,6 +436,7 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
     std::snprintf(res.output_error, sizeof res.output_error, "%s", output.error());
   }
   if (!ctl_.faulted() && !res.stopped && !res.output_failed) ctl_.latch_pending_overrun();  // the last tick overran
+  if (remote_) udp_.end();
 
   res.wall_seconds = std::chrono::duration<double>(std::chrono::steady_clock::now() - wall0).count();
   res.ticks = k_ - first;

@@ -20,6 +20,7 @@
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"
 #include "lqtrack/table_file.hpp"
+#include "lqtrack/udp_card.hpp"
 
 namespace lqtrack {
 
@@ -32,6 +33,14 @@ struct HilOptions {
   const volatile std::sig_atomic_t* stop = nullptr;
   // --realtime: rows the writer thread may fall behind the control thread (the ring's size).
   std::int64_t ring_rows = 1024;
+};
+
+// The plant on the far side of the I/O link (docs/io-protocol.md) instead of the built-in
+// emulation: the controller's card is then a UdpCard. The local emulation is still configured,
+// for the channel counts only; it is never stepped.
+struct RemoteIo {
+  UdpEndpoint plant;
+  double timeout = 1.0;  // s to wait for each tick's sample before it counts as stale
 };
 
 struct RealtimeReport {
@@ -60,7 +69,8 @@ class HilRun {
 
   // Loads and checks the table against the configuration, builds plant and card with the
   // table's period and t0, and configures the controller.
-  Status setup(const RunConfig& cfg, const char* table_path, Error& err);
+  Status setup(const RunConfig& cfg, const char* table_path, Error& err,
+               const RemoteIo* remote = nullptr);
 
   // round(seconds * rate_hz) ticks, or an error for a non-positive / non-finite / huge value.
   Status ticks_for(double seconds, std::int64_t& ticks, Error& err) const;
@@ -81,6 +91,8 @@ class HilRun {
   const Controller& controller() const { return ctl_; }
   const LogLayout& layout() const { return layout_; }
   EmulatedHardware& hardware() { return hw_; }
+  bool remote() const { return remote_; }
+  const LinkCounters& link_counters() const { return udp_.counters(); }
   std::int64_t tick() const { return k_; }
   // Ticks after the fault tick that a faulted run keeps going: round(post_fault_time * rate).
   std::int64_t post_fault_ticks() const;
@@ -93,6 +105,8 @@ class HilRun {
   TableFile table_file_;                     // the mapped table file
   const Table& table_ = table_file_.table();  // its view, which the controller reads
   EmulatedHardware hw_;
+  UdpCard udp_;
+  bool remote_ = false;
   Controller ctl_;
   LogLayout layout_;
   std::int64_t k_ = 0;
