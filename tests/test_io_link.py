@@ -17,6 +17,7 @@ import threading
 import numpy as np
 import pytest
 
+from conftest import SANITIZER_ENV
 from io_link_support import (
     END,
     FRESH,
@@ -218,7 +219,6 @@ def _mutants(rng: random.Random, good: bytes, session: int, seq: int, tick: int,
 
 
 def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sanitizer_build):
-    from conftest import SANITIZER_ENV
     exe = sanitizer_build / "lqtrack-controller"
     ticks = 2400
     t = np.arange(ticks) * 0.01
@@ -280,7 +280,6 @@ def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sani
 
 
 def test_hostile_controller_never_gets_a_bad_frame_into_the_plant(tmp_path, sanitizer_build):
-    from conftest import SANITIZER_ENV
     plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(
         axes=2, card="noise_std = 1e-4\nseed = 9\n", faults="dropout_limit = 3\n"))
     ticks = 2500
