@@ -649,6 +649,24 @@ def from_csv(path: str | Path, T: float) -> Reference:
     """
     T = _period(T)
     path = Path(path)
+    data = read_csv_points(path)
+    t_first, t_last = float(data[0, 0]), float(data[-1, 0])
+    if t_last - t_first < T:
+        raise InputError(
+            f"{path}: the times span {t_last - t_first:.6g} s, less than one sample period {T}"
+        )
+    try:
+        tk = _grid(t_first, t_last, T)
+    except InputError as exc:
+        raise InputError(f"{path}: {exc}") from None
+    r = np.stack([np.interp(tk, data[:, 0], data[:, c]) for c in range(1, data.shape[1])], -1)
+    return Reference(T=T, t0=t_first, r=_fresh(r), kind="csv")
+
+
+def read_csv_points(path: str | Path) -> np.ndarray:
+    """The checked rows (n, 1 + J) of a reference CSV as written (time, then the axes), before
+    resampling: from_csv resamples them, the contour error joins their points as a path."""
+    path = Path(path)
     try:
         text = path.read_bytes().decode("utf-8-sig")  # bytes: no newline translation
     except UnicodeDecodeError as exc:
@@ -715,14 +733,4 @@ def from_csv(path: str | Path, T: float) -> Reference:
                 )
     if data.shape[0] < 2:
         raise InputError(f"{path}: too few points ({data.shape[0]}), need at least 2 data lines")
-    t_first, t_last = float(data[0, 0]), float(data[-1, 0])
-    if t_last - t_first < T:
-        raise InputError(
-            f"{path}: the times span {t_last - t_first:.6g} s, less than one sample period {T}"
-        )
-    try:
-        tk = _grid(t_first, t_last, T)
-    except InputError as exc:
-        raise InputError(f"{path}: {exc}") from None
-    r = np.stack([np.interp(tk, data[:, 0], data[:, c]) for c in range(1, ncol)], -1)
-    return Reference(T=T, t0=t_first, r=_fresh(r), kind="csv")
+    return data
