@@ -86,11 +86,14 @@ class Piece:
 
 @dataclass(frozen=True)
 class Corner:
-    """A corner of a path: its point, arc length s from the path start, and turn [deg]."""
+    """A corner of a path: its point, arc length s from the path start, turn [deg], and the
+    unit directions of travel into and out of it."""
 
     point: np.ndarray
     s: float
     turn: float
+    d_in: np.ndarray
+    d_out: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -146,9 +149,10 @@ def pieces_path(pieces: Sequence[Piece], threshold_deg: float = _STRAIGHT_DEG) -
     s0 = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
     corners = []
     for i in range(1, len(pieces)):
-        turn = _turn_deg(pieces[i - 1].direction(True), pieces[i].direction(False))
+        d_in, d_out = pieces[i - 1].direction(True), pieces[i].direction(False)
+        turn = _turn_deg(d_in, d_out)
         if turn > threshold_deg:
-            corners.append(Corner(pieces[i].start.copy(), float(s0[i]), turn))
+            corners.append(Corner(pieces[i].start.copy(), float(s0[i]), turn, d_in, d_out))
     return GeometricPath(pieces, s0, tuple(corners))
 
 

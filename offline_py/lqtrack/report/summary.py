@@ -17,20 +17,11 @@ import numpy as np
 from lqtrack import __version__, files
 from lqtrack.errors import InputError, with_context
 from lqtrack.job.jobs import Job, RunSpec, servo_gain
-from lqtrack.report import metrics
-from lqtrack.run.pipeline import arm_initial_q, build_reference, job_for_log, job_inputs, run_meta
-
-
-class _LazyPlots:
-    """lqtrack.report.plots on first use: importing matplotlib costs about 1 s per CLI start."""
-
-    def __getattr__(self, name: str) -> Any:
-        from lqtrack.report import plots as module
-
-        return getattr(module, name)
-
-
-plots = _LazyPlots()
+from lqtrack.model import references
+from lqtrack.report import contour, metrics
+from lqtrack.report.figures import RunView, job_figures, run_figures
+from lqtrack.run.pipeline import build_reference, job_for_log, job_inputs, run_meta
+from lqtrack.tables import json_default
 
 Log = Mapping[str, np.ndarray]
 
@@ -50,8 +41,23 @@ def motion_start(reference: Any) -> float:
     return float(reference.t0)
 
 
-def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, Any]:
-    """Every metric of one run (see lqtrack.report.metrics for the definitions)."""
+def geometric_path(job: Job, reference: Any,
+                   threshold_deg: float = contour.CSV_CORNER_DEG) -> contour.GeometricPath:
+    """The path the contour error is measured against: a CSV reference's own points (not the
+    resampled ones), else the reference's segments (lqtrack.report.contour.path_of)."""
+    points = None
+    csv = job.csv_path()
+    if csv is not None:
+        points = references.read_csv_points(csv)[:, 1:]
+    return contour.path_of(reference, points=points, threshold_deg=threshold_deg)
+
+
+def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log, *,
+                path: contour.GeometricPath | None = None,
+                predicted: tuple[np.ndarray, str] | None = None) -> dict[str, Any]:
+    """Every metric of one run (see lqtrack.report.metrics and lqtrack.report.contour for the
+    definitions). `path`: the geometric path (J >= 2; default geometric_path); `predicted`:
+    the predicted output y* (N, J) and what it is, measured like the output."""
     J = reference.J
     t = np.asarray(log["t"], float)
     N = min(len(t), reference.N)
@@ -98,137 +104,62 @@ def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log) -> dict[str, 
             v = float(np.mean([abs(m["slope"][0]) for m in moving]))
             kkp = job.plant["K"] * servo_gain(job, spec)
             out["theory"] = {"ramp_error_P_45": v / kkp, "K_Kp": kkp, "rdot": v}
+    if J >= 2:
+        if path is None:
+            path = geometric_path(job, reference)
+        out.update(_contour(path, t, y, segs, corners, t_move))
+    if predicted is not None:
+        out["predicted"] = _predicted(predicted, t, r, y, path)
     if job.plant["kind"] == "two_link_arm":
-        out.update(_task_space(job, reference, log, t, y, segs, corners, t_move, N))
+        out.update(_task_space(log, N))
     return out
 
 
-def _task_space(job: Job, reference: Any, log: Log, t: np.ndarray, y: np.ndarray,
-                segs: Sequence[Any], corners: Sequence[float], t_move: float,
-                N: int) -> dict[str, Any]:
-    contour = metrics.contour_metrics(t, y, reference.path_distance, segs, corners, t_move)
-    out: dict[str, Any] = {"contour": contour}
+def _contour(path: contour.GeometricPath, t: np.ndarray, y: np.ndarray, segs: Sequence[Any],
+             corners: Sequence[float], t_move: float) -> dict[str, Any]:
+    """The contour error of a multi-axis run: over the whole run and per path corner
+    (lqtrack.report.contour), and per segment of a polyline or line-arc reference."""
+    res = contour.contour_error(path, y)
+    for c in res["corners"]:
+        c["t"] = None if c["k"] is None else float(t[c["k"]])
+    res["t_max"] = float(t[res["k_max"]])
+    devs = [c["deviation"] for c in res["corners"] if c["deviation"] is not None]
+    geo = [s for s in segs if s.kind in ("line", "arc", "dwell")]
+    per_seg = metrics.contour_metrics(t, y, path.distance, geo, corners, t_move) if geo else []
+    out: dict[str, Any] = {"contour_error": res, "max_contour_error": res["max"],
+                           "max_corner_contour": max(devs, default=None), "contour": per_seg}
     for kind in ("line", "arc"):
-        vals = [c["interior_max"] for c in contour
+        vals = [c["interior_max"] for c in per_seg
                 if c["kind"] == kind and c["interior_max"] is not None]
         out[f"contour_{kind}_interior_max"] = max(vals) if vals else None
-        alls = [c["max"] for c in contour if c["kind"] == kind]
+        alls = [c["max"] for c in per_seg if c["kind"] == kind]
         out[f"contour_{kind}_max"] = max(alls) if alls else None
+    return out
+
+
+def _predicted(predicted: tuple[np.ndarray, str], t: np.ndarray, r: np.ndarray,
+               y: np.ndarray, path: contour.GeometricPath | None) -> dict[str, Any]:
+    """The predicted y* measured as the output is, and how far the output ran from it."""
+    yp, what = predicted
+    N = len(t)
+    yp = np.asarray(yp, float).reshape(len(yp), -1)[:N]
+    e = np.linalg.norm(r[: len(yp)] - yp, axis=1)
+    out: dict[str, Any] = {"source": what, "rms_error": float(np.sqrt(np.mean(e ** 2))),
+                           "max_error": float(e.max()),
+                           "max_output_minus_predicted": float(
+                               np.linalg.norm(y[: len(yp)] - yp, axis=1).max())}
+    if path is not None:
+        pc = contour.contour_error(path, yp)
+        out["contour_max"] = pc["max"]
+        out["corner_contour"] = [c["deviation"] for c in pc["corners"]]
+    return out
+
+
+def _task_space(log: Log, N: int) -> dict[str, Any]:
+    out: dict[str, Any] = {}
     taus = [np.asarray(log[f"tau{i}"], float)[:N] for i in range(2) if f"tau{i}" in log]
     out["peak_tau"] = float(np.abs(np.column_stack(taus)).max()) if taus else None
     return out
-
-
-def run_figures(job: Job, spec: RunSpec, reference: Any, log: Log, out: Path) -> list[Path]:
-    """The run's figures: Fig. 4-7 style for a joint, Fig. 2-3 style for task space."""
-    base = f"{job.name}-{spec.name}"
-    title = spec.title or f"{job.name}: {spec.name} ({spec.law})"
-    corners = list(reference.corners)
-    if job.plant["kind"] != "two_link_arm":
-        scale, err_unit = _milli(job.unit)
-        t, r, y = _aligned(reference, log)
-        r_used = np.asarray(log["r0"], float)[: len(t)]
-        return [plots.axis_run(out / f"{base}.png", t, r[:, 0], y[:, 0], title,
-                               corners=corners, zoom_at=_first_reversal(reference),
-                               r_used=None if np.array_equal(r_used, r[:, 0]) else r_used,
-                               unit=job.unit, err_scale=scale, err_unit=err_unit)]
-    sharp = _sharp_corner(reference)
-    t, r, y = _aligned(reference, log)
-    events = [("start of motion", motion_start(reference))]
-    events += [("corner / stop", tc) for tc in reference.corners[1:]]
-    events += [("tangent joint", s.t_start) for s in reference.segments if s.kind == "arc"]
-    events += [("tangent joint", s.t_end) for s in reference.segments if s.kind == "arc"]
-    r_used = _columns(log, "r", 2)[: len(t)]
-    return [plots.xy_tracked(out / f"{base}-xy.png", r, y, t, corner=sharp, title=title,
-                             contour=reference.path_distance(y), events=events,
-                             bounds=[("1 mm", 1e-3), ("2 mm", 2e-3)],
-                             inside=_inside(reference),
-                             r_used=None if np.allclose(r_used, r, rtol=0, atol=1e-12)
-                             else r_used),
-            plots.controls(out / f"{base}-u.png", log, t_motion=motion_start(reference),
-                           title=f"{title}: control variables u (task-space acceleration)",
-                           unit=job.u_unit)]
-
-
-def job_figures(job: Job, reference: Any, logs: Mapping[str, Log], out: Path) -> list[Path]:
-    """Figures over all runs of a job: Fig. 1 (reference xy) for task space, the corner zoom
-    (every law at the first reversal) for a joint."""
-    if job.plant["kind"] == "two_link_arm":
-        r = np.asarray(reference.r, float).reshape(reference.N, 2)
-        marks: list[tuple[str, np.ndarray]] = [
-            (f"start (at rest until t = {motion_start(reference):.1f} s)", r[0])]
-        sharp = _sharp_corner(reference)
-        if sharp is not None:
-            marks.append(("sharp corner", sharp))
-        joints = [np.asarray(p) for s in reference.segments if s.kind == "arc"
-                  for p in (s.start, s.end)]
-        if joints:
-            marks.append(("tangent line-arc joints", np.array(joints).T))
-        marks.append(("end (at rest)", r[-1]))
-        q1, q2 = arm_initial_q(job, r[0])
-        l1, l2 = job.plant["l1"], job.plant["l2"]
-        elbow = np.array([l1 * np.cos(q1), l1 * np.sin(q1)])
-        pose = np.array([[0.0, 0.0], elbow, elbow + l2 * np.array([np.cos(q1 + q2),
-                                                                    np.sin(q1 + q2)])])
-        return [plots.xy_reference(out / f"{job.name}-reference.png", r, labels=marks, arm=pose,
-                                   title="Fig. 1: reference trajectory (xy-plot), "
-                                   f"R = {job.reference['R']:g} m, ds/dt = "
-                                   f"{job.reference['speed']:g} m/s")]
-    apex = _first_reversal(reference)
-    if apex is None or not logs:
-        return []
-    scale, err_unit = _milli(job.unit)
-    outputs = {}
-    for name, lg in logs.items():
-        t, r, y = _aligned(reference, lg)
-        outputs[job.run(name).label or name] = y[:, 0]
-    return [plots.corner_zoom(out / f"{job.name}-corner.png", t, r[:, 0], outputs, apex,
-                              unit=job.unit, err_scale=scale, err_unit=err_unit,
-                              title=f"{job.name}: every law at the corner t = {apex:g} s")]
-
-
-def _aligned(reference: Any, log: Log) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """t, the job's reference r (N, J) and the true output y (N, J) over the common samples."""
-    J = reference.J
-    N = min(len(log["t"]), reference.N)
-    t = np.asarray(log["t"], float)[:N]
-    r = np.asarray(reference.r, float).reshape(reference.N, J)[:N]
-    return t, r, _columns(log, "ytrue", J)[:N]
-
-
-def _milli(unit: str) -> tuple[float, str]:
-    return (1e3, f"m{unit}") if unit in ("rad", "m") else (1.0, unit)
-
-
-def _sharp_corner(reference: Any) -> np.ndarray | None:
-    """The first corner where the path turns (a velocity jump between two moving segments)."""
-    from lqtrack.solution.baseline import blend_events
-
-    for _tc, pc, v1, v2 in blend_events(reference):
-        if np.linalg.norm(v1) > 0 and np.linalg.norm(v2) > 0:
-            return np.asarray(pc, float)
-    return None
-
-
-def _inside(reference: Any) -> np.ndarray | None:
-    """Unit vector into the first sharp corner (bisecting the turn)."""
-    from lqtrack.solution.baseline import blend_events
-
-    for _tc, _pc, v1, v2 in blend_events(reference):
-        n1, n2 = np.linalg.norm(v1), np.linalg.norm(v2)
-        if n1 > 0 and n2 > 0:
-            d = v2 / n2 - v1 / n1
-            return d / np.linalg.norm(d)
-    return None
-
-
-def _first_reversal(reference: Any) -> float | None:
-    from lqtrack.solution.baseline import blend_events
-
-    for tc, _pc, v1, v2 in blend_events(reference):
-        if float(np.dot(v1, v2)) < 0:
-            return tc
-    return None
 
 
 _COLS = [("run", "{}", None), ("law", "{}", None), ("ramp err", "{:.3f}", "ramp_error"),
@@ -239,32 +170,50 @@ _COLS = [("run", "{}", None), ("law", "{}", None), ("ramp err", "{:.3f}", "ramp_
          ("max err", "{:.3f}", "max_error"), ("peak |u|", "{:.3g}", "peak_u"),
          ("peak |du/dt|", "{:.3g}", "peak_du_dt"),
          ("contour line", "{:.3f}", "contour_line_interior_max"),
-         ("contour arc", "{:.3f}", "contour_arc_interior_max")]
+         ("contour arc", "{:.3f}", "contour_arc_interior_max"),
+         ("contour max", "{:.3f}", "max_contour_error"),
+         ("corner contour", "{:.3f}", "max_corner_contour"),
+         ("y* contour", "{:.3f}", "predicted_contour_max"),
+         ("bw [Hz]", "{:.3g}", "bandwidth_hz")]
 _MILLI = {"ramp_error", "ramp_error_pos", "ramp_error_neg", "max_corner_deviation",
           "max_overshoot", "rms_error", "max_error", "contour_line_interior_max",
-          "contour_arc_interior_max"}
+          "contour_arc_interior_max", "max_contour_error", "max_corner_contour",
+          "predicted_contour_max"}
 
 
-def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
-    """The terminal table: errors in milli-units of each job (mrad, mm); contour error away
-    from corners and start (> 0.5 s)."""
-    cols = [c for c in _COLS if c[2] is None or any(r.get(c[2]) is not None for r in runs)]
+def table_cells(runs: Sequence[Mapping[str, Any]]) -> tuple[list[str], list[list[str]]]:
+    """The metrics table's head and rows as text (errors in milli-units of each job), for the
+    terminal and report.html; a column no run has is left out."""
+    def value(r: Mapping[str, Any], key: str) -> Any:
+        if key == "predicted_contour_max":
+            return (r.get("predicted") or {}).get("contour_max")
+        return r.get(key)
+
+    cols = [c for c in _COLS if c[2] is None or any(value(r, c[2]) is not None for r in runs)]
     rows = []
     for r in runs:
         row = []
         for _name, fmt, key in cols:
             if key is None:
-                row.append(f"{r['job']}/{r['run']}" if _name == "run" else r["law"])
+                name = r["run"] if r["job"] is None else f"{r['job']}/{r['run']}"
+                row.append(name if _name == "run" else (r["law"] or "-"))
                 continue
-            v = r.get(key)
+            v = value(r, key)
             if v is None:
                 row.append("-")
             else:
                 row.append(fmt.format(v * (1e3 if key in _MILLI and r["unit"] in ("rad", "m")
                                            else 1.0)))
         rows.append(row)
+    return [c[0] for c in cols], rows
+
+
+def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
+    """The terminal table: errors in milli-units of each job (mrad, mm); contour error away
+    from corners and start (> 0.5 s) per segment kind, and over the whole run and at the
+    corners for every multi-axis run; bw the closed-loop bandwidth."""
+    head, rows = table_cells(runs)
     units = sorted({f"m{r['unit']}" for r in runs if r["unit"] in ("rad", "m")})
-    head = [c[0] for c in cols]
     widths = [max(len(h), *(len(row[i]) for row in rows)) for i, h in enumerate(head)]
     lines = ["  ".join(h.rjust(w) if i > 1 else h.ljust(w)
                        for i, (h, w) in enumerate(zip(head, widths, strict=True)))]
@@ -272,68 +221,116 @@ def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
     for row in rows:
         lines.append("  ".join(v.rjust(w) if i > 1 else v.ljust(w)
                                for i, (v, w) in enumerate(zip(row, widths, strict=True))))
-    lines.append(f"errors in {', '.join(units) or 'output units'}; contour error away from "
-                 "corners and start (> 0.5 s); |asym| = rounding asymmetry (0 symmetric, "
-                 "1 cut late)")
+    lines.append(f"errors in {', '.join(units) or 'output units'}; contour line/arc: away from "
+                 "corners and start (> 0.5 s); contour max/corner contour: over the run and the "
+                 "largest at a corner; y* contour: of the prediction; |asym| = rounding "
+                 "asymmetry (0 symmetric, 1 cut late); bw = closed-loop bandwidth")
     return "\n".join(lines)
 
 
 def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
-           figures: bool = True) -> dict[str, Any]:
-    """Metrics (and figures) of every log; writes out/metrics.json; returns its content.
+           figures: bool = True, html: bool = True,
+           corner_threshold: float = contour.CSV_CORNER_DEG) -> dict[str, Any]:
+    """Metrics (and figures, and report.html) of every log; writes out/metrics.json; returns
+    its content.
 
     Every log (and its job) is read and measured before `out` is created, so a bad input
     leaves nothing behind. metrics.json has one entry per job and run: two logs of the same
-    run are refused (which one counts would otherwise depend on the argument order).
+    run are refused (which one counts would otherwise depend on the argument order). A log
+    without its side file, given without --job, is measured alone (lqtrack.report.rawlog).
+    `corner_threshold` [deg]: the turn above which a vertex of a CSV path is a corner.
     """
+    from lqtrack.report import figures as figs
+    from lqtrack.report import loop, prediction, rawlog
     from lqtrack.run.runner import read_log
 
-    by_job: dict[str, tuple[Job, Any, dict[str, Log]]] = {}
-    measured: list[tuple[Job, RunSpec, Any, Log, dict[str, Any]]] = []
+    by_job: dict[str, tuple[Job, Any, Any, list[RunView]]] = {}
+    views: list[RunView] = []
+    raw: list[tuple[Path, Log, dict[str, Any]]] = []
     seen: dict[str, Path] = {}
+
+    def once(key: str, path: Path) -> None:
+        if key in seen:
+            raise InputError(f"{seen[key]} and {path}: both are logs of run {key}; expected "
+                             "one log per run (give only the one to measure)")
+        seen[key] = path
+
     for path in logs:
         path = Path(path)
         log = read_log(path)  # the log itself first: a wrong file is named as such
+        if job is None and rawlog.is_raw(path):
+            m = rawlog.raw_metrics(path, log, threshold_deg=corner_threshold)
+            once(m["run"], path)
+            raw.append((path, log, m))
+            continue
         meta = run_meta(path, job)
         try:  # the job and run the log names: a refusal says which log led there
             jb = job_for_log(path, meta, job)
             spec = jb.run(meta["run"])
         except InputError as exc:
             raise with_context(exc, str(path)) from None
-        key = f"{jb.name}/{spec.name}"
-        if key in seen:
-            raise InputError(f"{seen[key]} and {path}: both are logs of run {key}; expected "
-                             "one log per run (give only the one to measure)")
-        seen[key] = path
+        once(f"{jb.name}/{spec.name}", path)
         if jb.hash not in by_job:
-            by_job[jb.hash] = (jb, build_reference(jb), {})
-        _, reference, lg = by_job[jb.hash]
+            reference = build_reference(jb)
+            gpath = geometric_path(jb, reference, corner_threshold) if reference.J >= 2 else None
+            by_job[jb.hash] = (jb, reference, gpath, [])
+        _, reference, gpath, job_views = by_job[jb.hash]
         try:
             _columns(log, "r", reference.J)  # the figures plot the reference used
-            m = run_metrics(jb, spec, reference, log)
+            tables, source = prediction.run_tables(jb, spec, reference, meta)
+            y_pred, u_pred, what = prediction.predicted(jb, spec, tables)
+            m = run_metrics(jb, spec, reference, log, path=gpath, predicted=(y_pred, what))
         except InputError as exc:
             raise with_context(exc, str(path)) from None
+        m["law_info"] = loop.law_summary(jb, spec, tables)
+        bw = m["law_info"]["bandwidth"]
+        m["bandwidth_hz"] = None if bw is None else bw / (2 * np.pi)
+        m["table"] = {"source": source, "provenance": json.loads(
+            json.dumps(tables.provenance, default=json_default))}
         m["log"] = path.name
         m["fault"] = meta.get("fault")
-        lg[spec.name] = log
-        measured.append((jb, spec, reference, log, m))
-    # metrics.json and the figures: staged, renamed together once all are written
+        m["fault_log"] = rawlog.fault_of(log)
+        v = RunView(jb, spec, reference, log, m, y_pred, u_pred, gpath)
+        job_views.append(v)
+        views.append(v)
+    # metrics.json, the figures and report.html: staged, renamed together once all are written
     outs = files.OutputSet([p for path in logs for p in (path, Path(path).with_name(
         Path(path).name.removesuffix(".log.csv") + ".run.json"))])
     for jb, *_ in by_job.values():
         outs.add_inputs(job_inputs(jb))
     outs.add(out / "metrics.json", "metrics")
-    with outs:
+    if html:
+        outs.add(out / "report.html", "HTML report")
+    with outs, figs.plots.capture() as images:
         outs.mkdir(out)
         job_figs: list[str] = []
         if figures:
-            for jb, spec, reference, log, m in measured:
-                m["figures"] = [p.name for p in run_figures(jb, spec, reference, log, out)]
-            for jb, reference, lg in by_job.values():
-                job_figs += [p.name for p in job_figures(jb, reference, lg, out)]
-        results = [m for *_, m in measured]
+            for v in views:
+                v.metrics["figures"] = [p.name for p in run_figures(v, out)]
+            for jb, reference, _gpath, job_views in by_job.values():
+                job_figs += [p.name for p in job_figures(jb, reference, job_views, out)]
+            for _path, log, m in raw:
+                m["figures"] = [p.name for p in figs.raw_figures(
+                    m["run"], log, m, out, corner_threshold)]
+        results = [v.metrics for v in views] + [m for *_, m in raw]
         doc = {"tool": "lqtrack", "version": __version__, "figures": job_figs,
-               "runs": {f"{m['job']}/{m['run']}": m for m in results}}
+               "runs": {(m["run"] if m["job"] is None else f"{m['job']}/{m['run']}"): m
+                        for m in results}}
         outs.write_text(out / "metrics.json", json.dumps(doc, indent=1, allow_nan=False) + "\n",
                         "metrics")
+        if html:
+            from lqtrack.report import html as page
+
+            jobs = [_job_page(jb) for jb, *_ in by_job.values()]
+            outs.write_text(out / "report.html",
+                            page.render(doc, table_cells(results), jobs, images), "HTML report")
     return doc
+
+
+def _job_page(jb: Job) -> dict[str, Any]:
+    """What report.html shows of a job: its file, hashes, CSV and text."""
+    text = files.read_input(jb.path, "job file", files.MAX_JOB_BYTES).decode("utf-8", "replace")
+    csv = jb.csv_path()
+    return {"name": jb.name, "file": str(jb.path), "hash": jb.hash,
+            "run_hashes": dict(jb.run_hashes), "csv": None if csv is None else str(csv),
+            "text": text}
