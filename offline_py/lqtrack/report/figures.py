@@ -190,7 +190,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
                     np.linalg.norm(cdir[[a, b]]), 1e-300),
                 r_used=None if blended is None else blended[:, [a, b]],
                 y_pred=None if yp is None else yp[:, [a, b]],
-                axes=(f"{names[a]} [{job.unit}]", f"{names[b]} [{job.unit}]"),
+                axis_labels=(f"{names[a]} [{job.unit}]", f"{names[b]} [{job.unit}]"),
                 output="output y", scale=(scale, err_unit), zoom_label=label))
     figs.append(plots.axes_time(out / f"{base}-axes.png", t, r, y, y_pred=yp, names=names,
                                 corners=corners, unit=job.unit, err_scale=scale,
@@ -327,7 +327,7 @@ def raw_figures(base: str, log: Any, m: dict[str, Any], out: Path,
         figs.append(plots.xy_tracked(
             out / f"{base}-xy.png", r[:, :2], y[:, :2], t, corner=corner,
             zoom=_zoom(r[:, :2], dev), title=f"{base} (from the log alone)",
-            contour=path.distance(y), axes=(names[0], names[1]), output="output y",
+            contour=path.distance(y), axis_labels=(names[0], names[1]), output="output y",
             scale=(1.0, "output units"), zoom_label="the worst corner"))
     figs.append(plots.axes_time(out / f"{base}-axes.png", t, r, y, names=names, unit="-",
                                 err_scale=1.0, err_unit="output units",

@@ -23,7 +23,8 @@ from lqtrack import files
 
 Log = Mapping[str, np.ndarray]
 _DPI = 110
-PRED = {"color": "C1", "lw": 1.2, "ls": "--"}  # the predicted y* (and u*): dashed, every figure
+# the predicted y* (and u*): dashed, every figure, drawn over the measured line
+PRED = {"color": "C1", "lw": 1.2, "ls": "--", "zorder": 3}
 
 
 _CAPTURE: contextvars.ContextVar[dict[str, bytes] | None] = contextvars.ContextVar(
@@ -144,9 +145,9 @@ def corner_zoom(path: str | os.PathLike[str], t: np.ndarray, r: np.ndarray,
         a2.plot(s, err_scale * (r[w] - y[w]), color=f"C{k}", lw=1.3)
         yp = (predicted or {}).get(name)
         if yp is not None:
-            a1.plot(s, yp[w], color=f"C{k}", lw=1.0, ls="--",
+            a1.plot(s, yp[w], color=f"C{k}", lw=1.0, ls="--", zorder=3,
                     label="predicted y* (dashed)" if k == 0 else None)
-            a2.plot(s, err_scale * (r[w] - yp[w]), color=f"C{k}", lw=1.0, ls="--")
+            a2.plot(s, err_scale * (r[w] - yp[w]), color=f"C{k}", lw=1.0, ls="--", zorder=3)
     for a in (a1, a2):
         a.axvline(0.0, color="0.6", lw=0.8, ls=":")
         a.grid(alpha=0.3)
@@ -195,14 +196,14 @@ def xy_tracked(path: str | os.PathLike[str], r: np.ndarray, y: np.ndarray, t: np
                contour: np.ndarray | None = None, events: Sequence[tuple[str, float]] = (),
                bounds: Sequence[tuple[str, float]] = (), inside: np.ndarray | None = None,
                r_used: np.ndarray | None = None, y_pred: np.ndarray | None = None,
-               axes: tuple[str, str] = ("x [m]", "y [m]"), output: str = "tip position y",
+               axis_labels: tuple[str, str] = ("x [m]", "y [m]"), output: str = "tip position y",
                scale: tuple[float, str] = (1e3, "mm"), zoom_label: str = "the sharp corner"
                ) -> Path:
     """Fig. 2: the tracked xy-path over the reference (r, y (N, 2) in m), a zoom on the sharp
     corner (shifted by `inside`, a unit vector into the corner), and the contour error over time
     with the `events` (name, t) marked and the acceptance `bounds` (name, m) drawn. `r_used`:
     the reference the controller ran on when it differs from r (the two-step's blend); `y_pred`
-    the predicted y* (dashed). `axes`: the two axis labels (a projection for 3 or more axes);
+    the predicted y* (dashed). `axis_labels`: the two axis labels (a projection for 3 or more axes);
     `scale`: factor and unit of the contour error axis."""
     ncol = 1 + (corner is not None) + (contour is not None)
     fig, axes = plt.subplots(1, ncol, figsize=(5.2 * ncol, 5.0), squeeze=False)
@@ -215,8 +216,8 @@ def xy_tracked(path: str | os.PathLike[str], r: np.ndarray, y: np.ndarray, t: np
         ax.plot(y_pred[:, 0], y_pred[:, 1], **PRED, label="predicted y*")
     ax.plot(y[:, 0], y[:, 1], color="C0", lw=1.3, label=output)
     ax.set_aspect("equal", adjustable="datalim")
-    ax.set_xlabel(axes[0])
-    ax.set_ylabel(axes[1])
+    ax.set_xlabel(axis_labels[0])
+    ax.set_ylabel(axis_labels[1])
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     ax.set_title(title or "Fig. 2: tracked xy-path", fontsize=10)
@@ -237,8 +238,8 @@ def xy_tracked(path: str | os.PathLike[str], r: np.ndarray, y: np.ndarray, t: np
         az.set_xlim(c[0] - zoom, c[0] + zoom)
         az.set_ylim(c[1] - zoom, c[1] + zoom)
         az.set_aspect("equal")
-        az.set_xlabel(axes[0])
-        az.set_ylabel(axes[1])
+        az.set_xlabel(axis_labels[0])
+        az.set_ylabel(axis_labels[1])
         az.grid(alpha=0.3)
         az.legend(fontsize=8, loc="lower left")
         az.set_title(f"zoom on {zoom_label} ({2 * zoom * scale[0]:.3g} {scale[1]} square)",
@@ -251,7 +252,7 @@ def xy_tracked(path: str | os.PathLike[str], r: np.ndarray, y: np.ndarray, t: np
         ac.semilogy(t, np.maximum(contour * scale[0], floor), color="C3", lw=1.1,
                     label="contour error")
         shaded = False
-        for name, te in events:  # the bounds do not apply within 0.5 s of these
+        for name, te in events if bounds else ():  # bounds do not apply within 0.5 s of these
             if name != "tangent joint":
                 ac.axvspan(te - 0.5, te + 0.5, color="0.9", zorder=0,
                            label="_" if shaded else "±0.5 s: bounds not applied")
@@ -292,7 +293,7 @@ def controls(path: str | os.PathLike[str], log: Log, *, t_motion: float | None =
         ax.plot(t, log[f"u{j}"], color=f"C{j}", lw=1.2, label=name)
         if u_pred is not None:
             n = min(len(t), len(u_pred))
-            ax.plot(t[:n], u_pred[:n, j], color=f"C{j}", lw=1.0, ls="--",
+            ax.plot(t[:n], u_pred[:n, j], color=f"C{j}", lw=1.0, ls="--", zorder=3,
                     label=f"predicted {name}*")
     axs = [a for a in axes[:, 0]]
     for a in axs:
@@ -365,7 +366,7 @@ def xy_compare(path: str | os.PathLike[str], r: np.ndarray, t: np.ndarray,
             ax.plot(y[:, 0], y[:, 1], color=f"C{k}", lw=1.2, label=name)
             yp = (predicted or {}).get(name)
             if yp is not None:
-                ax.plot(yp[:, 0], yp[:, 1], color=f"C{k}", lw=1.0, ls="--",
+                ax.plot(yp[:, 0], yp[:, 1], color=f"C{k}", lw=1.0, ls="--", zorder=3,
                         label="predicted y* (dashed)" if k == 0 else None)
         ax.set_xlabel(axes[0])
         ax.set_ylabel(axes[1])

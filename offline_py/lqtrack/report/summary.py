@@ -34,10 +34,16 @@ def _columns(log: Log, prefix: str, J: int) -> np.ndarray:
 
 
 def motion_start(reference: Any) -> float:
-    """Time at which the reference first moves (end of the initial dwell)."""
+    """Time at which the reference first moves (end of the initial dwell); for a reference
+    without segments (CSV, samples) the last sample still equal to the first."""
     for s in reference.segments:
         if s.kind != "dwell":
             return float(s.t_start)
+    if not reference.segments:
+        r = np.asarray(reference.r, float).reshape(reference.N, -1)
+        moved = np.flatnonzero(np.any(r != r[0], axis=1))
+        if moved.size:
+            return float(reference.t[max(int(moved[0]) - 1, 0)])
     return float(reference.t0)
 
 
