@@ -115,6 +115,11 @@ def test_contour_error_against_point_to_segment_on_the_csv_path(gantry) -> None:
     row = next(ln for ln in text.splitlines() if ln.startswith("gantry/p "))
     assert f"{doc['runs']['gantry/p']['max_contour_error'] * 1e3:.3f}" in row.split()
     assert "contour max" in text and "corner contour" in text
+    line = next(ln for ln in text.splitlines()
+                if ln.startswith("gantry/p: contour deviation per corner [mm]: "))
+    devs = doc["runs"]["gantry/p"]["contour_error"]["corners"]
+    assert line.endswith(", ".join(f"{i + 1} ({c['turn']:.0f}°) {c['deviation'] * 1e3:.3f}"
+                                   for i, c in enumerate(devs)))
 
 
 def png_size(path: Path) -> tuple[int, int]:

@@ -30,10 +30,26 @@ def run(args: argparse.Namespace) -> int:
                   f"{m['samples']} ticks before it")
         if m.get("missing"):
             print(missing_line(key, m))
+        line = corner_line(key, m)
+        if line:
+            print(line)
     print(f"metrics: {out / 'metrics.json'}")
     if not args.no_html:
         print(f"report: {out / 'report.html'}")
     return 0
+
+
+def corner_line(key: str, m: dict) -> str | None:
+    """The contour deviation at every corner of a multi-axis run, in the table's units."""
+    corners = (m.get("contour_error") or {}).get("corners")
+    if not corners:
+        return None
+    milli = m.get("unit") in ("rad", "m")
+    unit = f"m{m['unit']}" if milli else (m.get("unit") or "output units")
+    cells = [f"{i + 1} ({c['turn']:.0f}°) "
+             + ("-" if c["deviation"] is None else f"{c['deviation'] * (1e3 if milli else 1):.3f}")
+             for i, c in enumerate(corners)]
+    return f"{key}: contour deviation per corner [{unit}]: " + ", ".join(cells)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

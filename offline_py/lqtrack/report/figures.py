@@ -111,11 +111,11 @@ def _worst_time_corner(views: Sequence[RunView]) -> float | None:
     return tc
 
 
-def _worst_path_corner(views: Sequence[RunView]) -> int | None:
-    """The index of the path corner with the largest contour deviation of any run."""
+def _worst_path_corner(runs: Sequence[dict[str, Any]]) -> int | None:
+    """The index of the path corner with the largest contour deviation of any run (metrics)."""
     best, idx = -1.0, None
-    for v in views:
-        for i, c in enumerate((v.metrics.get("contour_error") or {}).get("corners", ())):
+    for m in runs:
+        for i, c in enumerate((m.get("contour_error") or {}).get("corners", ())):
             if c["deviation"] is not None and c["deviation"] > best:
                 best, idx = c["deviation"], i
     return idx
@@ -165,7 +165,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
                                      bounds=[("1 mm", 1e-3), ("2 mm", 2e-3)],
                                      inside=inside(reference), r_used=blended, y_pred=yp))
     else:
-        k = _worst_path_corner([v])
+        k = _worst_path_corner([v.metrics])
         corner = cdir = None
         zoom = 0.1
         label = "the worst corner"
@@ -284,7 +284,7 @@ def job_figures(job: Job, reference: Any, views: Sequence[RunView], out: Path) -
             predicted={k: y[:, 0] for k, y in predicted.items()},
             xlabel=f"time from the middle of the run, t = {mid:g} s [s]",
             title=f"{job.name}: every law over the whole run (the reference has no corner)")]
-    k = _worst_path_corner(views)
+    k = _worst_path_corner([v.metrics for v in views])
     corner, zoom = None, 0.1
     if k is not None:
         path = next(v.path for v in views if v.path is not None)
@@ -321,7 +321,7 @@ def raw_figures(base: str, log: Any, m: dict[str, Any], out: Path,
     figs = []
     if "contour_error" in m:
         path = contour.polyline_path(r, threshold_deg)
-        k = _worst_path_corner([RunView(None, None, None, log, m)])  # type: ignore[arg-type]
+        k = _worst_path_corner([m])
         corner = None if k is None else path.corners[k].point[:2]
         dev = 0.0 if k is None else m["contour_error"]["corners"][k]["deviation"]
         figs.append(plots.xy_tracked(
