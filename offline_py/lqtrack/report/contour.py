@@ -104,6 +104,7 @@ class GeometricPath:
     pieces: tuple[Piece, ...]
     s0: np.ndarray
     corners: tuple[Corner, ...]
+    threshold_deg: float = _STRAIGHT_DEG  # the turn above which a junction is a corner
 
     @property
     def J(self) -> int:
@@ -153,7 +154,7 @@ def pieces_path(pieces: Sequence[Piece], threshold_deg: float = _STRAIGHT_DEG) -
         turn = _turn_deg(d_in, d_out)
         if turn > threshold_deg:
             corners.append(Corner(pieces[i].start.copy(), float(s0[i]), turn, d_in, d_out))
-    return GeometricPath(pieces, s0, tuple(corners))
+    return GeometricPath(pieces, s0, tuple(corners), float(threshold_deg))
 
 
 def polyline_path(points: Any, threshold_deg: float = CSV_CORNER_DEG) -> GeometricPath:
@@ -200,9 +201,9 @@ def path_of(reference: Any, *, points: Any = None,
 def contour_error(path: GeometricPath, y: Any, *,
                   window: float | None = None) -> dict[str, Any]:
     """Contour error of the output samples y (M, J) against `path` (see the module doc):
-    max (with its sample index k_max), rms, and per corner its point, turn [deg], arc length s,
-    the deviation and the sample index k where it occurs (None when no sample falls in the
-    corner's window). JSON-able."""
+    max (with its sample index k_max), rms, the path's corner threshold, and per corner its
+    point, turn [deg], arc length s, the deviation and the sample index k where it occurs
+    (None when no sample falls in the corner's window). JSON-able."""
     dist, along = path.project(y)
     if dist.size == 0:
         raise InputError("contour: no output samples")
@@ -223,4 +224,5 @@ def contour_error(path: GeometricPath, y: Any, *,
                             "deviation": float(dist[k]) if k is not None else None, "k": k})
     k_max = int(np.argmax(dist))
     return {"max": float(dist[k_max]), "k_max": k_max,
-            "rms": float(np.sqrt(np.mean(dist ** 2))), "corners": out_corners}
+            "rms": float(np.sqrt(np.mean(dist ** 2))), "threshold_deg": path.threshold_deg,
+            "corners": out_corners}

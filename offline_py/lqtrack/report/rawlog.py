@@ -98,7 +98,6 @@ def raw_metrics(path: Path, log: Any, *,
             for c in res["corners"]:
                 c["t"] = None if c["k"] is None else float(t[c["k"]])
             res["t_max"] = float(t[res["k_max"]])
-            res["threshold_deg"] = float(threshold_deg)
             devs = [c["deviation"] for c in res["corners"] if c["deviation"] is not None]
             out.update({"contour_error": res, "max_contour_error": res["max"],
                         "max_corner_contour": max(devs, default=None)})
