@@ -54,8 +54,6 @@ def _gain(Phi: np.ndarray, Br: np.ndarray, C: np.ndarray, theta: float) -> float
 
 def bandwidth(Phi: np.ndarray, Br: np.ndarray, C: np.ndarray, T: float) -> float | None:
     """The lowest w [rad/s] below pi/T where |H| falls to |H(1)|/sqrt(2) (see module doc)."""
-    from scipy.optimize import brentq
-
     if float(np.abs(np.linalg.eigvals(Phi)).max()) >= 1.0:
         return None
     target = _gain(Phi, Br, C, 0.0) / math.sqrt(2.0)
@@ -65,9 +63,11 @@ def bandwidth(Phi: np.ndarray, Br: np.ndarray, C: np.ndarray, T: float) -> float
     prev = 0.0
     for th in grid:
         if _gain(Phi, Br, C, float(th)) < target:
-            root = brentq(lambda x: _gain(Phi, Br, C, x) - target, prev, float(th),
-                          xtol=1e-14, rtol=1e-12)
-            return float(root / T)
+            lo, hi = prev, float(th)  # bisection: |H| - target changes sign once in here
+            for _ in range(60):
+                mid = 0.5 * (lo + hi)
+                lo, hi = (mid, hi) if _gain(Phi, Br, C, mid) >= target else (lo, mid)
+            return 0.5 * (lo + hi) / T
         prev = float(th)
     return None
 

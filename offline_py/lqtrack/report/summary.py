@@ -7,6 +7,7 @@ error that counts is the distance from the path the user asked for).
 
 from __future__ import annotations
 
+import contextlib
 import json
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -307,7 +308,8 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
     outs.add(out / "metrics.json", "metrics")
     if html:
         outs.add(out / "report.html", "HTML report")
-    with outs, figs.plots.capture() as images:
+    capture = figs.plots.capture() if figures and html else contextlib.nullcontext({})
+    with outs, capture as images:
         outs.mkdir(out)
         job_figs: list[str] = []
         if figures:
