@@ -20,15 +20,17 @@ except PackageNotFoundError:  # running from a source tree
 
 if TYPE_CHECKING:
     from .model import plants, references
+    from .design.api import design
     from .solution.solver import Solution, solve
 
 # Loaded on first access (PEP 562): the solver imports scipy.linalg, about 0.5 s that every
 # CLI start (`lqtrack --help`, `lqtrack inspect`) would otherwise pay.
 # Each name -> the module that is it or defines it.
 _LAZY: dict[str, str] = {"Solution": "solution.solver", "solve": "solution.solver",
-                         "plants": "model.plants", "references": "model.references"}
+                         "plants": "model.plants", "references": "model.references",
+                         "design": "design"}
 
-__all__ = ["Solution", "__version__", "plants", "references", "solve"]
+__all__ = ["Solution", "__version__", "design", "plants", "references", "solve"]
 
 
 def __getattr__(name: str) -> Any:

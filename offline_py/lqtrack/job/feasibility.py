@@ -202,6 +202,8 @@ def sample_count(job: Job) -> tuple[int, int] | None:
     t0 = 0.0
     if kind == "csv":
         return _csv_count(job)
+    if job.time_scaling:  # slowed in windows: the builder counts (lqtrack.design)
+        return None
     if kind == "sawtooth":
         J = 1
         t_motion = ref["t_start"] + 4.0 * ref["periods"] * (ref["amplitude"] / ref["velocity"])

@@ -246,6 +246,47 @@ RUN_KEYS: Schema = {
 }
 
 
+def _axis_values(v: Any) -> list[float]:
+    """A limit: one number > 0 for every axis, or an array of one per axis."""
+    items = v if isinstance(v, list) else [v]
+    if not 1 <= len(items) <= 8:
+        raise _Bad(f"a number > 0 or an array of 1..8 of them (one per axis), got {v!r}")
+    return [_POS(x) for x in items]
+
+
+def _windows(v: Any) -> list[list[float]]:
+    """Time-scaling windows [[tau_a, tau_b, rate, ramp], ...] (docs/job-format.md)."""
+    if not isinstance(v, list):
+        raise _Bad(f"an array of windows [[tau_a, tau_b, rate, ramp], ...], got {v!r}")
+    out = []
+    for i, w in enumerate(v):
+        if not isinstance(w, list) or len(w) != 4:
+            raise _Bad(f"window {i} to be [tau_a, tau_b, rate, ramp], got {w!r}")
+        try:
+            a, b = _ANY(w[0]), _ANY(w[1])
+            rate, ramp = _num(0.0, 1.0, lo_open=True)(w[2]), _POS(w[3])
+        except _Bad as exc:
+            raise _Bad(f"window {i}: {exc}") from None
+        if b < a:
+            raise _Bad(f"window {i}: tau_b >= tau_a, got [{a:g}, {b:g}]")
+        out.append([a, b, rate, ramp])
+    return out
+
+
+# [design]: the job is designed to these requirements whenever it is generated (lqtrack.design)
+DESIGN_KEYS: Schema = {
+    "run": (_str(pattern=_NAME), None),   # the run designed (default: the first designable)
+    "tolerance": (_POS, _REQUIRED),       # largest deviation from the path, output units
+    "u_max": (_axis_values, None),        # default: the tightest configured hardware limit
+    "v_max": (_axis_values, None),        # of the output, per axis
+    "a_max": (_axis_values, None),
+    "timing": (_str(("slow_where_needed", "keep")), "slow_where_needed"),
+    "margin": (_num(0.0, 0.5, hi_open=True), 0.05),  # on the limits
+}
+# [time_scaling]: the path parameter of the reference slowed in windows (written by design)
+TIME_SCALING_KEYS: Schema = {"windows": (_windows, _REQUIRED)}
+
+
 @dataclass(frozen=True)
 class RunSpec:
     """One control law on the job's reference: becomes one table file and one run log."""
@@ -285,6 +326,8 @@ class Job:
     runs: tuple[RunSpec, ...]
     hash: str = field(repr=False)
     run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
+    design: dict[str, Any] | None = None        # [design], when given
+    time_scaling: dict[str, Any] | None = None  # [time_scaling], when given
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -351,6 +394,7 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run"}
+    top |= {"design", "time_scaling"}
     for key in data:
         if key not in top:
             raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
@@ -390,6 +434,12 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
             raise InputError(f"{path}: {where}.name: duplicate run name {spec.name!r}")
         runs.append(spec)
 
+    design = _section(path, "design", data["design"], DESIGN_KEYS) if "design" in data else None
+    scaling = (_section(path, "time_scaling", data["time_scaling"], TIME_SCALING_KEYS)
+               if "time_scaling" in data else None)
+    if design is not None and scaling is not None:
+        raise InputError(f"{path}: [time_scaling]: a job with [design] has its timing chosen by "
+                         "the design; remove one of the two sections")
     csv_bytes = b""
     if reference["kind"] == "csv":
         p = Path(reference["path"])
@@ -401,7 +451,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                              f"{exc.strerror or exc}") from None
     canon = json.dumps({"job": job, "plant": plant, "hardware": hardware, "reference": reference,
                         "weights": weights, "servo": servo,
-                        "runs": [r.__dict__ for r in runs]}, sort_keys=True)
+                        "runs": [r.__dict__ for r in runs],
+                        # only when given: the hashes of jobs without them stay as they were
+                        **({"design": design} if design is not None else {}),
+                        **({"time_scaling": scaling} if scaling is not None else {})},
+                       sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
@@ -413,12 +467,16 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                "plant": plant, "reference": reference, "weights": weights, "servo": servo,
                "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
                               if reference["kind"] == "csv" else None)}
+    for key, value in (("design", design), ("time_scaling", scaling)):
+        if value is not None:  # what the run's reference and weights are made from
+            depends[key] = value
     run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
                duration=job["duration"], unit=unit, u_unit=u_unit,
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
-               runs=tuple(runs), hash=digest, run_hashes=run_hashes)
+               runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
+               time_scaling=scaling)
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:

@@ -24,10 +24,11 @@ from lqtrack.model import references
 from lqtrack.tables import Tables, read_tables, write_tables
 
 
-def load_job(path: str | os.PathLike[str]) -> Job:
+def load_job(path: str | os.PathLike[str], *, design: bool = True) -> Job:
     """jobs.load_job, after lqtrack.files has checked the job file and its reference CSV: a
     regular file each, within its size bound (a FIFO, a device or a huge file is refused at
-    once instead of read)."""
+    once instead of read). A job with [design] comes back designed (lqtrack.design), unless
+    `design` is False."""
     p = Path(path)
     raw = files.read_input(p, "job file", files.MAX_JOB_BYTES)
     csv = _csv_named_in(raw, p)
@@ -36,7 +37,12 @@ def load_job(path: str | os.PathLike[str]) -> Job:
             files.check_input(csv, "reference CSV", files.MAX_CSV_BYTES)
         except InputError as exc:
             raise InputError(f"{p}: reference.path: {exc}") from None
-    return jobs.load_job(p)
+    job = jobs.load_job(p)
+    if design and job.design is not None:  # generate = design + tables, for every command
+        from lqtrack.design.search import designed_job
+
+        job = designed_job(job)
+    return job
 
 
 def _csv_named_in(raw: bytes, path: Path) -> Path | None:
@@ -81,6 +87,10 @@ def _reference(job: Job) -> references.Reference:
 def build_reference(job: Job) -> references.Reference:
     """The job's [reference] on the controller grid t_k = k T; errors name the job file."""
     try:
+        if job.time_scaling:  # slowed in windows (lqtrack.design), the geometry kept
+            from lqtrack.design.reference import apply_time_scaling
+
+            return apply_time_scaling(job, _reference(job))
         return _reference(job)
     except InputError as exc:
         if job.reference["kind"] == "csv":  # from_csv names the CSV file and line itself

@@ -1,0 +1,29 @@
+"""The specification table `lqtrack design` prints: per corner the predicted deviation against
+the tolerance, per limit and axis the predicted peak against the limit, then the chosen
+bandwidth and the cycle time against the original."""
+
+from __future__ import annotations
+
+from lqtrack.design.search import Design, _fmt_b
+
+
+def format_spec(d: Design) -> str:
+    head = f"{'requirement':<28} {'t [s]':>9} {'predicted':>12} {'limit':>12} {'use':>7}  unit"
+    lines = [f"{d.job.name}/{d.spec.run.name}: design to specification", head, "-" * len(head)]
+    for row in d.rows:
+        lim = row.get("held", row["limit"])
+        use = 100.0 * row["predicted"] / lim if lim else float("nan")
+        shown = f"{row['limit']:.4g}" + ("*" if "held" in row else "")
+        lines.append(f"{row['what']:<28} {row['t']:>9.3f} {row['predicted']:>12.5g} "
+                     f"{shown:>12} {use:>6.1f}%  {row['unit']}")
+    if any("held" in r for r in d.rows):
+        lines.append(f"* held to {100 * (1 - d.spec.margin):g} % of the limit (margin "
+                     f"{100 * d.spec.margin:g} %); use is against the held value")
+    fam = d.spec.family
+    lines.append(f"bandwidth: {_fmt_b(fam, d.prediction.b)} (stable up to "
+                 f"{_fmt_b(fam, d.bound)}); timing = {d.spec.timing!r}")
+    slow = (f", {len(d.windows)} slowed stretch{'es' if len(d.windows) != 1 else ''}"
+            if d.windows else ", not slowed")
+    lines.append(f"cycle time: {d.cycle:.4g} s (as given {d.cycle0:.4g} s, "
+                 f"+{100 * (d.cycle / d.cycle0 - 1) if d.cycle0 else 0.0:.1f} %){slow}")
+    return "\n".join(lines)
