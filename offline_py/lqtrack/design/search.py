@@ -144,7 +144,8 @@ def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) 
     sig["v"], sig["a"] = np.abs(v), np.abs(a)
     if tables.law == "computed_torque" and any(lim.signal == "tau" for lim in spec.limits):
         sig["tau"] = np.abs(fz.arm_torques(job, tables, x, u))
-    ref_n = replace(reference, r=np.asarray(reference.r)[:n]) if n < reference.N else reference
+    ref_n = (replace(reference, r=np.asarray(reference.r)[:n], rdot=None, rddot=None)
+             if n < reference.N else reference)
     return Prediction(b, True, rho, reference, y=y, dev=deviation(ref_n, y), signals=sig,
                       u=u[:, :, 0])
 
