@@ -424,7 +424,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         hw = {k: v for k, v in hw.items() if k in rr.get("hardware", {})}  # overrides only
         _hardware_fits(path, f"{where}.hardware", hw, plant["kind"])
         spec = RunSpec(hardware=hw, **body)
-        _check_run(path, where, spec, plant, servo)
+        # with [design] the design chooses Kp: neither Kp nor [servo] is needed
+        _check_run(path, where, spec, plant, servo if "design" not in data else (servo or {}))
         merged = {**hardware, **hw}
         if merged["dac_bits"] and merged["dac_limit"] is None:
             raise InputError(f"{path}: {where}: hardware.dac_bits = {merged['dac_bits']} needs "
