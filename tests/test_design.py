@@ -185,7 +185,8 @@ def test_time_scaling_keeps_the_geometry(tmp_path):
 @pytest.mark.parametrize("extra, expect", [
     ("[design]\ntolerance = 0.01\nspeed = 2\n", "design.speed: unknown key"),
     ("[design]\ntolerance = -1\n", "design.tolerance: expected a number > 0"),
-    ("[design]\ntolerance = 0.01\ntiming = \"slow\"\n", "did you mean 'slow_where_needed'"),
+    ("[design]\ntolerance = 0.01\ntiming = \"slow_where_neded\"\n",
+     "did you mean 'slow_where_needed'"),
     ("[design]\ntolerance = 0.01\nu_max = [1, 2]\n", "design.u_max: expected one value or 1"),
     ("[design]\ntolerance = 0.01\nrun = \"lqq\"\n", "did you mean 'lq'"),
     ("[time_scaling]\nwindows = [[1, 2, 1.5, 0.1]]\n", "time_scaling.windows: expected window 0"),

@@ -19,8 +19,8 @@ except PackageNotFoundError:  # running from a source tree
     __version__ = "0.0.0+source"
 
 if TYPE_CHECKING:
-    from .model import plants, references
     from .design.api import design
+    from .model import plants, references
     from .solution.solver import Solution, solve
 
 # Loaded on first access (PEP 562): the solver imports scipy.linalg, about 0.5 s that every

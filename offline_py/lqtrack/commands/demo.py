@@ -10,10 +10,22 @@ from lqtrack.report.summary import format_table
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.experiment == "design":
+        return _design(args)
     doc = run_demo(args.experiment, output_dir(args.output))
     print(format_table(list(doc["runs"].values())))
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "
           "metrics.json, figures (*.png)")
+    return 0
+
+
+def _design(args: argparse.Namespace) -> int:
+    """The design examples: each specification table and the files written."""
+    from lqtrack.design.demo import run_design_demo
+
+    for ex in run_design_demo(output_dir(args.output)):
+        print(ex["table"])  # with the compiled run's worst deviation against the tolerance
+        print("files: " + ", ".join(p.name for p in ex["files"]) + "\n")
     return 0
 
 
@@ -22,8 +34,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Generate, run on the compiled controller and report the "
                        "paper's experiments (§5 computed torque on a 2-link arm, §6 TR400 "
                        "saw-tooth) into one folder.")
-    p.add_argument("experiment", nargs="?", default="all", choices=(*EXPERIMENTS, "all"),
-                   help="which experiment (default: all)")
+    p.add_argument("experiment", nargs="?", default="all",
+                   choices=(*EXPERIMENTS, "all", "design"),
+                   help="which experiment (default: all, the paper's two); design: the design "
+                   "to a specification examples (docs/job-format.md, [design])")
     p.add_argument("-o", "--output", metavar="DIR", default="lqtrack-demo",
                    help="output folder (default ./lqtrack-demo)")
     p.set_defaults(func=run)

@@ -3,6 +3,9 @@ to the geometric path) on several."""
 
 from __future__ import annotations
 
+from dataclasses import replace
+from typing import Any
+
 import numpy as np
 
 from lqtrack.model.references import Reference
@@ -36,3 +39,18 @@ def deviation(reference: Reference, y: np.ndarray) -> np.ndarray:
         return reference.path_distance(y)
     keep = np.concatenate([[True], np.any(np.diff(r, axis=0) != 0.0, axis=1)])
     return polyline_distance(y, r[keep])
+
+
+def logged_deviation(job: Any, log: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(t, deviation) of a compiled run's log: |r - y| on one axis, the distance of the measured
+    output to the designed reference's path on several."""
+    from lqtrack.run.pipeline import build_reference
+
+    ref = build_reference(job)
+    J = ref.J
+    y = np.stack([log[f"y{j}"] for j in range(J)], 1)
+    n = min(len(y), ref.N)
+    ref_n = replace(ref, r=np.asarray(ref.r)[:n], rdot=None, rddot=None)
+    if J == 1:  # against the reference the controller used, as logged
+        return log["t"][:n], np.abs(log["r0"][:n] - y[:n, 0])
+    return log["t"][:n], deviation(ref_n, y[:n])

@@ -65,6 +65,8 @@ class Design:
     cycle0: float               # motion time as given, s
     cycle: float                # motion time designed, s
     rows: list[dict[str, Any]] = field(default_factory=list)
+    achieved: float | None = None    # worst deviation of the compiled run that confirmed it
+    achieved_u: float | None = None  # its peak |u|
 
     @property
     def bandwidth(self) -> float:
@@ -182,7 +184,7 @@ def search(job: Job, spec: Spec, reference: Reference, lo: float, hi: float
     feasible point (so a deviation that is not monotone in the bandwidth, as near the P loop's
     stability bound, cannot mislead a bisection), then bisection between it and the point
     before it."""
-    run, tol = spec.run, spec.tolerance
+    run, tol = spec.run, spec.held
     grid = np.geomspace(lo, hi, GRID)
     best: Prediction | None = None
     prev, first = None, None
@@ -314,10 +316,51 @@ def cycle_time(reference: Reference, tm: TimeMap | None = None) -> float:
     return float(b - a)
 
 
-def design(job: Job, reference: Reference | None = None) -> Design:
+CONFIRM = 3  # compiled confirmations before the design settles
+
+
+def design(job: Job, reference: Reference | None = None, confirm: bool = True) -> Design:
     """Design `job` to its [design] section (on `reference` instead of the job's own, read
     between its samples when slowed); raises fz.Infeasible naming the binding tolerance or
-    limit, where and by how much."""
+    limit, where and by how much.
+
+    With `confirm` (and the job's own reference) the design is run on the compiled controller
+    against the emulated plant: where that run deviates more than predicted (the arm under
+    computed torque holds each torque for a sample, which the double integrator it is
+    designed on does not), the search is repeated to a tolerance tightened by the ratio."""
+    d = _design(job, reference)
+    if not confirm or reference is not None:
+        return d
+    quantum = float(job.run_hardware(d.spec.run).get("quantization") or 0.0)
+    for _ in range(CONFIRM):
+        d.achieved, d.achieved_u = confirmed(d)
+        if d.achieved <= d.spec.tolerance + quantum:
+            return d
+        target = d.spec.held * d.spec.tolerance / d.achieved * (1.0 - 1e-3)
+        d = _design(job, None, target)
+    d.achieved, d.achieved_u = confirmed(d)
+    return d
+
+
+def confirmed(d: Design) -> tuple[float, float]:
+    """(worst deviation, peak |u|) of the designed run on the compiled controller."""
+    import tempfile
+    from pathlib import Path
+
+    from lqtrack.design.contour import logged_deviation
+    from lqtrack.run.pipeline import run
+    from lqtrack.run.runner import read_log
+
+    name = d.spec.run.name
+    with tempfile.TemporaryDirectory(prefix="lqtrack-design-") as tmp:
+        log = read_log(run(d.job, Path(tmp), only=[name])[name])
+    _, dev = logged_deviation(d.job, log)
+    J = sum(1 for k in log if k[0] == "u" and k[1:].isdigit())
+    return float(dev.max()), float(max(np.abs(log[f"u{j}"]).max() for j in range(J)))
+
+
+def _design(job: Job, reference: Reference | None = None, target: float | None = None
+            ) -> Design:
     from lqtrack.run.pipeline import _reference
 
     base = replace(job, time_scaling=None)
@@ -330,7 +373,7 @@ def design(job: Job, reference: Reference | None = None) -> Design:
             from lqtrack.errors import with_context
 
             raise with_context(exc, str(job.path), "[reference]") from None
-    spec = read_spec(job, coarse.J)
+    spec = replace(read_spec(job, coarse.J), target=target)
     lo, hi = bandwidth_range(job, spec)
     windows: list[list[float]] = []
     keep = spec.timing == "keep"
@@ -345,7 +388,7 @@ def design(job: Job, reference: Reference | None = None) -> Design:
                 if keep or best is None:
                     raise fz.Infeasible([_tolerance_refusal(job, spec, best, hi)])
                 w = spec.family.rate(best.b)
-                _slow(windows, tm, t[: best.dev.size], best.dev / spec.tolerance, 1.0,
+                _slow(windows, tm, t[: best.dev.size], best.dev / spec.held, 1.0,
                       2.0 / w, max(3.0 / w, 4.0 * job.T))
                 continue
             over = [(lim, _over(ok, lim, spec.margin)) for lim in spec.limits]

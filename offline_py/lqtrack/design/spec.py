@@ -80,6 +80,13 @@ class Spec:
     limits: tuple[Limit, ...]
     timing: str
     margin: float
+    # what the search holds the predicted deviation to: the tolerance, or less where the
+    # compiled run on the emulated plant (not the model) showed more deviation than predicted
+    target: float | None = None
+
+    @property
+    def held(self) -> float:
+        return self.tolerance if self.target is None else self.target
 
 
 def _run(job: Job, name: str | None) -> RunSpec:

@@ -19,6 +19,10 @@ def format_spec(d: Design) -> str:
     if any("held" in r for r in d.rows):
         lines.append(f"* held to {100 * (1 - d.spec.margin):g} % of the limit (margin "
                      f"{100 * d.spec.margin:g} %); use is against the held value")
+    if d.achieved is not None:
+        lines.append(f"compiled run: worst deviation {d.achieved:.5g} {d.job.unit} "
+                     f"({100 * d.achieved / d.spec.tolerance:.1f} % of the tolerance), peak |u| "
+                     f"{d.achieved_u:.4g} {d.job.u_unit}")
     fam = d.spec.family
     lines.append(f"bandwidth: {_fmt_b(fam, d.prediction.b)} (stable up to "
                  f"{_fmt_b(fam, d.bound)}); timing = {d.spec.timing!r}")
