@@ -209,3 +209,27 @@ def test_design_without_section_is_refused(tmp_path):
                  '[[run]]\nname = "lq"\nlaw = "lq_simplified"\nKp = 5\n')
     res = _cli("design", str(p), "-o", str(tmp_path / "o"))
     assert res.returncode == 2 and "[design]: required section missing" in res.stderr
+
+
+def test_arm_corner_zone_met_in_the_compiled_run(tmp_path):
+    # The §5 path at 1 m/s to a 5 mm zone (examples/arm_design.toml): the sharp corner needs
+    # more than the sampled loop's 1/(2T) = 50 rad/s at full speed, so the design slows the path
+    # there; the compiled run on the emulated arm (ideal sensors) keeps the contour error,
+    # measured here as the distance of the logged tip to the line-arc path, in [90 %, 100 %].
+    from lqtrack.demo import job_path
+    from lqtrack.model.references import line_arc_path
+
+    job = load_job(job_path("arm_design"))
+    d = design(job)
+    assert d.windows and d.cycle > d.cycle0
+    assert np.all(d.rate <= 1.0)
+    ref = job.reference
+    geometric = line_arc_path(R=ref["R"], speed=ref["speed"], T=job.T, t_start=ref["t_start"],
+                              start=ref["start"], heading=np.radians(ref["heading"]),
+                              first=ref["first"], corner=np.radians(ref["corner"]),
+                              second=ref["second"], arc=np.radians(ref["arc"]),
+                              third=ref["third"])
+    log = read_log(run(d.job, tmp_path / "out", only=["lq"])["lq"])
+    assert log["fault_code"].max() == 0
+    worst = float(geometric.path_distance(np.stack([log["y0"], log["y1"]], 1)).max())
+    assert 0.9 * 0.005 <= worst <= 0.005
