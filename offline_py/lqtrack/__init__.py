@@ -19,6 +19,7 @@ except PackageNotFoundError:  # running from a source tree
     __version__ = "0.0.0+source"
 
 if TYPE_CHECKING:
+    from .design.api import design
     from .model import plants, references
     from .solution.solver import Solution, solve
 
@@ -26,9 +27,10 @@ if TYPE_CHECKING:
 # CLI start (`lqtrack --help`, `lqtrack inspect`) would otherwise pay.
 # Each name -> the module that is it or defines it.
 _LAZY: dict[str, str] = {"Solution": "solution.solver", "solve": "solution.solver",
-                         "plants": "model.plants", "references": "model.references"}
+                         "plants": "model.plants", "references": "model.references",
+                         "design": "design"}
 
-__all__ = ["Solution", "__version__", "plants", "references", "solve"]
+__all__ = ["Solution", "__version__", "design", "plants", "references", "solve"]
 
 
 def __getattr__(name: str) -> Any:
