@@ -57,15 +57,18 @@ def test_export_csv_round_trips_every_value(tmp_path, capsys):
     assert names == sorted(["G.csv", "F.csv", "Kv.csv", "r.csv", "u_ff.csv", "h.csv",
                             "x_opt.csv", "y_opt.csv", "u_opt.csv", "provenance.json"])
     with open(out_dir / "h.csv", newline="") as f:
-        rows = list(csv.reader(f))
-    assert rows[0] == ["k", "t", "a0_0", "a0_1", "a0_2", "a1_0", "a1_1", "a1_2"]
+        lines = f.read().splitlines()
+    # '#' comment lines say what the file holds and how its columns are named
+    assert lines[0].startswith("# lqtrack table section h") and "h{axis}_{state}" in lines[1]
+    rows = list(csv.reader(line for line in lines if not line.startswith("#")))
+    assert rows[0] == ["k", "t", "h0_0", "h0_1", "h0_2", "h1_0", "h1_1", "h1_2"]
     values = np.array([[float(v) for v in row] for row in rows[1:]])
     assert np.array_equal(values[:, 0], np.arange(9))
     assert np.array_equal(values[:, 1], 0.5 + np.arange(9) * 0.01)
     assert np.array_equal(values[:, 2:].view(np.uint64), t.h.reshape(9, 6).view(np.uint64))
     with open(out_dir / "F.csv", newline="") as f:
-        rows = list(csv.reader(f))
-    assert rows[0] == ["a0_0_0", "a1_0_0"] and len(rows) == 2
+        rows = list(csv.reader(line for line in f if not line.startswith("#")))
+    assert rows[0] == ["F0", "F1"] and len(rows) == 2  # m = p = 1: the axis index only
     assert [float(v) for v in rows[1]] == t.F.reshape(-1).tolist()
     assert json.loads((out_dir / "provenance.json").read_text()) == t.provenance
 

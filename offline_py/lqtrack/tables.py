@@ -445,3 +445,12 @@ def write_tables(path: str | os.PathLike[str], tables: Tables, dtype: str = "flo
 def replace(tables: Tables, **changes: Any) -> Tables:
     """A copy of `tables` with some fields changed (dataclasses.replace)."""
     return dataclasses.replace(tables, **changes)
+
+
+def from_solution(sol: Any, reference: Any, *, delay: bool = False,
+                  provenance: dict[str, Any] | None = None) -> Tables:
+    """Tables of a lqtrack.solve Solution for the controller (the full-state law (13)), ready
+    for write_tables; lqtrack.solution.runtime_files.plant_toml(sol) writes its PLANT.toml."""
+    from lqtrack.solution.runtime_files import tables_from_solution
+
+    return tables_from_solution(sol, reference, delay=delay, provenance=provenance)

@@ -1,23 +1,24 @@
-"""`lqtrack export FILE --csv DIR | --npz FILE`: the tables in formats other tools read."""
+"""`lqtrack export FILE (--csv DIR | --npz FILE) [--format F]`: a table file or a run log in
+formats other tools read (docs/table-format.md, "Export"; the writers are lqtrack.export)."""
 
 from __future__ import annotations
 
 import argparse
-import io
-import itertools
 import json
 import os
+from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 from lqtrack import files
 from lqtrack.commands import output_dir
 from lqtrack.errors import InputError
+from lqtrack.export import columns, joint_trajectory
 from lqtrack.tables import ARRAY_SECTIONS, Tables, read_tables
 
-ARM_MODEL_NAMES = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
-PER_SAMPLE = ("r", "u_ff", "h", "x_opt", "y_opt", "u_opt")
+FORMATS = ("sections", "trajectory", "joint_trajectory")
 
 
 def _sections(t: Tables) -> dict[str, np.ndarray]:
@@ -25,87 +26,144 @@ def _sections(t: Tables) -> dict[str, np.ndarray]:
     return {k: v for k, v in out.items() if v is not None and (k != "model" or v.size)}
 
 
-def section_csv(t: Tables, name: str, a: np.ndarray) -> str:
-    """One section as CSV: per-sample sections get columns k, t; then one column per value
-    (a{axis}_{i}, or a{axis}_{row}_{col} for gains); numbers as %.17g (round-trips)."""
-    per_sample = name in PER_SAMPLE or (name == "G" and t.Ng > 1)
-    if name == "model":
-        cols = list(ARM_MODEL_NAMES) if t.law == "computed_torque" else [
-            f"m{i}" for i in range(a.size)]
-        rows = a.reshape(1, -1)
-    else:
-        body = a if per_sample else a[np.newaxis]
-        inner = body.shape[2:]
-        cols = [f"a{j}_" + "_".join(map(str, idx))
-                for j in range(body.shape[1]) for idx in itertools.product(*map(range, inner))]
-        rows = body.reshape(body.shape[0], -1)
-    buf = io.StringIO()
-    if per_sample:
-        cols = ["k", "t", *cols]
-        k = np.arange(rows.shape[0])
-        buf.write(",".join(cols) + "\n")
-        for i, row in enumerate(rows):
-            vals = [str(int(k[i])), f"{t.t0 + k[i] * t.T:.17g}", *(f"{v:.17g}" for v in row)]
-            buf.write(",".join(vals) + "\n")
-    else:
-        buf.write(",".join(cols) + "\n")
-        for row in rows:
-            buf.write(",".join(f"{v:.17g}" for v in row) + "\n")
-    return buf.getvalue()
+def _write_all(out_dir: Path | None, npz: Path | None, source: str,
+               texts: dict[str, Callable[[], str]], arrays: Callable[[], dict[str, Any]]
+               ) -> list[Path]:
+    """The CSV/JSON/YAML files `texts` (name -> text) into out_dir, or `arrays` into one .npz:
+    every path checked first, all staged and renamed together (lqtrack.files), so a refusal
+    leaves none of them."""
+    outs = files.OutputSet([source])
+    if npz is not None:
+        outs.add(npz, "--npz file")
+        data = arrays()
+        with outs:
+            outs.write_with(npz, lambda f: np.savez(f, **data), "--npz file")
+        return [npz]
+    assert out_dir is not None
+    paths = {name: outs.add(out_dir / name, f"{name} export") for name in texts}
+    with outs:
+        outs.mkdir(out_dir)
+        for name, text in texts.items():
+            outs.write_bytes(paths[name], text().encode("utf-8"), f"{name} export")
+    return list(paths.values())
 
 
 def export_csv(t: Tables, out_dir: Path, source: str | None = None) -> list[Path]:
-    """Write one CSV per section and provenance.json into out_dir: every path checked first,
-    all staged and renamed together (lqtrack.files), so a refusal leaves none of them."""
-    outs = files.OutputSet([source])
-    sections = _sections(t)
-    paths = {name: outs.add(out_dir / f"{name}.csv", f"section {name} CSV") for name in sections}
-    prov = outs.add(out_dir / "provenance.json", "provenance JSON")
-    with outs:
-        outs.mkdir(out_dir)
-        for name, a in sections.items():
-            outs.write_bytes(paths[name], section_csv(t, name, a).encode("ascii"))
-        outs.write_bytes(prov, (json.dumps(t.provenance, indent=2, sort_keys=True,
-                                           ensure_ascii=False) + "\n").encode("utf-8"))
-    return [*paths.values(), prov]
+    """One CSV per section (named columns, lqtrack.export.columns) and provenance.json."""
+    src = source or ""
+    texts: dict[str, Callable[[], str]] = {
+        f"{name}.csv": (lambda name=name, a=a: columns.section_csv(t, name, a, src))
+        for name, a in _sections(t).items()}
+    texts["provenance.json"] = lambda: json.dumps(t.provenance, indent=2, sort_keys=True,
+                                                  ensure_ascii=False) + "\n"
+    return _write_all(out_dir, None, src, texts, dict)
 
 
 def export_npz(t: Tables, path: Path, source: str | None = None) -> None:
-    """Write every section, t, T, t0, law and provenance (JSON text) to one .npz, atomically."""
-    outs = files.OutputSet([source])
-    outs.add(path, "--npz file")
-    arrays = dict(_sections(t))
-    arrays.update(t=t.t, T=np.float64(t.T), t0=np.float64(t.t0), law=np.str_(t.law),
-                  provenance=np.str_(json.dumps(t.provenance, sort_keys=True)))
-    with outs:
-        outs.write_with(path, lambda f: np.savez(f, **arrays), "--npz file")
+    """Every section, t, T, t0, law and provenance (JSON text) in one .npz, atomically."""
+    def arrays() -> dict[str, Any]:
+        out: dict[str, Any] = dict(_sections(t))
+        out.update(t=t.t, T=np.float64(t.T), t0=np.float64(t.t0), law=np.str_(t.law),
+                   provenance=np.str_(json.dumps(t.provenance, sort_keys=True)))
+        return out
+    _write_all(None, path, source or "", {}, arrays)
+
+
+def _trajectory(t: Tables, source: str, out_dir: Path | None, npz: Path | None) -> list[Path]:
+    if t.x_opt is None:
+        raise InputError(f"{source}: tables of law {t.law} hold no predicted trajectory "
+                         "(x_opt, y_opt, u_opt): --format trajectory needs tables of an LQ law")
+    return _write_all(out_dir, npz, source,
+                      {"trajectory.csv": lambda: columns.trajectory_csv(t, source)},
+                      lambda: {"t": t.t, "r": t.r, "x_opt": t.x_opt, "y_opt": t.y_opt,
+                               "u_opt": t.u_opt})
+
+
+def _joint_trajectory(t: Tables, source: str, out_dir: Path | None, npz: Path | None,
+                      names: list[str] | None) -> list[Path]:
+    try:
+        jt = joint_trajectory.from_tables(t, names)
+    except InputError as exc:
+        raise InputError(f"{source}: {exc}") from None
+    return _write_all(
+        out_dir, npz, source,
+        {"joint_trajectory.csv": lambda: joint_trajectory.to_csv(jt, source),
+         "joint_trajectory.yaml": lambda: joint_trajectory.to_yaml(jt, source)},
+        lambda: {"joint_names": np.array(jt.joint_names),
+                 "time_from_start_ns": jt.nanoseconds, "positions": jt.positions,
+                 "velocities": jt.velocities, "accelerations": jt.accelerations})
+
+
+def _log(path: str, out_dir: Path | None, npz: Path | None) -> list[Path]:
+    from lqtrack.run.runner import read_log
+
+    log = read_log(path)
+    return _write_all(out_dir, npz, path,
+                      {"log.csv": lambda: columns.log_csv(log, path, log.truncated)},
+                      lambda: dict(log))
+
+
+def is_log(path: str) -> bool:
+    """A run log is a `.csv` file (the controller writes LOG.csv); anything else is read as a
+    table file, whose reader names what is wrong with it."""
+    return path.lower().endswith(".csv")
 
 
 def run(args: argparse.Namespace) -> int:
     if args.npz and os.path.isdir(args.npz):
         raise InputError(f"{args.npz}: --npz names a directory, expected a file name")
     if args.npz and os.path.exists(args.npz) and os.path.samefile(args.npz, args.file):
-        raise InputError(f"{args.npz}: --npz names the same file as the table read, "
+        raise InputError(f"{args.npz}: --npz names the same file as the one read, "
                          f"{args.file}; expected another file name")
+    log = is_log(args.file)
+    if log and args.format not in (None, "sections"):
+        raise InputError(f"{args.file}: --format {args.format} needs a table file (.lqt) with "
+                         "the predicted trajectory; a run log exports as it is (no --format)")
+    names = None
+    if args.joint_names is not None:
+        if args.format != "joint_trajectory":
+            raise InputError("--joint-names: only with --format joint_trajectory")
+        names = [n.strip() for n in args.joint_names.split(",")]
     csv_dir = output_dir(args.csv, "--csv") if args.csv else None
-    if args.npz:  # checked before the table is read
-        files.OutputSet([args.file]).add(args.npz, "--npz file")
-    t = read_tables(args.file)
-    if csv_dir is not None:
-        for p in export_csv(t, csv_dir, args.file):
-            print(p)
+    npz = Path(args.npz) if args.npz else None
+    if npz is not None:  # checked before the input is read
+        files.OutputSet([args.file]).add(npz, "--npz file")
+    if log:
+        written = _log(args.file, csv_dir, npz)
     else:
-        export_npz(t, Path(args.npz), args.file)
-        print(args.npz)
+        t = read_tables(args.file)
+        fmt = args.format or "sections"
+        if fmt == "trajectory":
+            written = _trajectory(t, args.file, csv_dir, npz)
+        elif fmt == "joint_trajectory":
+            written = _joint_trajectory(t, args.file, csv_dir, npz, names)
+        elif csv_dir is not None:
+            written = export_csv(t, csv_dir, args.file)
+        else:
+            assert npz is not None
+            export_npz(t, npz, args.file)
+            written = [npz]
+    for p in written:
+        print(p)
     return 0
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
-    p = subparsers.add_parser("export", help="export a table file to CSV or .npz",
-                              description="Validate a table file and write its sections as "
-                              "CSV (one file per section, with a header) or as one .npz.")
-    p.add_argument("file", metavar="FILE", help="table file (.lqt)")
+    p = subparsers.add_parser(
+        "export", help="export a table file or a run log to CSV, YAML or .npz",
+        description="Validate a table file (or read a run log, FILE ending in .csv) and write "
+        "it in formats other tools read: CSV with named columns and a '#' comment saying what "
+        "they hold, or one .npz. --format trajectory: the predicted optimal trajectory (19); "
+        "--format joint_trajectory: y* as a ros2 trajectory_msgs/JointTrajectory (CSV and "
+        "YAML). docs/table-format.md, \"Export\".")
+    p.add_argument("file", metavar="FILE", help="table file (.lqt), or a run log (LOG.csv)")
     group = p.add_mutually_exclusive_group(required=True)
-    group.add_argument("--csv", metavar="DIR", help="directory for one CSV per section")
+    group.add_argument("--csv", metavar="DIR", help="directory for the CSV (and YAML) files")
     group.add_argument("--npz", metavar="FILE", help="output .npz file")
+    p.add_argument("--format", choices=FORMATS, default=None,
+                   help="what of a table file to export: sections (default: every section, "
+                   "one CSV each, and provenance.json), trajectory (t, r, y*, u*, x* in one "
+                   "CSV), joint_trajectory (joint_trajectory.csv and .yaml)")
+    p.add_argument("--joint-names", metavar="A,B,...",
+                   help="joint names of --format joint_trajectory (default joint0, joint1, ...)")
     p.set_defaults(func=run)

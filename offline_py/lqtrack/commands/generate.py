@@ -22,8 +22,18 @@ def run(args: argparse.Namespace) -> int:
     warn("generate", warnings)
     written = generate(job, out, args.run, dtype=args.dtype,
                        prebuilt={rep.run: rep.tables for rep in reports})
+    from lqtrack.report.predicted import describe, predicted
+    from lqtrack.run.pipeline import build_reference
+
+    reference = build_reference(job)
+    tables = {rep.run: rep.tables for rep in reports}
     for name, path in written.items():
         print(f"{name}: {path}")
+        if tables.get(name) is not None:  # what the run is predicted to do, before it runs
+            run_spec = job.run(name)
+            fig = predicted(job, run_spec, reference, tables[name])
+            for line in describe(job, run_spec, fig, corners=args.corners):
+                print(line)
     return 0
 
 
@@ -31,7 +41,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("generate", help="solve a job off-line: one table file per run",
                        description="Solve the LQ tracking problems of a TOML job off-line and "
                        "write one table file per [[run]] into a directory, named "
-                       "<job>-<run>.lqt (docs/job-format.md).")
+                       "<job>-<run>.lqt (docs/job-format.md), and print per run what it is "
+                       "predicted to do: corner deviation or contour error, ramp error, peak "
+                       "|u| against the configured limits.")
     p.add_argument("job", metavar="JOB", help="job file (TOML)")
     p.add_argument("-o", "--output", metavar="DIR", required=True,
                    help="output directory (created if missing)")
@@ -42,4 +54,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--allow-saturation", action="store_true",
                    help="write the tables even where the predicted control exceeds a limit "
                    "(a warning on stderr instead of a refusal)")
+    p.add_argument("--corners", action="store_true",
+                   help="print the predicted deviation at every corner, not only the largest")
     p.set_defaults(func=run)

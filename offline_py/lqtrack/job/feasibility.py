@@ -275,6 +275,8 @@ def layout(job: Job, run: RunSpec, N: int, J: int) -> dict[str, int]:
     """Dimensions of the run's table: law, J, n, nf, m, p, N, Ng, trajectory, model_size."""
     kind, law = job.plant["kind"], run.law
     n_model = {"hydraulic": 3, "single_integrator": 1}.get(kind, 2)
+    if kind == "lti":
+        n_model = len(job.plant["A"])
     Ng = N if run.horizon == "finite" else 1
     if law in ("p", "p_velff") or (law == "two_step" and kind != "two_link_arm"):
         return dict(J=J, n=1, nf=1, m=1, p=1, N=N, Ng=1, traj=0, model=0)
@@ -472,6 +474,10 @@ def predicted_control(job: Job, run: RunSpec, tables: Tables
     x0 = np.zeros((J, n))
     if tables.law == "computed_torque":
         x0[:, 0] = r[0, :, 0]
+    else:  # where the emulated plant starts (PLANT.toml x0)
+        from lqtrack.solution.laws import initial_state
+
+        x0 = initial_state(job, _Grid(tables))
     if hw["delay"]:
         Aa = np.zeros((J, n + m, n + m))
         Aa[:, :n, :n], Aa[:, :n, n:] = Ad, Bd
@@ -493,6 +499,13 @@ def predicted_control(job: Job, run: RunSpec, tables: Tables
     else:
         u = np.einsum("kjmn,kjn->kjm", G_, x) + c
     return x[..., :n], u
+
+
+class _Grid:
+    """The reference as the tables hold it (r, N, J): what initial_state reads."""
+
+    def __init__(self, tables: Tables) -> None:
+        self.r, self.N, self.J = tables.r, tables.N, tables.J
 
 
 def arm_torques(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray) -> np.ndarray:

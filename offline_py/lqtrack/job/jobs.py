@@ -26,7 +26,9 @@ from lqtrack.job.plant_config import check_hardware
 from lqtrack.model.references import refuse_lone_cr
 
 LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step")
-PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "two_link_arm")
+PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "lti", "two_link_arm")
+LINEAR_KINDS = ("hydraulic", "single_integrator", "double_integrator", "lti")
+STARTS = ("on_reference", "origin")
 REFERENCE_KINDS = ("sawtooth", "polyline", "line_arc", "csv")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
 
@@ -136,6 +138,34 @@ def _pair(check1: Callable[[Any], float]) -> Callable[[Any], list[float]]:
     return check
 
 
+def _matrix(v: Any) -> list[list[float]]:
+    """A matrix as an array of rows of numbers, every row as long (the API's plants.lti checks
+    the shapes against each other)."""
+    if not isinstance(v, list) or not v or not all(isinstance(row, list) and row for row in v):
+        raise _Bad(f"a matrix: an array of rows, each an array of numbers, got {v!r}")
+    out = []
+    for i, row in enumerate(v):
+        try:
+            out.append([_num()(c) for c in row])
+        except _Bad as exc:
+            raise _Bad(f"row {i}: {exc}") from None
+    if len({len(row) for row in out}) != 1:
+        raise _Bad(f"every row to have the same length, got lengths {[len(r) for r in out]}")
+    return out
+
+
+def _state(v: Any) -> list[float] | list[list[float]]:
+    """x0: n numbers (every axis), or one array of n numbers per axis."""
+    if isinstance(v, list) and v and all(isinstance(row, list) for row in v):
+        return _matrix(v)
+    if not isinstance(v, list) or not v:
+        raise _Bad(f"an array of n numbers, or one such array per axis, got {v!r}")
+    try:
+        return [_num()(c) for c in v]
+    except _Bad as exc:
+        raise _Bad(f"an array of numbers: {exc}") from None
+
+
 _POS = _num(0.0, lo_open=True)
 _NONNEG = _num(0.0)
 _ANY = _num()
@@ -161,6 +191,7 @@ PLANT_KEYS: dict[str, Schema] = {
     },
     "single_integrator": {"K": (_POS, 1.0)},
     "double_integrator": {},
+    "lti": {"A": (_matrix, _REQUIRED), "B": (_matrix, _REQUIRED), "D": (_matrix, _REQUIRED)},
     "two_link_arm": {
         "l1": (_POS, _REQUIRED), "l2": (_POS, _REQUIRED), "m1": (_POS, _REQUIRED),
         "m2": (_POS, _REQUIRED), "lc1": (_POS, None), "lc2": (_POS, None),
@@ -171,6 +202,13 @@ PLANT_KEYS: dict[str, Schema] = {
         "elbow": (_str(("positive", "negative")), "positive"),  # sign of q2 on the path
     },
 }
+
+# Where a linear plant starts (the emulated plant's PLANT.toml x0 and the predicted
+# trajectory alike): at rest on the reference's first point, at the origin, or at x0.
+for _kind in LINEAR_KINDS:
+    PLANT_KEYS[_kind]["start"] = (_str(STARTS), None)
+    PLANT_KEYS[_kind]["x0"] = (_state, None)
+
 
 def _or_inf(check: Callable[[Any], float]) -> Callable[[Any], float]:
     def check_inf(v: Any) -> float:
@@ -361,6 +399,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     job = _section(path, "job", data["job"], JOB_KEYS)
     plant = _kind_section(path, "plant", data["plant"], "kind", PLANT_KEYS)
     _arm_defaults(plant)
+    _linear_plant(path, plant)
     hardware = _section(path, "hardware", data.get("hardware", {}), HARDWARE_KEYS)
     _hardware_fits(path, "hardware", data.get("hardware", {}), plant["kind"])
     reference = _kind_section(path, "reference", data["reference"], "kind", REFERENCE_KEYS)
@@ -471,12 +510,61 @@ def _arm_defaults(plant: dict[str, Any]) -> None:
             plant["I" + i] = plant["m" + i] * plant["l" + i] ** 2 / 12
 
 
+def plant_states(plant: dict[str, Any]) -> int:
+    """n, the states per axis of a validated linear [plant]."""
+    if plant["kind"] == "lti":
+        return len(plant["A"])
+    return {"hydraulic": 3, "single_integrator": 1, "double_integrator": 2}[plant["kind"]]
+
+
+def _linear_plant(path: Path, plant: dict[str, Any]) -> None:
+    """`lti`: the matrices through the API's own checks (lqtrack.model.plants), the message
+    naming the key; then the runtime's limits. `start` / `x0`: one or the other, x0 of n."""
+    kind = plant["kind"]
+    if kind not in LINEAR_KINDS:
+        return
+    if kind == "lti":
+        from lqtrack.model.plants import lti
+
+        try:
+            model = lti(plant["A"], plant["B"], plant["D"])
+        except InputError as exc:
+            m = re.search(r"\b([ABD]) must", str(exc))
+            key = m.group(1) if m else "A"
+            why = str(exc).split(": ", 1)[-1]
+            raise InputError(f"{path}: plant.{key}: {why}") from None
+        from lqtrack.tables import MAX_STATES
+
+        if model.n > MAX_STATES:
+            raise InputError(f"{path}: plant.A: {model.n} states, expected at most {MAX_STATES} "
+                             "(the controller's limit)")
+        if model.m != 1:
+            raise InputError(f"{path}: plant.B: {model.m} columns, expected 1 (one input per "
+                             "axis in a job; lqtrack.solve takes any m)")
+        if model.p != 1:
+            raise InputError(f"{path}: plant.D: {model.p} rows, expected 1 (one output per axis: "
+                             "each reference coordinate is an axis; lqtrack.solve takes any p)")
+    if plant["x0"] is not None and plant["start"] is not None:
+        raise InputError(f"{path}: plant.x0: give plant.x0 or plant.start, not both "
+                         f"(start = {plant['start']!r})")
+    if plant["x0"] is None and plant["start"] is None:
+        plant["start"] = "on_reference"
+    x0 = plant["x0"]
+    if x0 is not None:
+        n = plant_states(plant)
+        rows = x0 if isinstance(x0[0], list) else [x0]
+        for row in rows:
+            if len(row) != n:
+                raise InputError(f"{path}: plant.x0: expected {n} numbers (the states of "
+                                 f"plant.kind = {kind!r}) per axis, got {len(row)}")
+
+
 _LAW_PLANTS = {
     "p": ("hydraulic", "single_integrator"),
     "p_velff": ("hydraulic", "single_integrator"),
     "lq_simplified": ("hydraulic", "single_integrator"),
     "lq_full": ("hydraulic", "single_integrator", "double_integrator"),
-    "lq": ("hydraulic", "single_integrator", "double_integrator"),
+    "lq": ("hydraulic", "single_integrator", "double_integrator", "lti"),
     "computed_torque": ("two_link_arm",),
     "two_step": ("hydraulic", "single_integrator", "two_link_arm"),
 }

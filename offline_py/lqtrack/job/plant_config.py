@@ -18,6 +18,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+import numpy as np
+
 from lqtrack import _runtime
 from lqtrack.errors import InputError
 
@@ -126,6 +128,9 @@ def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:
     hw = job.run_hardware(run)
     pl = job.plant
     kind = pl["kind"]
+    if kind == "lti":
+        return lti_model_text(pl["A"], pl["B"], pl["D"], axes=axes, T=job.T,
+                              delay=bool(hw["delay"]))
     states = {"hydraulic": 3, "single_integrator": 1, "double_integrator": 2,
               "two_link_arm": 4}[kind]
     fields = [f"kind={kind}", f"axes={axes}", f"states={states}", f"T={_g17(job.T)}",
@@ -139,6 +144,29 @@ def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:
         fields += [f"{k}={_g17(pl[k])}" for k in ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1",
                                                    "I2", "g")]
     return ";".join(fields)
+
+
+def _model_field(name: str, values: Sequence[float]) -> str:
+    """`name=v1,v2,...` as the runtime's add_field prints it: one number when all are equal."""
+    vals = [float(v) for v in values]
+    shown = vals[:1] if all(v == vals[0] for v in vals) else vals
+    return f"{name}=" + ",".join(_g17(v) for v in shown)
+
+
+def lti_model_text(A: Any, B: Any, D: Any, *, axes: int, T: float, delay: bool) -> str:
+    """The plant-model text of `kind = "lti"` (every axis x' = A x + B u, y = D x): the
+    matrices row-major after the common fields (docs/runtime-config.md)."""
+    A_, B_, D_ = (np.asarray(M, dtype=np.float64) for M in (A, B, D))
+    head = (f"kind=lti;axes={axes};states={A_.shape[0]};T={_g17(T)};"
+            f"delay={1 if delay else 0}")
+    return ";".join([head, *(_model_field(k, M.ravel()) for k, M in
+                             (("A", A_), ("B", B_), ("D", D_)))])
+
+
+def linear_x0_lines(x0: Any) -> list[str]:
+    """The `x0 = ...` line of a linear plant's PLANT.toml: (n,) for every axis or (J, n)."""
+    a = np.asarray(x0, dtype=np.float64)
+    return [f"x0 = {_v(a.tolist())}"] if a.size and np.any(a != 0.0) else []
 
 
 def _v(x: Any) -> str:
@@ -169,9 +197,10 @@ def valve_gains(K: float, a: float) -> tuple[float, float]:
 
 
 def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
-               q0: Sequence[float] | None = None) -> str:
+               q0: Sequence[float] | None = None, x0: Any = None) -> str:
     """PLANT.toml text for `run` of `job` with `axes` axes; `sense` "outputs" (P laws) or
-    "state" (full-state LQ laws); `q0` the arm's initial joint angles."""
+    "state" (full-state LQ laws); `q0` the arm's initial joint angles, `x0` a linear plant's
+    initial state ((n,) or (axes, n); None or zeros: at rest at the origin)."""
     hw = job.run_hardware(run)
     pl = job.plant
     kind = pl["kind"]
@@ -198,6 +227,10 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
                 lines.append(f"v_max = {_v(hw['valve_limit'])}")
         elif kind == "single_integrator":
             lines.append(f"K = {_v(pl['K'])}")
+        elif kind == "lti":
+            lines += [f"{k} = {_v(pl[k])}" for k in ("A", "B", "D")]
+        if x0 is not None:
+            lines += linear_x0_lines(x0)
     lines += ["", "[card]", f"adc_quantum = {_v(hw['quantization'])}",
               f"noise_std = {_v(hw['noise_std'])}", f"seed = {hw['seed']}"]
     if hw["dac_limit"] is not None:

@@ -184,6 +184,9 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     q0 = None
     if job.plant["kind"] == "two_link_arm":
         q0 = arm_initial_q(job, np.asarray(reference.r)[0])
+    from lqtrack.solution.laws import initial_state
+
+    x0 = initial_state(job, reference)  # None for the arm
     generating = tables_dir is None
     if tables_dir is None:
         tables_dir = out
@@ -221,8 +224,8 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         tab = tables_dir / f"{stem(job, spec)}.lqt"
         sense = "state" if spec.law == "lq" else "outputs"
         plant = out / f"{stem(job, spec)}.plant.toml"
-        files.write_text(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0),
-                         "PLANT.toml")
+        files.write_text(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0,
+                                           x0=x0), "PLANT.toml")
         log = out / f"{stem(job, spec)}.log.csv"
         fault = None
         try:

@@ -38,7 +38,30 @@ def model_plant(job: Job) -> plants.Plant:
         return plants.hydraulic(pl["omega_h"], pl["zeta"], pl["K"])
     if kind == "single_integrator":
         return plants.single_integrator(pl["K"])
+    if kind == "lti":
+        return plants.lti(pl["A"], pl["B"], pl["D"])
     return plants.double_integrator()  # double_integrator, and each task axis of the arm
+
+
+def initial_state(job: Job, reference: Any) -> np.ndarray | None:
+    """x(0) of a linear plant, (J, n): the job's plant.x0, the origin (start = "origin"), or at
+    rest on the reference's first point (start = "on_reference"): the minimum-norm x with
+    D x = r_0, as lqtrack.solve's default. None for the arm (it starts on the path itself)."""
+    pl = job.plant
+    if pl["kind"] == "two_link_arm":
+        return None
+    model = model_plant(job)
+    J = reference.J
+    if pl["x0"] is not None:
+        x0 = np.array(pl["x0"], dtype=np.float64)
+        if x0.ndim == 2 and x0.shape[0] != J:
+            raise InputError(f"{job.path}: plant.x0: {x0.shape[0]} arrays, expected one per axis "
+                             f"of the reference ({J}) or a single array of {model.n} numbers")
+        return np.broadcast_to(x0, (J, model.n)).copy()
+    if pl["start"] == "origin":
+        return np.zeros((J, model.n))
+    r0 = np.asarray(reference.r, float).reshape(reference.N, J, -1)[0]
+    return np.einsum("np,jp->jn", np.linalg.pinv(model.D), r0)
 
 
 def arm_model(job: Job) -> np.ndarray:
@@ -93,8 +116,11 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
             model = model_plant(job)
         fb = np.zeros((1, model.n))
         fb[0, 0] = -Kp  # the P loop (47): u_fb = -Kp z1
+        x0 = initial_state(job, reference)
+        if law == "lq_simplified":  # the single integrator's state is the position D x
+            x0 = np.einsum("pn,jn->jp", model_plant(job).D, x0)
         sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
-                           horizon=run.horizon, feedback=fb)
+                           horizon=run.horizon, feedback=fb, x0=x0)
         return Tables(law="p_feedback" if law == "lq_simplified" else "fixed_feedback",
                       T=T, t0=reference.t0, G=np.full((1, J, 1, 1), -Kp),
                       F=_const(J, 0.0), Kv=_const(J, 0.0), r=r, u_ff=sol.u_ff, h=sol.h,
@@ -105,7 +131,7 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
         Q, P, S = weights(job, run)
         model = model_plant(job)
         sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
-                           horizon=run.horizon)
+                           horizon=run.horizon, x0=initial_state(job, reference))
         if law == "lq":
             tab_law = "lq_continuous" if run.method == "continuous" else "lq_discrete"
             model_params = np.zeros(0)
