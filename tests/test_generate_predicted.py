@@ -57,7 +57,7 @@ def _loop(r: np.ndarray) -> np.ndarray:
 
 def test_p_loop_ramp_error_and_peak_u(tmp_path, capsys):
     out = _generate(tmp_path, SAW, capsys)
-    assert "predicted (sampled law on the plant model)" in out
+    assert "predicted (model closed by the law)" in out
     # (45): the P servo's steady ramp error is v / (K Kp), 0.5 / 20 = 25 mrad
     ramp, unit = _number(out, "ramp error")
     assert unit.startswith("mrad") and abs(ramp - 25.0) < 0.01
@@ -100,16 +100,44 @@ def _seg_dist(p: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.linalg.norm(p - (a + s[:, None] * d), axis=1)
 
 
-def test_contour_error_and_corners(tmp_path, capsys):
-    out = _generate(tmp_path, POLY, capsys, "--corners")
-    assert "predicted (optimal trajectory (19))" in out
-    y = read_tables(tmp_path / "out" / "g-lq.lqt").y_opt[:, :, 0]
-    W = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
-    dist = np.min([_seg_dist(y, W[i], W[i + 1]) for i in range(3)], axis=0)
+def _check_contour(out: str, y: np.ndarray, W: np.ndarray, corners: list[int],
+                   turns: list[float]) -> None:
+    """The printed contour figures against point-to-segment distances computed here."""
+    dist = np.min([_seg_dist(y, W[i], W[i + 1]) for i in range(len(W) - 1)], axis=0)
     got, unit = _number(out, "max contour error")
     assert unit == "mm" and abs(got - 1e3 * dist.max()) <= 5e-4 * 1e3 * dist.max()
-    dev, _ = _number(out, "max corner deviation")
-    n = int(re.search(r"\((\d+) corners\)", out).group(1))
-    lines = re.findall(r"corner \d+ at t = [0-9.]+ s.*deviation ([0-9.e+-]+) mm", out)
-    assert len(lines) == n >= 2  # the two 90-degree corners at least
-    assert max(float(v) for v in lines) == dev
+    lines = re.findall(r"corner \d+ at \(([-0-9.e, +]+)\), turn ([0-9]+) deg: contour error "
+                       r"([0-9.e+-]+) mm", out)
+    assert [float(t) for _p, t, _d in lines] == turns
+    for (pt, _t, _d), i in zip(lines, corners, strict=True):
+        assert np.allclose([float(v) for v in pt.split(",")], W[i])
+    worst, _ = _number(out, "max corner contour error")
+    assert worst == max(float(d) for _p, _t, d in lines) <= got
+
+
+def test_contour_error_and_corners(tmp_path, capsys):
+    out = _generate(tmp_path, POLY, capsys, "--corners")
+    assert "predicted (optimal trajectory y* (19))" in out
+    y = read_tables(tmp_path / "out" / "g-lq.lqt").y_opt[:, :, 0]
+    W = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
+    _check_contour(out, y, W, [1, 2], [90.0, 90.0])
+
+
+def test_contour_error_of_a_csv_path(tmp_path, capsys):
+    """A CSV's points joined as a polyline; a 45-degree turn is a corner, a 2-degree one not."""
+    a = np.radians(47.0)  # 2 degrees on from the 45-degree piece before it
+    W = np.array([[0.0, 0.0], [0.1, 0.0], [0.2, 0.1],
+                  [0.2 + 0.1 * np.cos(a), 0.1 + 0.1 * np.sin(a)]])
+    times = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(W, axis=0), axis=1) / 0.1)])
+    rows = "".join(f"{float(tt)!r},{float(x)!r},{float(yy)!r}\n"
+                   for tt, (x, yy) in zip(times, W, strict=True))
+    (tmp_path / "path.csv").write_text("t,x,y\n" + rows)
+    text = POLY.replace("""kind = "polyline"
+waypoints = [[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]]
+speed = 0.1
+t_start = 0.2
+t_end = 4.0""", 'kind = "csv"\npath = "path.csv"')
+    assert 'path = "path.csv"' in text
+    out = _generate(tmp_path, text, capsys, "--corners")
+    y = read_tables(tmp_path / "out" / "g-lq.lqt").y_opt[:, :, 0]
+    _check_contour(out, y, W, [1], [45.0])

@@ -2,11 +2,12 @@
 deviation or contour error, ramp error and peak |u| against the configured limits, measured
 with lqtrack.report.metrics on the predicted trajectory instead of a log.
 
-The trajectory is the optimal one (19) the tables hold (x_opt, y_opt) where they have it; for
-the P laws, whose tables hold none, it is the sampled law on the plant model
-(lqtrack.job.feasibility.predicted_control, the same prediction the limit check uses). The
-control is always that sampled prediction, what the runtime will compute, so the peak printed
-here is the one `lqtrack check` compares with the limits.
+The output is y* of lqtrack.report.prediction (the optimal trajectory (19) the tables hold, or
+for the P laws the plant model closed by the law), measured as `lqtrack report` measures a
+log; multi-axis runs get the contour error against the path's geometry (lqtrack.report.contour,
+CSV paths as the polyline through their points). The control is the sampled law on the plant
+model (lqtrack.job.feasibility.predicted_control), what the runtime will compute, so the peak
+printed here is the one `lqtrack check` compares with the limits.
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from typing import Any
 
 import numpy as np
 
-from lqtrack.errors import InputError
 from lqtrack.job.jobs import Job, RunSpec
 from lqtrack.report import metrics
 from lqtrack.tables import Tables
@@ -27,16 +27,13 @@ LIMIT_KEYS = ("valve_limit", "dac_limit", "output_limit", "torque_limit")
 def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[str, Any]:
     """The predicted figures of `run` (see the module doc), JSON-able."""
     from lqtrack.job.feasibility import arm_torques, predicted_control
-    from lqtrack.solution.laws import model_plant
+    from lqtrack.report import contour
+    from lqtrack.report.prediction import predicted as predicted_output
+    from lqtrack.report.summary import geometric_path
 
     N, J = reference.N, reference.J
     x, u = predicted_control(job, run, tables)
-    if tables.y_opt is not None:
-        y, source = np.asarray(tables.y_opt, float).reshape(tables.N, J), "optimal trajectory (19)"
-    else:
-        D = model_plant(job).D
-        y = np.einsum("pn,kjn->kj", D[:1], x)
-        source = "sampled law on the plant model"
+    y, _u_opt, source = predicted_output(job, run, tables)
     n = min(N, tables.N)
     if job.duration is not None:  # the runtime runs job.duration, not the whole table
         n = max(2, min(n, math.floor(job.duration / job.T + 1e-9)))
@@ -56,12 +53,13 @@ def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[st
     else:
         out["ramp_error"] = (float(np.mean([np.linalg.norm(m["error"]) for m in moving]))
                              if moving else None)
-    out["contour_max"] = None
-    if J > 1:
-        try:
-            out["contour_max"] = float(np.max(reference.path_distance(y)))
-        except InputError:  # a reference without a geometric path (samples)
-            pass
+    out["contour"] = None
+    if J > 1:  # the distance to the path's geometry (lqtrack.report.contour), per path corner
+        res = contour.contour_error(geometric_path(job, reference), y)
+        for c in res["corners"]:
+            c["t"] = None if c["k"] is None else float(t[c["k"]])
+        res["t_max"] = float(t[res["k_max"]])
+        out["contour"] = res
     if tables.law == "computed_torque":
         v, what, unit = arm_torques(job, tables, x, u), "tau", "N m"
     else:
@@ -69,8 +67,8 @@ def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[st
     a = np.abs(v[:n])
     k, j = np.unravel_index(int(np.argmax(a)), a.shape)
     hw = job.run_hardware(run)
-    out["peak"] = {"what": what, "unit": unit, "value": float(a[k, j]),
-                   "t": float(t[min(k, n - 1)]), "axis": int(j),
+    out["peak"] = {"what": what, "unit": unit, "value": float(a[k, j]), "t": float(t[k]),
+                   "axis": int(j),
                    "limits": {key: float(hw[key]) for key in LIMIT_KEYS
                               if hw.get(key) is not None
                               and (key != "torque_limit") == (what == "u")}}
@@ -86,14 +84,21 @@ def _len(x: float | None, unit: str) -> str:
 
 
 def describe(job: Job, run: RunSpec, fig: dict[str, Any], corners: bool = False) -> list[str]:
-    """The lines `lqtrack generate` prints under a run's table file."""
+    """The lines `lqtrack generate` prints under a run's table file: multi-axis runs the
+    contour error (max, and with `corners` per path corner), one axis the corner deviation."""
     parts = []
-    if fig["contour_max"] is not None:
-        parts.append(f"max contour error {_len(fig['contour_max'], job.unit)}")
-    if fig["corners"]:
+    cont = fig["contour"]
+    if cont is not None:
+        devs = [c["deviation"] for c in cont["corners"] if c["deviation"] is not None]
+        parts.append(f"max contour error {_len(cont['max'], job.unit)} at t = "
+                     f"{cont['t_max']:.3f} s")
+        if devs:
+            parts.append(f"max corner contour error {_len(max(devs), job.unit)} "
+                         f"({len(cont['corners'])} corner{'s' if len(devs) != 1 else ''})")
+    elif fig["corners"]:
         parts.append(f"max corner deviation {_len(fig['max_corner_deviation'], job.unit)} "
                      f"({len(fig['corners'])} corner{'s' if len(fig['corners']) != 1 else ''})")
-    elif fig["contour_max"] is None:
+    else:
         parts.append(f"max error {_len(fig['max_error'], job.unit)} (no corners)")
     parts.append(f"ramp error {_len(fig['ramp_error'], job.unit)}")
     pk = fig["peak"]
@@ -103,10 +108,18 @@ def describe(job: Job, run: RunSpec, fig: dict[str, Any], corners: bool = False)
                  + f" at t = {pk['t']:.3f} s on {'joint' if pk['what'] == 'tau' else 'axis'} "
                  f"{pk['axis']} ({lims})")
     lines = [f"  predicted ({fig['source']}): " + ", ".join(parts)]
-    if corners:
-        for i, c in enumerate(fig["corners"]):
-            turn = f", turn {c['turn']:.0f} deg" if c["turn"] is not None else ""
-            lines.append(f"    corner {i} at t = {c['t']:.3f} s{turn}: deviation "
-                         f"{_len(c['deviation'], job.unit)}, overshoot "
-                         f"{_len(c['overshoot'], job.unit)}")
+    if not corners:
+        return lines
+    if cont is not None:
+        for i, c in enumerate(cont["corners"]):
+            at = ", ".join(f"{v:.6g}" for v in c["point"])
+            dev = ("no sample near it" if c["deviation"] is None else
+                   f"contour error {_len(c['deviation'], job.unit)} at t = {c['t']:.3f} s")
+            lines.append(f"    corner {i} at ({at}), turn {c['turn']:.0f} deg: {dev}")
+        return lines
+    for i, c in enumerate(fig["corners"]):
+        turn = f", turn {c['turn']:.0f} deg" if c["turn"] is not None else ""
+        lines.append(f"    corner {i} at t = {c['t']:.3f} s{turn}: deviation "
+                     f"{_len(c['deviation'], job.unit)}, overshoot "
+                     f"{_len(c['overshoot'], job.unit)}")
     return lines
