@@ -79,7 +79,7 @@ CASES = [
     # "did you mean": the closest valid key or value of that very section
     job("suggest-plant-key", edit("omega_h = 62.8", "omega = 62.8"),
         ("<dir>/job.toml: plant.omega: unknown key, did you mean 'omega_h'?",
-         "known: K, omega_h, zeta")),
+         "known: K, omega_h, start, x0, zeta")),
     job("suggest-section", edit("[reference]", "[referenc]"),
         ("[referenc]: unknown section, did you mean 'reference'?",)),
     job("suggest-run-key", edit('law = "p"', 'law = "p"\nlable = "P"'),
@@ -89,7 +89,7 @@ CASES = [
     job("suggest-run-name", JOB, ("job.toml: no [[run]] named 'pp', did you mean 'p'?",),
         extra=("--run", "pp")),
     job("suggest-nothing-close", edit("zeta = 0.3", "zeta = 0.3\nxyzzy = 1"),
-        ("plant.xyzzy: unknown key (known: K, omega_h, zeta)",), ("did you mean",)),
+        ("plant.xyzzy: unknown key (known: K, omega_h, start, x0, zeta)",), ("did you mean",)),
     # CSV layout: the delimiter and the decimal separator actually found
     csv("csv-semicolon", b"t;q\n0;0\n0.5;0.1\n1.0;0\n",
         ("<dir>/ref.csv:2: line 2 has 1 column", "the file seems to use ';' between columns")),

@@ -203,3 +203,64 @@ def test_log_has_no_trajectory_format(tmp_path, capsys):
                    str(tmp_path / "o")])
     err = capsys.readouterr().err.strip().splitlines()
     assert rc == 2 and len(err) == 1 and "needs a table file" in err[0]
+
+
+ARM = """
+[job]
+name = "arm"
+T = 0.01
+unit = "m"
+[plant]
+kind = "two_link_arm"
+l1 = 1.1
+l2 = 1.1
+m1 = 10.0
+m2 = 6.0
+elbow = "{elbow}"
+[reference]
+kind = "polyline"
+waypoints = [[1.4, -0.8], [1.4, 0.2], [0.8, 0.2]]
+speed = 0.5
+t_start = 0.3
+t_end = 5.0
+[[run]]
+name = "ct"
+law = "computed_torque"
+Q = 1e4
+P = 1.0
+"""
+
+
+@pytest.mark.parametrize("elbow", ["positive", "negative"])
+def test_joint_trajectory_of_the_arm_is_in_joint_space(tmp_path, capsys, elbow):
+    """Forward kinematics of the exported q, q', q'' gives back y*, its velocity x2 and its
+    acceleration u* (task space, computed torque (34)): p = f(q), p' = J q',
+    p'' = J q'' + J' q'."""
+    from lqtrack.job.jobs import load_job
+    from lqtrack.run.pipeline import build_reference, tables_for
+
+    jp = tmp_path / "arm.toml"
+    jp.write_text(ARM.replace("{elbow}", elbow))
+    job = load_job(jp)
+    t = tables_for(job, job.runs[0], build_reference(job))
+    path = tmp_path / "arm.lqt"
+    write_tables(path, t)
+    assert cli.main(["export", str(path), "--format", "joint_trajectory", "--npz",
+                     str(tmp_path / "jt.npz")]) == 0
+    with np.load(tmp_path / "jt.npz") as z:
+        q, qd, qdd = z["positions"], z["velocities"], z["accelerations"]
+    l1 = l2 = 1.1
+    q1, q12 = q[:, 0], q[:, 0] + q[:, 1]
+    assert np.all(np.sign(q[:, 1]) == (1 if elbow == "positive" else -1))
+    p = np.stack([l1 * np.cos(q1) + l2 * np.cos(q12), l1 * np.sin(q1) + l2 * np.sin(q12)], -1)
+    np.testing.assert_allclose(p, t.y_opt[:, :, 0], rtol=0, atol=1e-12)
+    w1, w12 = qd[:, 0], qd[:, 0] + qd[:, 1]
+    pd = np.stack([-l1 * np.sin(q1) * w1 - l2 * np.sin(q12) * w12,
+                   l1 * np.cos(q1) * w1 + l2 * np.cos(q12) * w12], -1)
+    np.testing.assert_allclose(pd, t.x_opt[:, :, 1], rtol=0, atol=1e-10)
+    a1, a12 = qdd[:, 0], qdd[:, 0] + qdd[:, 1]
+    pdd = np.stack([-l1 * (np.sin(q1) * a1 + np.cos(q1) * w1**2)
+                    - l2 * (np.sin(q12) * a12 + np.cos(q12) * w12**2),
+                    l1 * (np.cos(q1) * a1 - np.sin(q1) * w1**2)
+                    + l2 * (np.cos(q12) * a12 - np.sin(q12) * w12**2)], -1)
+    np.testing.assert_allclose(pdd, t.u_opt[:, :, 0], rtol=0, atol=1e-8)
