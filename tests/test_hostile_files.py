@@ -315,7 +315,7 @@ def test_254_character_names_work(base: Path, tmp_path: Path) -> None:
     shutil.copy(base / "in" / "j-a.run.json", tmp_path / f"{stem}.run.json")
     p = lqtrack("report", f"{stem}.log.csv", "-o", "rep", "--no-figures", cwd=tmp_path)
     assert p.returncode == 0, p.stderr
-    assert os.listdir(tmp_path / "rep") == ["metrics.json"]
+    assert sorted(os.listdir(tmp_path / "rep")) == ["metrics.json", "report.html"]
 
 
 def test_disk_full_is_an_io_error_and_leaves_nothing(tmp_path: Path) -> None:
