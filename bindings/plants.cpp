@@ -410,6 +410,19 @@ HydraulicParams hydraulic_params(const py::dict& d) {
   joint("K", &HydraulicJointParams::K);
   joint("v_max", &HydraulicJointParams::v_max);
   joint("asymmetry", &HydraulicJointParams::asymmetry);
+  joint("friction", &HydraulicJointParams::friction);
+  joint("friction_velocity", &HydraulicJointParams::friction_velocity);
+  joint("omega_2", &HydraulicJointParams::omega_2);
+  joint("zeta_2", &HydraulicJointParams::zeta_2);
+  for (int j = 0; j < hp.joints; ++j) hp.joint[j].dead_time = 0;
+  per_item(d, cls, "dead_time", hp.joints, "joint",
+           [&](int j, double v) {
+             if (!(v >= 0.0 && v <= kMaxDeadTime && v == std::floor(v))) {
+               throw py::value_error("HydraulicPlant: dead_time must be an integer 0.." +
+                                     std::to_string(kMaxDeadTime) + " (ticks)");
+             }
+             hp.joint[j].dead_time = static_cast<int>(v);
+           });
   if (d.contains("x0")) {
     const Array z0 = d["x0"].cast<Array>();
     const bool per = z0.ndim() == 2;

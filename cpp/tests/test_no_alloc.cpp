@@ -229,6 +229,10 @@ int main() {
                      "[plant]\nkind = \"hydraulic\"\naxes = 2\n[controller]\nrate_hz = 100\nu_max = 0.05\n"
                      "[faults]\nsaturation_time = 0.5\nreaction = \"zero\"\npost_fault_time = 100.0\n"});
   }
+  // The machine unlike the model: dead time, Coulomb friction, a second resonance, valve asymmetry.
+  cases.push_back({"hydraulic_mismatch", "no_alloc_p_2_joints.lqt",
+                   "[plant]\nkind = \"hydraulic\"\naxes = 2\nmodel_mismatch = true\ndead_time = [1, 2]\n"
+                   "friction = 0.05\nomega_2 = 150\nzeta_2 = 0.1\nasymmetry = 0.1\n[controller]\nrate_hz = 100\n"});
   // The safe states' own paths: a target still to be taken (tick 0, after a dropout, after a
   // stale run), stale samples in the safe state, and the delayed output dropped at the fault.
   {

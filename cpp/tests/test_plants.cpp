@@ -88,6 +88,70 @@ void test_valve() {
   check(std::strstr(err.message, "asymmetry = 1") != nullptr, err.message);
 }
 
+// The machine unlike the model (7)-(9): a dead time shifts the valve signal by whole ticks, the
+// friction takes its signal off the steady velocity, a second resonance adds its own ramp lag.
+void test_hydraulic_mismatch() {
+  const double omega = 80.0, zeta = 0.3, K = 0.4, T = 0.01;
+  Error err;
+  HydraulicParams base;
+  base.joints = 1;
+  base.joint[0] = {omega, zeta, K};
+  base.T = T;
+  // dead time 2: the plant fed u_k moves exactly as the plant without it fed u_{k-2} (0 before)
+  HydraulicParams hd = base;
+  hd.joint[0].dead_time = 2;
+  HydraulicPlant delayed, plain;
+  check(delayed.configure(hd, err) == Status::kOk, err.message);
+  check(plain.configure(base, err) == Status::kOk, err.message);
+  double u[400];
+  for (int k = 0; k < 400; ++k) u[k] = std::sin(0.05 * k) + 0.3 * std::cos(0.31 * k);
+  double worst = 0.0, ya = 0.0, yb = 0.0;
+  for (int run = 0; run < 2; ++run) {  // twice: reset() empties the delay line
+    delayed.reset();
+    plain.reset();
+    for (int k = 0; k < 400; ++k) {
+      const double shifted = k >= 2 ? u[k - 2] : 0.0;
+      delayed.step(&u[k]);
+      plain.step(&shifted);
+      delayed.true_outputs(&ya);
+      plain.true_outputs(&yb);
+      worst = std::fmax(worst, std::fabs(ya - yb));
+    }
+  }
+  check_value(worst == 0.0, "dead_time = 2 is the input delayed by two ticks, bit for bit", worst, 0.0);
+  hd.joint[0].dead_time = 3;
+  check(delayed.configure(hd, err) == Status::kConfigRange && std::strstr(err.message, "dead_time = 3"),
+        err.message);
+
+  // friction f: the steady velocity solves z2 = K (v - f tanh(z2 / vc)) (fixed point here)
+  HydraulicParams hf = base;
+  hf.joint[0].friction = 0.2;
+  hf.joint[0].friction_velocity = 0.02;
+  HydraulicPlant fr;
+  check(fr.configure(hf, err) == Status::kOk, err.message);
+  const double v = 1.5;
+  for (int k = 0; k < 500; ++k) fr.step(&v);
+  double z2 = K * v;
+  for (int i = 0; i < 200; ++i) z2 = K * (v - 0.2 * std::tanh(z2 / 0.02));
+  check_close(fr.linear().state(0)[1], z2, 1e-9, "friction: steady z2 = K (v - f tanh(z2/vc))");
+
+  // second resonance: under constant v the link lags the ramp K v t by 2 zeta/omega_h + 2 zeta_2/omega_2
+  HydraulicParams hr = base;
+  hr.joint[0].omega_2 = 150.0;
+  hr.joint[0].zeta_2 = 0.1;
+  HydraulicPlant res;
+  check(res.configure(hr, err) == Status::kOk, err.message);
+  check(res.linear().states() == 5, "a second resonance makes a 5th-order joint");
+  for (int k = 0; k < 500; ++k) res.step(&v);
+  double y = 0.0;
+  res.true_outputs(&y);
+  const double want = K * v * (500 * T - 2.0 * zeta / omega - 2.0 * 0.1 / 150.0);
+  check_close(y, want, 1e-9, "second resonance: ramp lag 2 zeta/omega_h + 2 zeta_2/omega_2");
+  hr.sense = SenseMode::kState;
+  check(res.configure(hr, err) == Status::kConfigRange && std::strstr(err.message, "omega_2"),
+        err.message);
+}
+
 void test_integrators() {
   Error err;
   LinearPlant si, di;
@@ -533,6 +597,7 @@ void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 int main() {
   test_hydraulic_ramp();
   test_valve();
+  test_hydraulic_mismatch();
   test_integrators();
   test_arm_inertia();
   test_arm_kinematics();

@@ -14,7 +14,8 @@ from typing import NoReturn
 from lqtrack import __version__
 from lqtrack.errors import EXIT_IO, EXIT_SIGNAL, LqtrackError, OutputError, printable
 
-COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo")
+COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo",
+                             "sweep", "identify")
 
 
 class _Parser(argparse.ArgumentParser):

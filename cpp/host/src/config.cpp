@@ -532,6 +532,18 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
       jp.omega_h = omega[j], jp.zeta = zeta[j], jp.K = K[j], jp.v_max = vmax[j], jp.asymmetry = asym[j];
       for (int i = 0; i < 3; ++i) jp.z0[i] = x0[j][i];
     }
+    int dead[kMaxAxes];
+    double fric[kMaxAxes], fric_v[kMaxAxes], w2[kMaxAxes], z2[kMaxAxes];
+    LQ_TRY(rd.per_int(plant, "plant", row("plant", "dead_time"), J, dead));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "friction"), J, fric));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "friction_velocity"), J, fric_v));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "omega_2"), J, w2));
+    LQ_TRY(rd.per(plant, "plant", row("plant", "zeta_2"), J, z2));
+    for (int j = 0; j < J; ++j) {
+      HydraulicJointParams& jp = h.joint[j];
+      jp.dead_time = dead[j], jp.friction = fric[j], jp.friction_velocity = fric_v[j];
+      jp.omega_2 = w2[j], jp.zeta_2 = z2[j];
+    }
     axis = hydraulic_axis(omega[0], zeta[0], K[0]);
   } else {
     hw.kind = PlantKind::kLinear;
@@ -980,6 +992,32 @@ bool same_value(const std::string& a, const std::string& b) {
   }
 }
 
+// What the machine has beyond the model (7)-(9), only where present: a table never records
+// these, so a plant with any of them needs plant.model_mismatch = true.
+void add_hydraulic_mismatch(std::string& out, const HydraulicParams& h, int J) {
+  double v[kMaxAxes] = {};
+  bool any = false;
+  for (int j = 0; j < J; ++j) any = any || h.joint[j].dead_time != 0;
+  if (any) {
+    for (int j = 0; j < J; ++j) v[j] = h.joint[j].dead_time;
+    add_field(out, "dead_time", v, J);
+  }
+  any = false;
+  for (int j = 0; j < J; ++j) any = any || h.joint[j].friction != 0.0;
+  if (any) {
+    for (int j = 0; j < J; ++j) v[j] = h.joint[j].friction;
+    add_field(out, "friction", v, J);
+    for (int j = 0; j < J; ++j) v[j] = h.joint[j].friction_velocity;
+    add_field(out, "friction_velocity", v, J);
+  }
+  if (std::isfinite(h.joint[0].omega_2)) {
+    for (int j = 0; j < J; ++j) v[j] = h.joint[j].omega_2;
+    add_field(out, "omega_2", v, J);
+    for (int j = 0; j < J; ++j) v[j] = h.joint[j].zeta_2;
+    add_field(out, "zeta_2", v, J);
+  }
+}
+
 }  // namespace
 
 std::string plant_model_text(const RunConfig& cfg) {
@@ -1001,6 +1039,7 @@ std::string plant_model_text(const RunConfig& cfg) {
       add_field(out, "omega_h", v, J);
       for (int j = 0; j < J; ++j) v[j] = hw.hydraulic.joint[j].zeta;
       add_field(out, "zeta", v, J);
+      add_hydraulic_mismatch(out, hw.hydraulic, J);
       break;
     }
     case PlantModel::kSingleIntegrator:

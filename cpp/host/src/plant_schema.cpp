@@ -52,6 +52,25 @@ const SchemaKey kSchema[] = {
     {"plant", "asymmetry", "hydraulic", T::kNumber, S::kPerAxis, -1, 1, true, true, false, false,
      0.0, "0", "", "a number in (-1, 1)", "",
      "valve flow gain K(1+a) for v > 0, K(1-a) for v < 0"},
+    // hydraulic: how the machine differs from the model (7)-(9) (robustness studies)
+    {"plant", "dead_time", "hydraulic", T::kInteger, S::kPerAxis, 0, 2, false, false, false, false,
+     0, "0", "", "an integer 0..2", "ticks",
+     "pure delay of the valve signal: the command of tick k reaches the valve at tick k + "
+     "dead_time"},
+    {"plant", "friction", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, false, false, false,
+     false, 0.0, "0", "", "a finite number >= 0", "valve units",
+     "Coulomb friction, as the valve signal it takes to overcome it: the valve sees "
+     "v - friction tanh(q' / friction_velocity), q' at the tick's start"},
+    {"plant", "friction_velocity", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, true, false,
+     false, false, 0.01, "0.01", "", "a finite number > 0", "rad/s",
+     "velocity scale of the regularised Coulomb friction"},
+    {"plant", "omega_2", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, true, false, true, false,
+     kInf, "inf", "", "a number > 0 or inf", "rad/s",
+     "unmodelled second resonance between actuator and measured link, l'' = omega_2^2 (q - l) - "
+     "2 zeta_2 omega_2 l' (a 5th-order joint; the output is l; inf: none; every joint or none; "
+     "needs sense = \"outputs\")"},
+    {"plant", "zeta_2", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, true, false, false, false,
+     0.05, "0.05", "", "a finite number > 0", "", "relative damping of the second resonance"},
     // lti
     {"plant", "A", "lti", T::kMatrix, S::kMatrix, -kInf, kInf, false, false, false, true, kNone,
      "—", "", "an array of n arrays of n numbers (n <= 8)", "", "x' = A x + B u"},

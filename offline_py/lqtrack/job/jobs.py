@@ -172,6 +172,38 @@ PLANT_KEYS: dict[str, Schema] = {
     },
 }
 
+# [truth]: the emulated machine where it differs from the controller's model [plant] (any
+# subset of the plant's keys) and, for a hydraulic joint, what the model (7)-(9) leaves out.
+# Written into PLANT.toml (plant_config.plant_toml) with plant.model_mismatch = true.
+TRUTH_EXTRA_KEYS: dict[str, Schema] = {
+    "hydraulic": {
+        "dead_time": (_int(0, 2), None),            # ticks of pure delay of the valve signal
+        "friction": (_NONNEG, None),                 # Coulomb friction, valve units
+        "friction_velocity": (_POS, None),           # rad/s, its regularisation
+        "omega_2": (_POS, None),                     # rad/s, unmodelled second resonance
+        "zeta_2": (_POS, None),                      # its damping
+    },
+}
+
+
+def truth_keys(kind: str) -> Schema:
+    """The keys [truth] takes for a plant kind: the [plant] keys and the mismatch keys, each
+    optional (an absent key: the machine is the model there)."""
+    own = {k: (check, None) for k, (check, _) in PLANT_KEYS[kind].items() if k != "elbow"}
+    return {**own, **TRUTH_EXTRA_KEYS.get(kind, {})}
+
+
+def parse_truth(path: Path, raw: Any, kind: str) -> dict[str, Any]:
+    """The given [truth] keys, checked; {} when the section is absent."""
+    body = _section(path, "truth", raw, truth_keys(kind))
+    out = {k: v for k, v in body.items() if k in raw}
+    if "zeta_2" in out and "omega_2" not in out:
+        raise InputError(f"{path}: truth.zeta_2: needs truth.omega_2 (the second resonance)")
+    if "friction_velocity" in out and "friction" not in out:
+        raise InputError(f"{path}: truth.friction_velocity: needs truth.friction")
+    return out
+
+
 def _or_inf(check: Callable[[Any], float]) -> Callable[[Any], float]:
     def check_inf(v: Any) -> float:
         if isinstance(v, float) and math.isinf(v) and v > 0:
@@ -285,6 +317,7 @@ class Job:
     runs: tuple[RunSpec, ...]
     hash: str = field(repr=False)
     run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
+    truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -350,7 +383,7 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
-    top = {"job", "plant", "hardware", "reference", "weights", "servo", "run"}
+    top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
     for key in data:
         if key not in top:
             raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
@@ -361,6 +394,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     job = _section(path, "job", data["job"], JOB_KEYS)
     plant = _kind_section(path, "plant", data["plant"], "kind", PLANT_KEYS)
     _arm_defaults(plant)
+    truth = parse_truth(path, data["truth"], plant["kind"]) if "truth" in data else {}
     hardware = _section(path, "hardware", data.get("hardware", {}), HARDWARE_KEYS)
     _hardware_fits(path, "hardware", data.get("hardware", {}), plant["kind"])
     reference = _kind_section(path, "reference", data["reference"], "kind", REFERENCE_KEYS)
@@ -399,9 +433,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         except OSError as exc:
             raise InputError(f"{path}: reference.path: cannot read {p}: "
                              f"{exc.strerror or exc}") from None
-    canon = json.dumps({"job": job, "plant": plant, "hardware": hardware, "reference": reference,
-                        "weights": weights, "servo": servo,
-                        "runs": [r.__dict__ for r in runs]}, sort_keys=True)
+    whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
+             "weights": weights, "servo": servo, "runs": [r.__dict__ for r in runs]}
+    if truth:  # a job without [truth] keeps the hash it had before [truth] existed
+        whole["truth"] = truth
+    canon = json.dumps(whole, sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
@@ -413,12 +449,14 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                "plant": plant, "reference": reference, "weights": weights, "servo": servo,
                "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
                               if reference["kind"] == "csv" else None)}
+    if truth:  # what the run's log depends on, not its tables
+        depends["truth"] = truth
     run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
                duration=job["duration"], unit=unit, u_unit=u_unit,
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
-               runs=tuple(runs), hash=digest, run_hashes=run_hashes)
+               runs=tuple(runs), hash=digest, run_hashes=run_hashes, truth=truth)
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:

@@ -40,6 +40,8 @@ HARDWARE_MAP = {
     "noise_std": "card.noise_std",
     "seed": "card.seed",
 }
+# [truth] keys of a hydraulic joint beyond (7)-(9), written as the PLANT.toml keys of that name.
+TRUTH_PLANT_KEYS = ("dead_time", "friction", "friction_velocity", "omega_2", "zeta_2")
 # Limits a job leaves unset (None) by default: the PLANT.toml then has no such key (no limit).
 _LIMITS = ("valve_limit", "torque_limit", "output_limit", "dac_limit")
 
@@ -173,10 +175,14 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
     """PLANT.toml text for `run` of `job` with `axes` axes; `sense` "outputs" (P laws) or
     "state" (full-state LQ laws); `q0` the arm's initial joint angles."""
     hw = job.run_hardware(run)
-    pl = job.plant
+    truth = getattr(job, "truth", {})
+    pl = {**job.plant, **truth}  # the emulated machine: [truth] where it differs from the model
     kind = pl["kind"]
     lines = [f"# {job.name} / {run.name}: written by lqtrack from {job.path.name}",
              f"# job hash {job.hash}", "", "[plant]", f"kind = {_v(kind)}"]
+    if truth:  # the tables' model is not this machine: said explicitly, recorded in the log
+        lines += [f"# [truth] {', '.join(sorted(truth))}: the machine is not the tables' model",
+                  "model_mismatch = true"]
     if kind == "two_link_arm":
         for key in ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g", "viscous",
                     "coulomb", "payload"):
@@ -196,6 +202,7 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
                       f"K = {_v(K)}", f"asymmetry = {_v(a)}"]
             if hw["valve_limit"] is not None:
                 lines.append(f"v_max = {_v(hw['valve_limit'])}")
+            lines += [f"{key} = {_v(pl[key])}" for key in TRUTH_PLANT_KEYS if key in pl]
         elif kind == "single_integrator":
             lines.append(f"K = {_v(pl['K'])}")
     lines += ["", "[card]", f"adc_quantum = {_v(hw['quantization'])}",

@@ -240,6 +240,8 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
                 "run_hash": job.run_hash(spec), "job": job.name, "run": spec.name,
                 "law": spec.law, "title": spec.title,
                 "tables": str(tab.resolve()), "plant": str(plant.resolve()), "fault": fault}
+        if job.truth:  # the machine the log was taken on, where it is not the tables' model
+            meta["truth"] = job.truth
         files.write_text(log.with_name(f"{stem(job, spec)}.run.json"),
                          json.dumps(meta, indent=1) + "\n", "run side file")
         logs[spec.name] = log

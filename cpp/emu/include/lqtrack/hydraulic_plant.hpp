@@ -2,6 +2,13 @@
 // servovalve with saturation |v| <= v_max and an optional asymmetry (flow gain K(1+a) for v > 0,
 // K(1-a) for v < 0: the valve imperfection the paper blames for the small deviation when
 // r' > 0). The valve signal is constant over a tick, so each tick is an exact ZOH step.
+//
+// The machine can differ from the model (7)-(9) the tables are computed for, as a real one does:
+// a pure delay of the valve signal (dead_time ticks), Coulomb friction as the valve signal it
+// takes to overcome it (friction tanh(q'/friction_velocity), evaluated at the tick's start and
+// held over the tick like the valve signal), and an unmodelled second resonance between the
+// actuator and the measured link, l'' = omega_2^2 (z1 - l) - 2 zeta_2 omega_2 l' (a 5th-order
+// joint whose output is l; still an exact ZOH step).
 #pragma once
 
 #include <cstdint>
@@ -18,7 +25,14 @@ struct HydraulicJointParams {
   double v_max = std::numeric_limits<double>::infinity();  // valve saturation (> 0)
   double asymmetry = 0.0;  // a in (-1, 1): gain K(1+a) for v > 0, K(1-a) for v < 0
   double z0[3] = {0.0, 0.0, 0.0};  // initial (q, q', q'')
+  int dead_time = 0;              // pure delay of the valve signal, ticks, 0..kMaxDeadTime
+  double friction = 0.0;          // Coulomb friction, valve units (>= 0)
+  double friction_velocity = 0.01;  // rad/s (> 0): friction regularised as tanh(q' / this)
+  double omega_2 = std::numeric_limits<double>::infinity();  // second resonance, rad/s; inf: none
+  double zeta_2 = 0.05;           // its relative damping (> 0)
 };
+
+constexpr int kMaxDeadTime = 2;  // ticks
 
 struct HydraulicParams {
   int joints = 1;                           // J, 1..kMaxAxes
@@ -41,7 +55,7 @@ class HydraulicPlant : public Plant {
   void true_outputs(double* y) const override { lin_.true_outputs(y); }
   double time() const override { return lin_.time(); }
 
-  void reset() { lin_.reset(); }
+  void reset();
   std::int64_t steps() const { return lin_.steps(); }
   const LinearPlant& linear() const { return lin_; }
   // The valve: saturation then asymmetric gain factor, as applied to joint j's signal.
@@ -52,6 +66,11 @@ class HydraulicPlant : public Plant {
   double v_max_[kMaxAxes] = {};
   double gain_pos_[kMaxAxes] = {};  // 1 + a, for v > 0
   double gain_neg_[kMaxAxes] = {};  // 1 - a, for v < 0
+  int dead_time_[kMaxAxes] = {};
+  double pending_[kMaxAxes][kMaxDeadTime] = {};  // commands not yet applied, oldest last
+  double friction_[kMaxAxes] = {};
+  double friction_velocity_[kMaxAxes] = {};
+  bool resonance_ = false;  // 5 states per joint: (z1, z2, z3, l, l')
 };
 
 }  // namespace lqtrack

@@ -1,0 +1,36 @@
+"""The identification figure: the validation experiment, measured against the model's output,
+and the residual."""
+
+from __future__ import annotations
+
+import os
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from lqtrack.report.plots import plt, save
+
+
+def identify_figure(path: str | os.PathLike[str], ident: Any, *, unit: str = "rad") -> Path:
+    val = ident.validation
+    t = np.arange(len(val.y)) * val.T
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(9.0, 7.0), sharex=True,
+                                     gridspec_kw={"height_ratios": [3, 2, 2]})
+    a1.plot(t, val.y, lw=0.8, label="measured y (validation)")
+    a1.plot(t, ident.validation_yhat, lw=0.8, ls="--", label="identified model")
+    a1.set_ylabel(unit)
+    a1.legend(fontsize=8)
+    f = ident.fit
+    a1.set_title("identified " + ", ".join(f"{k} = {f.estimate[k]:.4g} ± {f.stderr[k]:.2g}"
+                                           for k in f.estimate)
+                 + f"; validation fit {ident.validation_fit_percent:.1f} %", fontsize=9)
+    a2.plot(t, 1e3 * (val.y - ident.validation_yhat), lw=0.6, color="C3")
+    a2.set_ylabel(f"residual [m{unit}]")
+    a3.plot(t, val.v, lw=0.6, color="C2")
+    a3.set_ylabel("valve signal")
+    a3.set_xlabel("t [s]")
+    for a in (a1, a2, a3):
+        a.grid(alpha=0.3)
+    fig.tight_layout()
+    return save(fig, path)
