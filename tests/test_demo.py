@@ -147,3 +147,17 @@ def test_a_faulted_run_keeps_its_log_and_fails_the_command(tmp_path, capsys):
     assert main(["report", str(out / "csv_import-p.log.csv"), "-o", str(out)]) == 0
     m = json.loads((out / "metrics.json").read_text())["runs"]["csv_import/p"]
     assert m["faulted"] and "end of tables" in m["fault"]
+
+
+def test_demo_has_the_fig7_experiment_under_mismatch(demo):
+    """The mismatch study of the demo: each error alone, the full-model law's corner deviation
+    over the simplified one's; on the model itself (no error) it is the demo's own ratio."""
+    out, _ = demo
+    doc = json.loads((out / "tr400-mismatch.json").read_text())
+    assert png_size(out / "tr400-mismatch.png")[0] > 800
+    metrics = json.loads((out / "metrics.json").read_text())["runs"]
+    exact = (metrics["tr400/lq_full"]["max_corner_deviation"]
+             / metrics["tr400/lq_simplified"]["max_corner_deviation"])
+    for name, lim in doc["advantage_vanishes"].items():
+        zero = lim["ratio"]["0.0"]
+        assert zero == pytest.approx(exact, rel=1e-12), name

@@ -38,9 +38,17 @@ def run_demo(experiment: str, out: Path) -> dict[str, Any]:
     metrics document plus the list of files written ("files")."""
     names = EXPERIMENTS if experiment == "all" else (experiment,)
     logs = []
+    mismatch = None
     for name in names:
         job = load_job(job_path(name))
         logs += list(run(job, out).values())
+        if name == "tr400":  # Fig. 7's experiment: the machine unlike the model
+            from lqtrack.study import experiment
+
+            mismatch = experiment.full_vs_simplified(job, out)
+            experiment.write(job, out, mismatch)
     doc = report(logs, out)
+    if mismatch is not None:
+        doc["mismatch"] = mismatch["limits"]
     doc["files"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
     return doc
