@@ -76,32 +76,36 @@ def test_estimates_within_the_bounds_and_their_3_sigma(identified: list, i: int)
     assert ident.validation_fit_percent > 99.0
 
 
-def _corner_dev(job, machine_truth: dict, tmp: Path) -> float:
+def _corner_dev(job, law: str, machine_truth: dict, tmp: Path) -> float:
+    """Corner deviation of `job`'s run `law` (its tables from the job's [plant]) on the machine."""
     from lqtrack.study.simulate import with_truth
 
-    spec = job.run("lq_full")
-    tables = generate(job, tmp, ["lq_full"])["lq_full"]
+    spec = job.run(law)
+    tables = generate(job, tmp, [law])[law]
     jt = with_truth(job, machine_truth)
     log = run_log(jt, spec, tables)
     return run_metrics(jt, spec, build_reference(job), log)["max_corner_deviation"]
 
 
-@pytest.mark.parametrize("i", [0, 1])
+@pytest.mark.parametrize("i", range(len(TRUTHS)))
 def test_identified_tables_recover_the_true_models_improvement(identified: list, i: int,
                                                                tmp_path: Path) -> None:
+    """On the machine: the true model's full-model law improves the corner over the
+    simplified law by D; the identified model's full-model law recovers at least 0.8 D."""
     job, truth, ident = identified[i]
-    text = identification.identified_job_text(job, ident)
     path = tmp_path / f"{job.name}.identified.toml"
-    path.write_text(text)
+    path.write_text(identification.identified_job_text(job, ident))
     id_job = load_job(path)
     true_path = tmp_path / "true.toml"
     true_path.write_text(tr400_text("true", plant=_truth_text(truth)))
     true_job = load_job(true_path)
-    nominal = _corner_dev(job, truth, tmp_path / "n")
-    ideal = _corner_dev(true_job, truth, tmp_path / "t")
-    got = _corner_dev(id_job, truth, tmp_path / "i")
-    assert nominal - ideal > 1e-3  # the wrong model costs over 1 mrad at the corner
-    assert nominal - got >= 0.8 * (nominal - ideal)
+    simplified = _corner_dev(true_job, "lq_simplified", truth, tmp_path / "s")
+    ideal = _corner_dev(true_job, "lq_full", truth, tmp_path / "t")
+    got = _corner_dev(id_job, "lq_full", truth, tmp_path / "i")
+    nominal = _corner_dev(job, "lq_full", truth, tmp_path / "n")  # the un-identified model
+    assert simplified - ideal > 1e-3  # the full model is worth over 1 mrad at the corner
+    assert simplified - got >= 0.8 * (simplified - ideal)
+    assert abs(got - ideal) < abs(nominal - ideal)  # and identification beats not doing it
 
 
 def test_dead_time_is_found(tmp_path: Path) -> None:
