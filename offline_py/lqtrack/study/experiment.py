@@ -1,6 +1,7 @@
 """The paper's Fig. 7 experiment on an emulated machine unlike the model: the full-model and
 the simplified LQ laws, each error alone (ω_h, ζ, K relative; the dead time in ticks), where
-the full model's advantage at the corners vanishes. Part of `lqtrack demo`
+the full model's advantage at the corners vanishes; and a seeded Monte Carlo of every error
+together. Part of `lqtrack demo`
 (`<job>-mismatch.png`, `<job>-mismatch.json`); docs/paper-reproduction.md, "The experiment"."""
 
 from __future__ import annotations
@@ -16,11 +17,12 @@ from lqtrack.job.jobs import Job
 from lqtrack.run.pipeline import stem
 from lqtrack.study import sweep
 
-VARY = (sweep.Vary("omega_h", -0.4, 0.4), sweep.Vary("zeta", -0.6, 0.6),
-        sweep.Vary("K", -0.4, 0.4), sweep.Vary("dead_time", 0, 2))
+VARY = (sweep.Vary("omega_h", -0.6, 0.6), sweep.Vary("zeta", -0.6, 0.6),
+        sweep.Vary("K", -0.6, 0.6), sweep.Vary("dead_time", 0, 2),
+        sweep.Vary("friction", 0.0, 1.2))
 
 
-def full_vs_simplified(job: Job, tables_dir: Path, *, points: int = 17,
+def full_vs_simplified(job: Job, tables_dir: Path, *, points: int = 25,
                        workers: int | None = None) -> dict[str, Any]:
     """Rows and the advantage limits of the single-error sweep of the job's lq_full and
     lq_simplified runs (the first of each), on the tables in `tables_dir`."""
@@ -43,7 +45,7 @@ def write(job: Job, out: Path, result: dict[str, Any]) -> list[Path]:
            "rows": result["rows"]}
     paths = [files.write_text(out / f"{job.name}-mismatch.json",
                               json.dumps(doc, indent=1) + "\n", "mismatch study")]
-    fig, axes = plt.subplots(1, len(VARY), figsize=(13.0, 3.6), sharey=True)
+    fig, axes = plt.subplots(1, len(VARY), figsize=(15.0, 3.6), sharey=True)
     rows = result["rows"]
     for ax, v in zip(axes, VARY, strict=True):
         lim = result["limits"][v.name]
@@ -54,8 +56,9 @@ def write(job: Job, out: Path, result: dict[str, Any]) -> list[Path]:
         for edge in (lim["below"], lim["above"]):
             if edge is not None:
                 ax.axvline(edge * scale, color="C0", lw=0.8, ls=":")
-        ax.set_xlabel(f"machine {v.name} error [%]" if v.relative else "machine dead time "
-                      "[ticks]")
+        ax.set_xlabel(f"machine {v.name} error [%]" if v.relative else
+                      {"dead_time": "machine dead time [ticks]",
+                       "friction": "machine Coulomb friction [V]"}[v.name])
         ax.grid(alpha=0.3)
     axes[0].set_ylabel("corner deviation, full / simplified")
     n = len({r["sample"] for r in rows})

@@ -297,7 +297,7 @@ def format_summary(summary: dict[str, Any]) -> str:
     fs = summary.get("full_vs_simplified")
     if fs:
         lines.append(f"{fs['full']} beats {fs['simplified']} at the corners on "
-                     f"{100 * fs['fraction_full_better']:.0f} % of the machines (deviation "
+                     f"{100 * fs['fraction_full_better']:.1f} % of the machines (deviation "
                      f"ratio median {fs['ratio_median']:.3f}, worst {fs['ratio_max']:.3f})")
         for name, lim in fs.get("advantage_vanishes", {}).items():
             lines.append(f"  {name}: the advantage vanishes at {_edge(lim['below'])} below and "
