@@ -44,12 +44,15 @@ def main() -> None:
         tables = generate(job, out, [r.name for r in runs])
         rate = {}
         for workers in (1, 2):
-            times = []
+            times, cpu = [], []
             for _ in range(args.repeats):
-                t0 = time.perf_counter()
+                t0, c0 = time.perf_counter(), time.process_time()
                 rows = sweep.sweep(job, runs, tables, vary, errors, workers=workers)
                 times.append(time.perf_counter() - t0)
+                cpu.append(time.process_time() - c0)
             rate[workers] = len(rows) / statistics.median(times)
+            if workers == 1:  # all in this process: its CPU time is the work
+                cpu_ms = 1e3 * statistics.median(cpu) / len(rows)
         reference = build_reference(job)
         times = []
         for _ in range(args.repeats):
@@ -69,7 +72,8 @@ def main() -> None:
         base = n / statistics.median(times)
     load = os.getloadavg()[0]
     print(f"sweep, {len(rows)} runs of {reference.N} ticks (load average {load:.1f}):")
-    print(f"  in memory, 1 process : {rate[1]:8.0f} runs/s ({rate[1] / base:.0f}x the baseline)")
+    print(f"  in memory, 1 process : {rate[1]:8.0f} runs/s ({rate[1] / base:.0f}x the baseline), "
+          f"{cpu_ms:.2f} ms CPU per run")
     print(f"  in memory, 2 processes: {rate[2]:8.0f} runs/s ({rate[2] / base:.0f}x)")
     print(f"  baseline, one lqtrack-controller process per run: {base:.1f} runs/s")
 
