@@ -8,6 +8,7 @@ import time
 
 from lqtrack import files
 from lqtrack.commands import output_dir
+from lqtrack.errors import InputError
 from lqtrack.run.pipeline import generate, load_job, run_names, stem
 from lqtrack.study import sweep
 
@@ -19,10 +20,10 @@ def run(args: argparse.Namespace) -> int:
     names = [v.name for v in vary]
     dup = {n for n in names if names.count(n) > 1}
     if dup:
-        raise sweep.InputError(f"--vary {sorted(dup)[0]}: given twice")
+        raise InputError(f"--vary {sorted(dup)[0]}: given twice")
     runs = [r for r in run_names(job, args.run) if r.law != "lq"]
     if not runs:
-        raise sweep.InputError(f"{job.path}: no run to sweep (laws with P feedback on the "
+        raise InputError(f"{job.path}: no run to sweep (laws with P feedback on the "
                                "measured position)")
     errors = sweep.design(vary, args.mode, points=args.points, samples=args.samples,
                           seed=args.seed)
