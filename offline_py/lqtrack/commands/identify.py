@@ -11,11 +11,13 @@ from lqtrack import files
 from lqtrack.commands import output_dir
 from lqtrack.job.jobs import parse_job
 from lqtrack.run.pipeline import load_job
-from lqtrack.study.identification import asjson, identified_job_text, identify
-from lqtrack.study.identify import parameter_table
 
 
 def run(args: argparse.Namespace) -> int:
+    # scipy.optimize and scipy.signal on use only: every `lqtrack` start registers this command
+    from lqtrack.study.identification import asjson, identified_job_text, identify
+    from lqtrack.study.identify import parameter_table
+
     out = output_dir(args.output)
     job = load_job(args.job)
     outs = files.OutputSet([job.path])

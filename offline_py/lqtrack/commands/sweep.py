@@ -10,10 +10,11 @@ from lqtrack import files
 from lqtrack.commands import output_dir
 from lqtrack.errors import InputError
 from lqtrack.run.pipeline import generate, load_job, run_names, stem
-from lqtrack.study import sweep
 
 
 def run(args: argparse.Namespace) -> int:
+    from lqtrack.study import sweep
+
     out = output_dir(args.output)
     job = load_job(args.job)
     vary = [sweep.parse_vary(v) for v in args.vary] if args.vary else list(sweep.DEFAULT_VARY)
