@@ -13,7 +13,16 @@ from lqtrack.errors import InputError
 from lqtrack.job.jobs import Job
 from lqtrack.study import excitation
 from lqtrack.study.closed_loop import experiment, servo_run
-from lqtrack.study.identify import PARAMS, Data, Fit, data_from_log, fit, fit_percent, simulate
+from lqtrack.study.identify import (
+    PARAMS,
+    Data,
+    Fit,
+    data_from_log,
+    fit,
+    fit_percent,
+    simulate,
+    start_from,
+)
 from lqtrack.study.job_text import replace_plant
 
 
@@ -58,7 +67,7 @@ def identify(job: Job, *, seconds: float = 20.0, kind: str = "prbs", seed: int =
 
     est = data_from_log(job, run, experiment(job, run, excite(seed), seed=hw["seed"]))
     val = data_from_log(job, run, experiment(job, run, excite(seed + 1), seed=hw["seed"] + 1))
-    start = {k: float(job.plant[k]) for k in PARAMS}  # the user's model, never [truth]
+    start = start_from(job)
     f = fit(est, start, max_delay=max_delay)
     yv = simulate(f.estimate, val.v, val.T, f.dead_time)
     settings = {"job": job.name, "servo_run": run.name, "excitation": kind,
