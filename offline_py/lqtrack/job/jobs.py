@@ -210,6 +210,39 @@ for _kind in LINEAR_KINDS:
     PLANT_KEYS[_kind]["x0"] = (_state, None)
 
 
+# [truth]: the emulated machine where it differs from the controller's model [plant] (any
+# subset of the plant's keys) and, for a hydraulic joint, what the model (7)-(9) leaves out.
+# Written into PLANT.toml (plant_config.plant_toml) with plant.model_mismatch = true.
+TRUTH_EXTRA_KEYS: dict[str, Schema] = {
+    "hydraulic": {
+        "dead_time": (_int(0, 2), None),            # ticks of pure delay of the valve signal
+        "friction": (_NONNEG, None),                 # Coulomb friction, valve units
+        "friction_velocity": (_POS, None),           # rad/s, its regularisation
+        "omega_2": (_POS, None),                     # rad/s, unmodelled second resonance
+        "zeta_2": (_POS, None),                      # its damping
+    },
+}
+
+
+def truth_keys(kind: str) -> Schema:
+    """The keys [truth] takes for a plant kind: the [plant] keys and the mismatch keys, each
+    optional (an absent key: the machine is the model there)."""
+    own = {k: (check, None) for k, (check, _) in PLANT_KEYS[kind].items()
+           if k not in ("elbow", "start", "x0")}  # where the machine starts is the job's
+    return {**own, **TRUTH_EXTRA_KEYS.get(kind, {})}
+
+
+def parse_truth(path: Path, raw: Any, kind: str) -> dict[str, Any]:
+    """The given [truth] keys, checked; {} when the section is absent."""
+    body = _section(path, "truth", raw, truth_keys(kind))
+    out = {k: v for k, v in body.items() if k in raw}
+    if "zeta_2" in out and "omega_2" not in out:
+        raise InputError(f"{path}: truth.zeta_2: needs truth.omega_2 (the second resonance)")
+    if "friction_velocity" in out and "friction" not in out:
+        raise InputError(f"{path}: truth.friction_velocity: needs truth.friction")
+    return out
+
+
 def _or_inf(check: Callable[[Any], float]) -> Callable[[Any], float]:
     def check_inf(v: Any) -> float:
         if isinstance(v, float) and math.isinf(v) and v > 0:
@@ -366,6 +399,7 @@ class Job:
     run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
     design: dict[str, Any] | None = None        # [design], when given
     time_scaling: dict[str, Any] | None = None  # [time_scaling], when given
+    truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -431,7 +465,7 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
-    top = {"job", "plant", "hardware", "reference", "weights", "servo", "run"}
+    top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
     top |= {"design", "time_scaling"}
     for key in data:
         if key not in top:
@@ -444,6 +478,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     plant = _kind_section(path, "plant", data["plant"], "kind", PLANT_KEYS)
     _arm_defaults(plant)
     _linear_plant(path, plant)
+    truth = parse_truth(path, data["truth"], plant["kind"]) if "truth" in data else {}
     hardware = _section(path, "hardware", data.get("hardware", {}), HARDWARE_KEYS)
     _hardware_fits(path, "hardware", data.get("hardware", {}), plant["kind"])
     reference = _kind_section(path, "reference", data["reference"], "kind", REFERENCE_KEYS)
@@ -489,13 +524,15 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         except OSError as exc:
             raise InputError(f"{path}: reference.path: cannot read {p}: "
                              f"{exc.strerror or exc}") from None
-    canon = json.dumps({"job": job, "plant": plant, "hardware": hardware, "reference": reference,
-                        "weights": weights, "servo": servo,
-                        "runs": [r.__dict__ for r in runs],
-                        # only when given: the hashes of jobs without them stay as they were
-                        **({"design": design} if design is not None else {}),
-                        **({"time_scaling": scaling} if scaling is not None else {})},
-                       sort_keys=True)
+    whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
+             "weights": weights, "servo": servo, "runs": [r.__dict__ for r in runs]}
+    # only when given: the hashes of jobs without them stay as they were
+    for key, value in (("design", design), ("time_scaling", scaling)):
+        if value is not None:
+            whole[key] = value
+    if truth:
+        whole["truth"] = truth
+    canon = json.dumps(whole, sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
@@ -510,13 +547,15 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     for key, value in (("design", design), ("time_scaling", scaling)):
         if value is not None:  # what the run's reference and weights are made from
             depends[key] = value
+    if truth:  # what the run's log depends on, not its tables
+        depends["truth"] = truth
     run_hashes = {r.name: run_hash(depends, r, {**hardware, **r.hardware}) for r in runs}
     return Job(path=path, name=job["name"], description=job["description"], T=job["T"],
                duration=job["duration"], unit=unit, u_unit=u_unit,
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
-               time_scaling=scaling)
+               time_scaling=scaling, truth=truth)
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:
