@@ -236,11 +236,12 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
                                f"{name} = {d[key]}, law computed_torque expects {want}")
 
 
-def _first_nonfinite(name: str, a: np.ndarray) -> None:
+def _first_nonfinite(name: str, a: np.ndarray, row0: int = 0) -> None:
+    """Refuse the first non-finite element; row0: the first row's index in the section."""
     bad = ~np.isfinite(a)
     if bad.any():
         idx = np.unravel_index(int(np.argmax(bad.ravel())), a.shape)
-        where = ", ".join(str(int(i)) for i in idx)
+        where = ", ".join(str(int(i) + (row0 if d == 0 else 0)) for d, i in enumerate(idx))
         raise _Refused("kTableNonFinite",
                        f"section {name} element [{where}] = {_g(float(a[idx]))}")
 
@@ -360,17 +361,91 @@ def _as_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
-def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
-    """The bytes of a table file (docs/table-format.md); raises InputError on bad tables."""
+def check_head(law: str, T: float, t0: float, dims: dict[str, int], dtype: str) -> None:
+    """The header facts a writer accepts (InputError otherwise): dtype, law, T, t0, dims."""
     if dtype not in DTYPES:
         raise InputError(f"tables: dtype = {dtype!r}, expected 'float64' or 'float32'")
-    if tables.law not in LAWS:
-        raise InputError(f"tables: law = {tables.law!r}, expected one of {', '.join(LAWS)}")
-    T, t0 = float(tables.T), float(tables.t0)
+    if law not in LAWS:
+        raise InputError(f"tables: law = {law!r}, expected one of {', '.join(LAWS)}")
     if not (math.isfinite(T) and T > 0):
         raise InputError(f"tables: T = {_g(T)}, expected finite and > 0")
     if not math.isfinite(t0):
         raise InputError(f"tables: t0 = {_g(t0)}, expected finite")
+    try:
+        _check_dims(law, dims, None)
+    except _Refused as exc:
+        raise InputError(f"tables: {exc}") from None
+
+
+def encode_section(name: str, a: np.ndarray, dtype: str, row0: int = 0) -> bytes:
+    """The stored bytes of section `name` (or of its rows from row0 on, for a chunk): refused
+    (InputError naming the element, counted from the section's first row) where a value or its
+    float32 rounding is not finite."""
+    with np.errstate(over="ignore"):  # overflow to inf is refused just below
+        stored = a.astype(_NP_DTYPE[DTYPES[dtype]])  # float32: IEEE round to nearest, even
+    try:
+        if not (_all_finite(a) and _all_finite(stored)):
+            _first_nonfinite(name, a, row0)
+            _first_nonfinite(name, stored, row0)
+    except _Refused as exc:
+        raise InputError(f"tables: {exc} (as {dtype})") from None
+    return np.ascontiguousarray(stored).tobytes()
+
+
+def _all_finite(a: np.ndarray) -> bool:
+    with np.errstate(over="ignore", invalid="ignore"):
+        return bool(np.isfinite(a.sum())) or bool(np.all(np.isfinite(a)))
+
+
+def text_sections(provenance: Any, plant_model: str) -> list[tuple[str, bytes]]:
+    """The provenance JSON and (format 1.1) the plant_model text, as stored."""
+    if not isinstance(provenance, dict):
+        raise InputError("tables: provenance must be a dict")
+    try:
+        prov = json.dumps(provenance, sort_keys=True, ensure_ascii=False,
+                          allow_nan=False, default=json_default).encode("utf-8")
+    except (TypeError, ValueError) as exc:
+        raise InputError(f"tables: provenance is not JSON-serialisable: {exc}") from None
+    out = [("provenance", prov)]
+    if plant_model:
+        pm = str(plant_model)
+        if len(pm) > MAX_PLANT_MODEL or not all(0x20 <= ord(c) <= 0x7E for c in pm):
+            raise InputError(f"tables: plant_model must be printable ASCII of at most "
+                             f"{MAX_PLANT_MODEL} characters, got {pm[:60]!r}")
+        out.append(("plant_model", pm.encode("ascii")))
+    return out
+
+
+def section_layout(lengths: list[tuple[str, int]]) -> tuple[list[tuple[int, int, int]], int]:
+    """(section id, offset, length) of each section, each at the next multiple of ALIGN after
+    the header and the directory, and the file size; refused over MAX_TABLE_BYTES."""
+    offset = _align(HEADER_SIZE + len(lengths) * DIR_ENTRY_SIZE)
+    entries = []
+    for name, length in lengths:
+        entries.append((SECTION_IDS[name], offset, length))
+        offset = _align(offset + length)
+    file_size = entries[-1][1] + entries[-1][2]
+    if file_size > MAX_TABLE_BYTES:
+        raise InputError(f"tables: file would have {file_size} bytes, readers accept at most "
+                         f"{MAX_TABLE_BYTES}")
+    return entries, file_size
+
+
+def pack_head(law: str, T: float, t0: float, dims: dict[str, int], dtype: str,
+              entries: list[tuple[int, int, int]], file_size: int, minor: int) -> bytearray:
+    """Header and directory (CRC field 0), up to the first section's offset."""
+    out = bytearray(entries[0][1])
+    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, 0, 0, DTYPES[dtype],
+                      LAWS[law], len(entries), dims["J"], dims["n"], dims["nf"], dims["m"],
+                      dims["p"], dims["k"], dims["N"], dims["Ng"], T, t0, file_size, 0)
+    for i, (sid, off, length) in enumerate(entries):
+        _DIR.pack_into(out, HEADER_SIZE + i * DIR_ENTRY_SIZE, sid, 0, off, length)
+    return out
+
+
+def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
+    """The bytes of a table file (docs/table-format.md); raises InputError on bad tables."""
+    T, t0 = float(tables.T), float(tables.t0)
     for name in ("G", "r", "h"):
         if np.ndim(getattr(tables, name)) != (4 if name == "G" else 3):
             raise InputError(f"tables: {name} has shape {np.shape(getattr(tables, name))}, "
@@ -378,60 +453,25 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
     model = np.asarray(tables.model, dtype=np.float64).reshape(-1)
     dims = {"J": tables.J, "n": tables.n, "nf": tables.nf, "m": tables.m, "p": tables.p,
             "k": model.size, "N": tables.N, "Ng": tables.Ng}
-    try:
-        _check_dims(tables.law, dims, None)
-    except _Refused as exc:
-        raise InputError(f"tables: {exc}") from None
+    check_head(tables.law, T, t0, dims, dtype)
     traj = [getattr(tables, s) is not None for s in TRAJECTORY]
     if any(traj) and not all(traj):
         raise InputError("tables: x_opt, y_opt and u_opt must be given together or not at all")
     shapes = _shapes(dims)
-    np_dtype = _NP_DTYPE[DTYPES[dtype]]
     payload: list[tuple[str, bytes]] = []
     for name in ARRAY_SECTIONS:
         value = model if name == "model" else getattr(tables, name)
         if value is None or (name == "model" and model.size == 0):
             continue
-        a = _as_array(name, value, shapes[name])
-        with np.errstate(over="ignore"):  # overflow to inf is refused just below
-            stored = a.astype(np_dtype)  # float32: IEEE round to nearest, ties to even
-        try:
-            _first_nonfinite(name, a)
-            _first_nonfinite(name, stored)
-        except _Refused as exc:
-            raise InputError(f"tables: {exc} (as {dtype})") from None
-        payload.append((name, np.ascontiguousarray(stored).tobytes()))
-    if not isinstance(tables.provenance, dict):
-        raise InputError("tables: provenance must be a dict")
-    try:
-        prov = json.dumps(tables.provenance, sort_keys=True, ensure_ascii=False,
-                          allow_nan=False, default=json_default).encode("utf-8")
-    except (TypeError, ValueError) as exc:
-        raise InputError(f"tables: provenance is not JSON-serialisable: {exc}") from None
-    payload.append(("provenance", prov))
-    if tables.plant_model:
-        pm = str(tables.plant_model)
-        if len(pm) > MAX_PLANT_MODEL or not all(0x20 <= ord(c) <= 0x7E for c in pm):
-            raise InputError(f"tables: plant_model must be printable ASCII of at most "
-                             f"{MAX_PLANT_MODEL} characters, got {pm[:60]!r}")
-        payload.append(("plant_model", pm.encode("ascii")))
-
-    offset = _align(HEADER_SIZE + len(payload) * DIR_ENTRY_SIZE)
-    entries = []
-    for name, blob in payload:
-        entries.append((SECTION_IDS[name], offset, len(blob)))
-        offset = _align(offset + len(blob))
-    file_size = entries[-1][1] + entries[-1][2]
-    if file_size > MAX_TABLE_BYTES:
-        raise InputError(f"tables: file would have {file_size} bytes, readers accept at most "
-                         f"{MAX_TABLE_BYTES}")
+        payload.append((name, encode_section(name, _as_array(name, value, shapes[name]),
+                                             dtype)))
+    payload += text_sections(tables.provenance, tables.plant_model)
+    entries, file_size = section_layout([(name, len(blob)) for name, blob in payload])
+    head = pack_head(tables.law, T, t0, dims, dtype, entries, file_size,
+                     VERSION_MINOR if tables.plant_model else 0)
     out = bytearray(file_size)
-    minor = VERSION_MINOR if tables.plant_model else 0
-    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, 0, 0, DTYPES[dtype],
-                      LAWS[tables.law], len(payload), dims["J"], dims["n"], dims["nf"], dims["m"],
-                      dims["p"], dims["k"], dims["N"], dims["Ng"], T, t0, file_size, 0)
-    for i, ((sid, off, length), (_name, blob)) in enumerate(zip(entries, payload, strict=True)):
-        _DIR.pack_into(out, HEADER_SIZE + i * DIR_ENTRY_SIZE, sid, 0, off, length)
+    out[:len(head)] = head
+    for (_sid, off, length), (_name, blob) in zip(entries, payload, strict=True):
         out[off:off + length] = blob
     return reseal(out)
 

@@ -14,14 +14,18 @@ def run(args: argparse.Namespace) -> int:
     out = output_dir(args.output)
     job = load_job(args.job)
     # the checks of `lqtrack check` first: a refusal writes nothing; their tables are reused
+    # the limits are checked on the blocks as they are written (one pass over the samples)
     try:
         reports, warnings = check(job, run_names(job, args.run),
-                                  allow_saturation=args.allow_saturation, dtype=args.dtype)
+                                  allow_saturation=args.allow_saturation, dtype=args.dtype,
+                                  limits_later=True)
+        written, sat = generate(job, out, args.run, dtype=args.dtype,
+                                prebuilt={rep.run: rep.tables for rep in reports},
+                                watches={rep.run: rep.watch for rep in reports},
+                                allow_saturation=args.allow_saturation)
     except Infeasible as exc:
         return refuse("generate", exc)
-    warn("generate", warnings)
-    written = generate(job, out, args.run, dtype=args.dtype,
-                       prebuilt={rep.run: rep.tables for rep in reports})
+    warn("generate", warnings + sat)
     for name, path in written.items():
         print(f"{name}: {path}")
     return 0

@@ -60,7 +60,8 @@ class RunReport:
     rho: float | None = None            # largest closed-loop eigenvalue modulus
     bound: str = ""                     # the sampled stability bound, where one is known
     peak: list[tuple[str, float, float, float, int]] = field(default_factory=list)
-    tables: Tables | None = None
+    tables: Any = None  # the run's TableSource (lqtrack.table_stream)
+    watch: Any = None  # its LimitWatch
 
 
 # --------------------------------------------------------------------------- 1. numbers
@@ -429,8 +430,9 @@ def check_gain_loop(job: Job, run: RunSpec, tables: Tables, report: RunReport) -
     hw = job.run_hardware(run)
     Ad, Bd, _ = _zoh(job)
     rho = 0.0
+    G0 = tables.G0[0] if hasattr(tables, "G0") else tables.G[0]  # a TableSource or Tables
     for j in range(tables.J):
-        rho = max(rho, spectral_radius(closed_loop(Ad, Bd, tables.G[0, j], hw["delay"])))
+        rho = max(rho, spectral_radius(closed_loop(Ad, Bd, G0[j], hw["delay"])))
     report.rho = rho
     if rho < _STABLE:
         return None
@@ -454,45 +456,82 @@ def predicted_control(job: Job, run: RunSpec, tables: Tables
     plant model closed by the table's law from the runtime's initial state (at rest at zero;
     the arm on the path's first point): u_k = G y_k + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k
     (P laws, y = D x) or u_k = G_k x_k + u_ff_k; with delay, u_k reaches the plant at k+1."""
-    from lqtrack.solution.discrete import simulate
+    from lqtrack.table_stream import from_tables
 
-    Ad, Bd, D = _zoh(job)
-    hw = job.run_hardware(run)
-    N, J, T = tables.N, tables.J, tables.T
-    r = tables.r
-    n, m = Ad.shape[0], Bd.shape[1]
-    c = tables.u_ff.copy()
-    if tables.law in ("p_feedback", "fixed_feedback"):
-        rp = np.concatenate([r[:1], r[:-1]])
-        c += np.einsum("jmp,kjp->kjm", tables.F, r) + np.einsum(
-            "jmp,kjp->kjm", tables.Kv, (r - rp) / T)
-        G = np.einsum("gjmp,pn->gjmn", tables.G, D)  # feedback on the measured output
-    else:
-        G = tables.G
-    x0 = np.zeros((J, n))
-    if tables.law == "computed_torque":
-        x0[:, 0] = r[0, :, 0]
-    if hw["delay"]:
-        Aa = np.zeros((J, n + m, n + m))
-        Aa[:, :n, :n], Aa[:, :n, n:] = Ad, Bd
-        Ba = np.zeros((J, n + m, m))
-        Ba[:, n:] = np.eye(m)
-        Ga = np.zeros((G.shape[0], J, m, n + m))
-        Ga[..., :n] = G
-        Ad_, Bd_, G_, x0_ = Aa, Ba, Ga, np.concatenate([x0, np.zeros((J, m))], -1)
-    else:
-        Ad_, Bd_, G_, x0_ = np.broadcast_to(Ad, (J, n, n)), np.broadcast_to(Bd, (J, n, m)), G, x0
-    ks = np.zeros(J, dtype=int)
-    if G_.shape[0] > 1:  # the converged (constant) leading part of a finite-horizon gain
-        for j in range(J):
-            moved = np.any(G_[:, j] != G_[0, j], axis=(1, 2))
-            ks[j] = int(np.argmax(moved)) if moved.any() else N - 1
-    x = simulate(np.ascontiguousarray(Ad_), np.ascontiguousarray(Bd_), G_, c, x0_, ks)
-    if G_.shape[0] == 1:
-        u = np.einsum("jmn,kjn->kjm", G_[0], x) + c
-    else:
-        u = np.einsum("kjmn,kjn->kjm", G_, x) + c
-    return x[..., :n], u
+    loop = ClosedLoop(job, run, from_tables(tables))
+    block = {"r": tables.r, "u_ff": tables.u_ff}
+    if tables.Ng > 1:
+        block["G"] = tables.G
+    return loop.step(block)
+
+
+class ClosedLoop:
+    """The runtime's closed loop on the plant model (predicted_control), run block by block:
+    step(block) takes the table rows of the next block and returns their (x, u), carrying the
+    state and the previous reference sample to the next block."""
+
+    def __init__(self, job: Job, run: RunSpec, src: Any) -> None:
+        Ad, Bd, self.D = _zoh(job)
+        self.delay = job.run_hardware(run)["delay"]
+        self.src = src
+        J = src.J
+        n, m = Ad.shape[0], Bd.shape[1]
+        self.n = n
+        # at rest at zero; the arm at rest on the path's first point (set by the first block)
+        self.x: np.ndarray | None = None if src.law == "computed_torque" else np.zeros((J, n))
+        if self.delay:
+            Aa = np.zeros((J, n + m, n + m))
+            Aa[:, :n, :n], Aa[:, :n, n:] = Ad, Bd
+            Ba = np.zeros((J, n + m, m))
+            Ba[:, n:] = np.eye(m)
+            self.Ad, self.Bd = Aa, Ba
+            if self.x is not None:
+                self.x = np.concatenate([self.x, np.zeros((J, m))], -1)
+        else:
+            self.Ad = np.ascontiguousarray(np.broadcast_to(Ad, (J, n, n)))
+            self.Bd = np.ascontiguousarray(np.broadcast_to(Bd, (J, n, m)))
+        self.r_prev: np.ndarray | None = None
+
+    def _gain(self, G: np.ndarray) -> np.ndarray:
+        if self.src.law in ("p_feedback", "fixed_feedback"):
+            G = np.einsum("gjmp,pn->gjmn", G, self.D)  # feedback on the measured output
+        if not self.delay:
+            return G
+        Ga = np.zeros((*G.shape[:3], self.Ad.shape[1]))
+        Ga[..., : self.n] = G
+        return Ga
+
+    def step(self, block: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+        from lqtrack.solution.discrete import simulate
+
+        src, r = self.src, block["r"]
+        T = src.T
+        if self.x is None:  # computed torque: at rest on the path's first point
+            J = src.J
+            self.x = np.zeros((J, self.Ad.shape[1]))
+            self.x[:, 0] = r[0, :, 0]
+        c = np.array(block["u_ff"], dtype=np.float64)
+        if src.law in ("p_feedback", "fixed_feedback"):
+            first = r[:1] if self.r_prev is None else self.r_prev[None]
+            rp = np.concatenate([first, r[:-1]])
+            c += np.einsum("jmp,kjp->kjm", src.F, r) + np.einsum(
+                "jmp,kjp->kjm", src.Kv, (r - rp) / T)
+        G_ = self._gain(block["G"] if "G" in block else src.G0)
+        L, J = r.shape[0], r.shape[1]
+        ks = np.zeros(J, dtype=int)
+        if G_.shape[0] > 1:  # the leading part of the block with the block's first gain
+            for j in range(J):
+                moved = np.any(G_[:, j] != G_[0, j], axis=(1, 2))
+                ks[j] = int(np.argmax(moved)) if moved.any() else L - 1
+        x = simulate(self.Ad, self.Bd, G_, c, self.x, ks)
+        if G_.shape[0] == 1:
+            u = np.einsum("jmn,kjn->kjm", G_[0], x) + c
+        else:
+            u = np.einsum("kjmn,kjn->kjm", G_, x) + c
+        self.x = np.einsum("jab,jb->ja", self.Ad, x[-1]) + np.einsum(
+            "jam,jm->ja", self.Bd, u[-1])
+        self.r_prev = r[-1].copy()
+        return x[..., : self.n], u
 
 
 def arm_torques(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray) -> np.ndarray:
@@ -526,38 +565,76 @@ def arm_torques(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray) -> np.nd
 
 
 def check_limits(job: Job, run: RunSpec, tables: Tables, report: RunReport) -> list[str]:
-    hw = job.run_hardware(run)
-    keys = ("valve_limit", "dac_limit", "output_limit", "torque_limit")
-    limits = [(k, hw[k]) for k in keys if hw.get(k) is not None]
-    if not limits:
-        return []
-    x, u = predicted_control(job, run, tables)
-    if tables.law == "computed_torque":
-        v, unit, what = arm_torques(job, tables, x, u), "N m", "joint"
-    else:
-        v, unit, what = u[:, :, 0], job.u_unit or "(units of u)", "axis"
-    if job.duration is not None:  # the runtime runs job.duration, not the whole table
-        v = v[: max(1, min(len(v), math.floor(job.duration / tables.T + 1e-9)))]
-    a = np.abs(v)
-    k, j = np.unravel_index(int(np.argmax(a)), a.shape)
-    t = tables.t0 + k * tables.T
-    out = []
-    for key, lim in limits:
-        report.peak.append((key, float(a[k, j]), float(lim), float(t), int(j)))
-        if a[k, j] > lim * (1.0 + 1e-12):
-            out.append(f"{job.path}: run {run.name!r}: the reference asks {v[k, j]:.3g} {unit} at "
-                       f"t = {t:.3f} s on {what} {j}; hardware.{key} = {lim:g} {unit}: slow the "
-                       "reference or raise the limit")
-    return out
+    from lqtrack.table_stream import from_tables
+
+    watch = LimitWatch(job, run, from_tables(tables))
+    if watch.limits:
+        for k0, block in watch.src.blocks(watch.src.N):
+            watch(k0, block)
+    return watch.finish(report)
+
+
+class LimitWatch:
+    """The predicted control against the hardware limits, block by block: call it with each
+    block of the table (it is write_source's on_block), then finish(report) gives the
+    refusals (or warnings)."""
+
+    def __init__(self, job: Job, run: RunSpec, src: Any) -> None:
+        hw = job.run_hardware(run)
+        keys = ("valve_limit", "dac_limit", "output_limit", "torque_limit")
+        self.job, self.run, self.src = job, run, src
+        self.limits = [(k, hw[k]) for k in keys if hw.get(k) is not None]
+        self.loop = ClosedLoop(job, run, src) if self.limits else None
+        # the runtime runs job.duration, not the whole table
+        self.rows = src.N if job.duration is None else max(
+            1, min(src.N, math.floor(job.duration / src.T + 1e-9)))
+        self.best: tuple[float, float, int, int] | None = None  # |v|, v, k, j
+
+    def __call__(self, k0: int, block: dict[str, np.ndarray]) -> None:
+        if self.loop is None or k0 >= self.rows:
+            return
+        x, u = self.loop.step(block)
+        if self.src.law == "computed_torque":
+            v = arm_torques(self.job, self.src, x, u)
+        else:
+            v = u[:, :, 0]
+        v = v[: self.rows - k0]
+        a = np.abs(v)
+        k, j = np.unravel_index(int(np.argmax(a)), a.shape)
+        if self.best is None or a[k, j] > self.best[0]:
+            self.best = (float(a[k, j]), float(v[k, j]), int(k0 + k), int(j))
+
+    def finish(self, report: RunReport) -> list[str]:
+        if self.best is None:
+            return []
+        peak, value, k, j = self.best
+        job, run = self.job, self.run
+        if self.src.law == "computed_torque":
+            unit, what = "N m", "joint"
+        else:
+            unit, what = job.u_unit or "(units of u)", "axis"
+        t = self.src.t0 + k * self.src.T
+        out = []
+        for key, lim in self.limits:
+            report.peak.append((key, peak, float(lim), float(t), int(j)))
+            if peak > lim * (1.0 + 1e-12):
+                out.append(f"{job.path}: run {run.name!r}: the reference asks {value:.3g} {unit} "
+                           f"at t = {t:.3f} s on {what} {j}; hardware.{key} = {lim:g} {unit}: "
+                           "slow the reference or raise the limit")
+        return out
 
 
 # ------------------------------------------------------------------------------ all steps
 
 
 def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
-          dtype: str = "float64") -> tuple[list[RunReport], list[str]]:
-    """Every check for `runs` of `job`; returns the per-run reports (with the solved tables)
-    and the saturation warnings, or raises Infeasible with one line per refusal."""
+          dtype: str = "float64", limits_later: bool = False
+          ) -> tuple[list[RunReport], list[str]]:
+    """Every check for `runs` of `job`; returns the per-run reports (with each run's tables as
+    a lqtrack.table_stream.TableSource, not yet made) and the saturation warnings, or raises
+    Infeasible with one line per refusal. limits_later: the limits are not checked here but
+    left to each report's `watch` (LimitWatch), for the writer to run over the blocks it
+    writes (one pass over the samples instead of two)."""
     lines = check_numbers(job, runs)
     if lines:
         raise Infeasible(lines)
@@ -568,7 +645,7 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
                  if (m := check_size(job, r, *counted, dtype, rep))]
         if lines:
             raise Infeasible(lines)
-    from lqtrack.run.pipeline import build_reference, tables_for
+    from lqtrack.run.pipeline import build_reference, source_for
 
     reference = build_reference(job)
     if counted is None:  # the CSV's count, now that the builder has read it
@@ -584,15 +661,25 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
             lines.append(msg)
             continue
         try:
-            tables = tables_for(job, run, reference)
+            src = source_for(job, run, reference)
         except (InputError, SolverError) as exc:
             lines.append(f"{job.path}: run {run.name!r}: {exc}")
             continue
-        rep.tables = tables
-        if not p_loop and (msg := check_gain_loop(job, run, tables, rep)):
+        rep.tables = src
+        if not p_loop and (msg := check_gain_loop(job, run, src, rep)):
             lines.append(msg)
             continue
-        sat = check_limits(job, run, tables, rep)
+        rep.watch = LimitWatch(job, run, src)
+        if limits_later:
+            continue
+        try:
+            if rep.watch.limits:
+                for k0, block in src.blocks(job.chunk_samples):
+                    rep.watch(k0, block)
+        except (InputError, SolverError) as exc:
+            lines.append(f"{job.path}: run {run.name!r}: {exc}")
+            continue
+        sat = rep.watch.finish(rep)
         (warnings if allow_saturation else lines).extend(sat)
     if lines:
         raise Infeasible(lines)

@@ -152,6 +152,8 @@ JOB_KEYS: Schema = {
     "unit": (_str(), None),    # of the reference and outputs, for tables and figures
     "u_unit": (_str(), None),  # of the control u
     "max_table_mb": (_POS, 256.0),  # MB (10^6 bytes) per table file, checked before solving
+    # samples per block when the tables are made and written (memory bounded by a block)
+    "chunk_samples": (_int(256, 1 << 24), 1 << 16),
 }
 
 PLANT_KEYS: dict[str, Schema] = {
@@ -285,6 +287,7 @@ class Job:
     runs: tuple[RunSpec, ...]
     hash: str = field(repr=False)
     run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
+    chunk_samples: int = 1 << 16
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -418,7 +421,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                duration=job["duration"], unit=unit, u_unit=u_unit,
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
-               runs=tuple(runs), hash=digest, run_hashes=run_hashes)
+               runs=tuple(runs), hash=digest, run_hashes=run_hashes,
+               chunk_samples=job["chunk_samples"])
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:

@@ -21,7 +21,8 @@ from lqtrack.errors import EXIT_FAULT, InputError, RuntimeFault, SolverError, wi
 from lqtrack.job import jobs
 from lqtrack.job.jobs import Job, RunSpec, check_made_for
 from lqtrack.model import references
-from lqtrack.tables import Tables, read_tables, write_tables
+from lqtrack.table_stream import TableSource, from_tables, materialise, write_source
+from lqtrack.tables import Tables, read_tables
 
 
 def load_job(path: str | os.PathLike[str]) -> Job:
@@ -103,46 +104,69 @@ def stem(job: Job, run: RunSpec) -> str:
     return f"{job.name}-{run.name}"
 
 
-def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
-    from dataclasses import replace
-
+def source_for(job: Job, run: RunSpec, reference: references.Reference) -> TableSource:
+    """The run's tables as a TableSource (made block by block when written)."""
     from lqtrack.job.plant_config import plant_model
-    from lqtrack.solution.laws import build_tables
+    from lqtrack.solution.laws import stream_tables
 
-    return replace(build_tables(job, run, reference),
-                   plant_model=plant_model(job, run, axes=reference.J))
+    return stream_tables(job, run, reference).replace(
+        plant_model=plant_model(job, run, axes=reference.J))
+
+
+def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
+    """The run's tables, whole."""
+    return materialise(source_for(job, run, reference), job.chunk_samples)
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
-             dtype: str = "float64", prebuilt: dict[str, Tables | None] | None = None
-             ) -> dict[str, Path]:
-    """Write one table file per run into directory `out`; returns run name -> path.
+             dtype: str = "float64", prebuilt: dict[str, Any] | None = None,
+             watches: dict[str, Any] | None = None, allow_saturation: bool = False
+             ) -> tuple[dict[str, Path], list[str]]:
+    """Write one table file per run into directory `out`; returns (run name -> path, the
+    saturation warnings).
 
-    Every output path is checked, and every run solved, before the first file is written; the
+    Every output path is checked, and every run set up, before the first file is written; the
     tables are staged and renamed together, so a refusal leaves no table of the others behind.
-    `prebuilt`: tables already solved per run name (by lqtrack.job.feasibility.check), not solved
-    again.
+    Each table is made and written block by block ([job] chunk_samples samples at a time), so
+    memory does not grow with the job's length. `prebuilt`: a TableSource (or Tables) per run
+    name from lqtrack.job.feasibility.check; `watches`: its LimitWatch per run, run over the
+    blocks as they are written: a refusal (without allow_saturation) raises Infeasible, and
+    nothing is left behind.
     """
+    from lqtrack.job.feasibility import Infeasible
+
     runs = run_names(job, only)
     outs = files.OutputSet(job_inputs(job))
     paths = {run.name: outs.add(out / f"{stem(job, run)}.lqt", "table file") for run in runs}
     reference = build_reference(job)
-    built = []
+    sources = []
     for run in runs:
-        if prebuilt and prebuilt.get(run.name) is not None:
-            built.append((run, prebuilt[run.name]))
-            continue
+        given = (prebuilt or {}).get(run.name)
         try:
-            built.append((run, tables_for(job, run, reference)))
+            if given is None:
+                given = source_for(job, run, reference)
+            sources.append((run, given if isinstance(given, TableSource)
+                            else from_tables(given)))
         except (InputError, SolverError) as exc:
             raise with_context(exc, str(job.path), f"run {run.name!r}") from None
+    refusals: list[str] = []
+    warnings: list[str] = []
     with outs:
         outs.mkdir(out)
-        while built:  # encode and stage one at a time: a table's memory goes once it is staged
-            run, tables = built.pop(0)
-            write_tables(paths[run.name], tables, dtype=dtype)
-            del tables
-    return paths
+        for run, src in sources:
+            watch = (watches or {}).get(run.name)
+            try:
+                write_source(paths[run.name], src, dtype, job.chunk_samples, on_block=watch)
+            except (InputError, SolverError) as exc:
+                raise with_context(exc, str(job.path), f"run {run.name!r}") from None
+            if watch is not None:
+                from lqtrack.job.feasibility import RunReport
+
+                sat = watch.finish(RunReport(run.name))
+                (warnings if allow_saturation else refusals).extend(sat)
+        if refusals:
+            raise Infeasible(refusals)
+    return paths, warnings
 
 
 def arm_initial_q(job: Job, p: np.ndarray) -> tuple[float, float]:
@@ -208,12 +232,15 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     if generating:  # the run outputs were checked first; generate solves all, then writes
         from lqtrack.job.feasibility import check
 
-        reports, warnings = check(job, runs, allow_saturation=allow_saturation)
-        for line in warnings:
+        reports, warnings = check(job, runs, allow_saturation=allow_saturation,
+                                  limits_later=True)
+        _, sat = generate(job, out, [r.name for r in runs],
+                          prebuilt={rep.run: rep.tables for rep in reports},
+                          watches={rep.run: rep.watch for rep in reports},
+                          allow_saturation=allow_saturation)
+        for line in warnings + sat:
             if on_warning is not None:
                 on_warning(line)
-        generate(job, out, [r.name for r in runs],
-                 prebuilt={rep.run: rep.tables for rep in reports})
     out.mkdir(parents=True, exist_ok=True)
     logs = {}
     faults = []

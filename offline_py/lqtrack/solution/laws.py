@@ -25,6 +25,7 @@ from lqtrack import __version__
 from lqtrack.errors import InputError
 from lqtrack.job.jobs import Job, RunSpec, servo_gain
 from lqtrack.model import plants
+from lqtrack.table_stream import TableSource
 from lqtrack.tables import Tables
 
 ARM_MODEL_KEYS = ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1", "I2", "g")
@@ -70,8 +71,18 @@ def _const(J: int, value: float) -> np.ndarray:
 
 
 def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
-    """Tables for `run` on `reference` (a lqtrack.model.references.Reference)."""
-    from lqtrack.solution import baseline, solver
+    """Tables for `run` on `reference` (a lqtrack.model.references.Reference), whole."""
+    from lqtrack.table_stream import materialise
+
+    return materialise(stream_tables(job, run, reference))
+
+
+def stream_tables(job: Job, run: RunSpec, reference: Any) -> TableSource:
+    """The tables of `run` on `reference` as a TableSource: made chunk by chunk when written
+    (lqtrack.table_stream), so that memory is bounded by a chunk rather than by N."""
+    from lqtrack.solution import baseline
+    from lqtrack.solution.stream import solve_stream
+    from lqtrack.table_stream import from_tables
 
     N, J, T = reference.N, reference.J, reference.T
     r = np.asarray(reference.r, float).reshape(N, J, 1)
@@ -79,11 +90,17 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
     if law in ("p", "p_velff"):
         Kp = servo_gain(job, run)
         K = job.plant["K"]
-        return Tables(law="p_feedback", T=T, t0=reference.t0,
-                      G=np.full((1, J, 1, 1), -Kp), F=_const(J, Kp),
-                      Kv=_const(J, 1.0 / K if law == "p_velff" else 0.0), r=r,
-                      u_ff=np.zeros((N, J, 1)), h=np.zeros((N, J, 1)),
-                      provenance=provenance(job, run, Kp=Kp))
+
+        def p_blocks(chunk: int):
+            for k0 in range(0, N, chunk):
+                rc = r[k0:k0 + chunk]
+                yield k0, {"r": rc, "u_ff": np.zeros(rc.shape), "h": np.zeros(rc.shape)}
+
+        return TableSource(law="p_feedback", T=T, t0=reference.t0, N=N, J=J, n=1, m=1, p=1,
+                           Ng=1, G0=np.full((1, J, 1, 1), -Kp), F=_const(J, Kp),
+                           Kv=_const(J, 1.0 / K if law == "p_velff" else 0.0),
+                           trajectory=False, blocks=p_blocks,
+                           provenance=provenance(job, run, Kp=Kp))
     if law in ("lq_simplified", "lq_full"):
         Kp = servo_gain(job, run)
         Q, P, S = weights(job, run, Kp)
@@ -93,18 +110,19 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
             model = model_plant(job)
         fb = np.zeros((1, model.n))
         fb[0, 0] = -Kp  # the P loop (47): u_fb = -Kp z1
-        sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
+        sol = solve_stream(model, reference, Q=Q, P=P, S=S, method=run.method,
                            horizon=run.horizon, feedback=fb)
-        return Tables(law="p_feedback" if law == "lq_simplified" else "fixed_feedback",
-                      T=T, t0=reference.t0, G=np.full((1, J, 1, 1), -Kp),
-                      F=_const(J, 0.0), Kv=_const(J, 0.0), r=r, u_ff=sol.u_ff, h=sol.h,
-                      x_opt=sol.x_opt, y_opt=sol.y_opt, u_opt=sol.u_opt,
-                      provenance=provenance(job, run, Kp=Kp, Q=Q, P=P, S=S, method=run.method,
-                                            horizon=run.horizon, model=model.name))
+        return TableSource(law="p_feedback" if law == "lq_simplified" else "fixed_feedback",
+                           T=T, t0=reference.t0, N=N, J=J, n=model.n, m=1, p=1, Ng=1,
+                           G0=np.full((1, J, 1, 1), -Kp), F=_const(J, 0.0), Kv=_const(J, 0.0),
+                           trajectory=True, blocks=_with_r(sol, r, gain=False),
+                           provenance=provenance(job, run, Kp=Kp, Q=Q, P=P, S=S,
+                                                 method=run.method, horizon=run.horizon,
+                                                 model=model.name))
     if law in ("lq", "computed_torque"):
         Q, P, S = weights(job, run)
         model = model_plant(job)
-        sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
+        sol = solve_stream(model, reference, Q=Q, P=P, S=S, method=run.method,
                            horizon=run.horizon)
         if law == "lq":
             tab_law = "lq_continuous" if run.method == "continuous" else "lq_discrete"
@@ -112,12 +130,26 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
         else:
             tab_law, model_params = "computed_torque", arm_model(job)
         p = model.p
-        return Tables(law=tab_law, T=T, t0=reference.t0, G=sol.G,
-                      F=np.zeros((J, model.m, p)), Kv=np.zeros((J, model.m, p)), r=r,
-                      u_ff=sol.u_ff, h=sol.h, x_opt=sol.x_opt, y_opt=sol.y_opt,
-                      u_opt=sol.u_opt, model=model_params,
-                      provenance=provenance(job, run, Q=Q, P=P, S=S, method=run.method,
-                                            horizon=run.horizon))
+        return TableSource(law=tab_law, T=T, t0=reference.t0, N=N, J=J, n=model.n, m=model.m,
+                           p=p, Ng=sol.Ng, G0=sol.G0, F=np.zeros((J, model.m, p)),
+                           Kv=np.zeros((J, model.m, p)), trajectory=True,
+                           blocks=_with_r(sol, r, gain=True), model=model_params,
+                           provenance=provenance(job, run, Q=Q, P=P, S=S, method=run.method,
+                                                 horizon=run.horizon))
     if law == "two_step":
-        return baseline.two_step_tables(job, run, reference)
+        return from_tables(baseline.two_step_tables(job, run, reference))
     raise InputError(f"{job.path}: run {run.name!r}: unknown law {law!r}")
+
+
+def _with_r(sol: Any, r: np.ndarray, gain: bool):
+    """The solution's blocks with the reference rows added (and G dropped for a fixed-feedback
+    law, whose table gain is the P loop's)."""
+    def blocks(chunk: int):
+        for k0, b in sol.blocks(chunk):
+            b = dict(b)
+            if not gain:
+                b.pop("G", None)
+            b["r"] = r[k0:k0 + b["h"].shape[0]]
+            yield k0, b
+
+    return blocks

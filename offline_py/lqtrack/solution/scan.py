@@ -47,21 +47,33 @@ def _block_diagonal(M: np.ndarray) -> np.ndarray:
 
 
 def forward(
-    Phi: np.ndarray, c: np.ndarray, x0: np.ndarray, out: np.ndarray | None = None
+    Phi: np.ndarray,
+    c: np.ndarray,
+    x0: np.ndarray,
+    out: np.ndarray | None = None,
+    carry: dict | None = None,
 ) -> np.ndarray:
     """x_{k+1} = Phi x_k + c_k for k = 0..L-1 (Phi (J,n,n), c (L,J,n), x0 (J,n)) -> (L+1, J, n),
-    written into `out` when given (any (L+1, J, n) view whose last two axes are contiguous)."""
+    written into `out` when given (any (L+1, J, n) view whose last two axes are contiguous).
+
+    carry: for a recursion run in pieces, a dict kept from one piece to the next; it holds the
+    modal filter states at the piece's end, so that the next piece continues from them rather
+    than from x0 projected onto the modes again (the pieces then give the numbers of one run).
+    """
     L, J, n = c.shape
     if out is None:
         out = np.empty((L + 1, J, n))
     if J * n > 32:  # many axes: one at a time, the block-diagonal product would waste work
         for j in range(J):
-            out[:, j] = forward(Phi[j : j + 1], c[:, j : j + 1], x0[j : j + 1])[:, 0]
+            sub = None if carry is None else carry.setdefault(j, {})
+            out[:, j] = forward(Phi[j : j + 1], c[:, j : j + 1], x0[j : j + 1], carry=sub)[:, 0]
         return out
-    if L >= MODAL_MIN:
+    if L >= MODAL_MIN or carry is not None:
         modes = [_modes(Phi[j]) for j in range(J)]
         if all(md is not None for md in modes):
-            _modal(modes, c, x0, out, backward=False)
+            zi = _modal(modes, c, x0, out, False, None if carry is None else carry.get("zi"))
+            if carry is not None:
+                carry["zi"] = zi
             return out
     flat = out.reshape(L + 1, J * n)
     if not np.may_share_memory(flat, out):  # reshape had to copy: work on a buffer
@@ -112,11 +124,16 @@ def _forward_flat(Phi: np.ndarray, c: np.ndarray, x0: np.ndarray, out: np.ndarra
 
 
 def backward(
-    Phi: np.ndarray, c: np.ndarray, hN: np.ndarray, out: np.ndarray | None = None
+    Phi: np.ndarray,
+    c: np.ndarray,
+    hN: np.ndarray,
+    out: np.ndarray | None = None,
+    carry: dict | None = None,
 ) -> np.ndarray:
-    """h_k = Phi h_{k+1} + c_k for k = L-1..0 with h_L = hN -> (L+1, J, n) (into `out`)."""
+    """h_k = Phi h_{k+1} + c_k for k = L-1..0 with h_L = hN -> (L+1, J, n) (into `out`);
+    carry as for forward, the pieces taken from the end."""
     rev = None if out is None else out[::-1]
-    return forward(Phi, c[::-1], hN, rev)[::-1]
+    return forward(Phi, c[::-1], hN, rev, carry)[::-1]
 
 
 def _modes(Phi: np.ndarray) -> list[tuple[complex, np.ndarray, np.ndarray]] | None:
@@ -172,7 +189,7 @@ def _chunk(width: int) -> int:
     return max(256, min(CHUNK, 2**15 // max(1, width)))
 
 
-def _run_modes(modes, L: int, feed, nums, zis, dest) -> None:
+def _run_modes(modes, L: int, feed, nums, zis, dest) -> list:
     """Every axis's and mode's first-order filter m_{s+1} = lam m_s + w_s over the filter
     steps s = 0..L-1, chunk by chunk (lfilter's state zi carries over exactly), all axes of a
     chunk together so that its rows of the (L, J, n) arrays are written while in cache.
@@ -181,6 +198,7 @@ def _run_modes(modes, L: int, feed, nums, zis, dest) -> None:
     steps lo..hi-1; nums[j][i]: its numerator taps; zis[j][i]: its initial state.
     dest(lo, hi, j): the (hi-lo, n) view that receives axis j's states, sum over the modes of
     m Wout (one small product per chunk and axis, written straight into the view).
+    Returns the filter states after the last step (zis of a continuation).
     """
     W = [np.vstack([wout for _, _, wout in md]) for md in modes]  # (n, n) per axis
     n = W[0].shape[0]
@@ -204,6 +222,7 @@ def _run_modes(modes, L: int, feed, nums, zis, dest) -> None:
                 col += q
             np.matmul(Sc, W[j], out=dest(lo, hi, j))
             Sc = S[: hi - lo]
+    return zis
 
 
 def _coef(v: np.ndarray, pair: bool):
@@ -224,9 +243,11 @@ def _dest(out: np.ndarray, L: int, backward: bool):
     return lambda lo, hi, j: out[lo + 1 : hi + 1, j]
 
 
-def _modal(modes, c: np.ndarray, x0: np.ndarray, out: np.ndarray, backward: bool) -> None:
+def _modal(modes, c: np.ndarray, x0: np.ndarray, out: np.ndarray, backward: bool,
+           zi: list | None = None) -> list:
     """All axes: x_{k+1} = Phi x_k + c_k from x_0 = x0 (or backwards, h_k = Phi h_{k+1} + c_k
-    from h_L = x0), c (L, J, n), into out (L+1, J, n), mode by mode, in chunks."""
+    from h_L = x0), c (L, J, n), into out (L+1, J, n), mode by mode, in chunks; zi: the mode
+    states to start from instead of x0's (a continuation). Returns the final states."""
     L = c.shape[0]
     out[L if backward else 0] = x0
     cs = c[::-1] if backward else c
@@ -237,8 +258,8 @@ def _modal(modes, c: np.ndarray, x0: np.ndarray, out: np.ndarray, backward: bool
         return w.view(np.complex128)[:, 0] if win.shape[1] == 2 else w[:, 0]
 
     nums = [[np.ones(1)] * len(md) for md in modes]
-    zis = [_start(md, x0[j]) for j, md in enumerate(modes)]
-    _run_modes(modes, L, feed, nums, zis, _dest(out, L, backward))
+    zis = zi if zi is not None else [_start(md, x0[j]) for j, md in enumerate(modes)]
+    return _run_modes(modes, L, feed, nums, zis, _dest(out, L, backward))
 
 
 def forward_terms(
@@ -246,21 +267,23 @@ def forward_terms(
     terms: list[tuple[np.ndarray, np.ndarray]],
     x0: np.ndarray,
     out: np.ndarray | None = None,
+    carry: dict | None = None,
 ) -> np.ndarray:
     """x_{k+1} = Phi x_k + sum_t M_t X_t[k] for k = 0..L-1 from x0, terms (M (J, n, b),
-    X (L, J, b)) -> (L+1, J, n) (into `out`).
+    X (L, J, b)) -> (L+1, J, n) (into `out`); carry as for forward.
 
     The modal form builds each mode's input straight from the X_t, chunk by chunk, instead
     of first forming the (L, J, n) array of c_k.
     """
     L = terms[0][1].shape[0]
     J, n, _ = Phi.shape
-    modes = [_modes(Phi[j]) for j in range(J)] if L >= MODAL_MIN else None
+    use = L >= MODAL_MIN or carry is not None
+    modes = [_modes(Phi[j]) for j in range(J)] if use else None
     if modes is None or any(md is None for md in modes):
         c = apply(*terms[0])
         for M, X in terms[1:]:
             c += apply(M, X)
-        return forward(Phi, c, x0, out)
+        return forward(Phi, c, x0, out, carry)
     if out is None:
         out = np.empty((L + 1, J, n))
     out[0] = x0
@@ -277,7 +300,11 @@ def forward_terms(
 
     nums = [[np.ones(1)] * len(md) for md in modes]
     zis = [_start(md, x0[j]) for j, md in enumerate(modes)]
-    _run_modes(modes, L, feed, nums, zis, _dest(out, L, False))
+    if carry is not None and "zi" in carry:
+        zis = carry["zi"]
+    zf = _run_modes(modes, L, feed, nums, zis, _dest(out, L, False))
+    if carry is not None:
+        carry["zi"] = zf
     return out
 
 
@@ -288,20 +315,22 @@ def backward_affine(
     r: np.ndarray,
     hN: np.ndarray,
     out: np.ndarray | None = None,
+    carry: dict | None = None,
 ) -> np.ndarray:
     """h_k = Phi h_{k+1} + E1 r_{k+1} + E0 r_k, k = L-1..0, from h_L = hN, for Phi (J, n, n),
-    E0, E1 (J, n, p), r (L+1, J, p) -> (L+1, J, n) (into `out`).
+    E0, E1 (J, n, p), r (L+1, J, p) -> (L+1, J, n) (into `out`); carry as for backward.
 
     With one input per axis (p = 1) the modal form takes r itself as the filter input, the
     two taps E1, E0 as the numerator: no (L, J, n) array of c_k is built.
     """
     L = r.shape[0] - 1
     J, n, p = E1.shape
-    modes = [_modes(Phi[j]) for j in range(J)] if L >= MODAL_MIN and p == 1 else None
+    use = (L >= MODAL_MIN or carry is not None) and p == 1
+    modes = [_modes(Phi[j]) for j in range(J)] if use else None
     if modes is None or any(md is None for md in modes):
         c = apply(E1, r[1:])
         c += apply(E0, r[:-1])
-        return backward(Phi, c, hN, out)
+        return backward(Phi, c, hN, out, carry)
     if out is None:
         out = np.empty((L + 1, J, n))
     out[L] = hN
@@ -318,7 +347,11 @@ def backward_affine(
             # with rho_s = r_{L-1-s}; the first step's alpha r_L + lam m_L enters through zi
             nums[j].append(np.array([beta, alpha]))
             zis[j].append(np.array([alpha * r[L, j, 0] + lam * mL]))
-    _run_modes(modes, L, lambda lo, hi, j, i: rho[lo:hi, j], nums, zis, _dest(out, L, True))
+    if carry is not None and "zi" in carry:
+        zis = carry["zi"]
+    zf = _run_modes(modes, L, lambda lo, hi, j, i: rho[lo:hi, j], nums, zis, _dest(out, L, True))
+    if carry is not None:
+        carry["zi"] = zf
     return out
 
 

@@ -171,6 +171,48 @@ def solve(
     final position instead of letting go of it. predict=False skips the predicted trajectory
     (x_opt, y_opt, u_opt are then None): the tables alone.
     """
+    pb, plants, G_fixed, x_ref, x_start = prepare(
+        plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal)
+    T = pb.T
+    x_start = x_start if predict else None
+    if method == "continuous":
+        out = _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
+    else:
+        out = _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
+    G, R, h, u_ff, x = out
+    # before k_const every gain is G[0] (the steady gain of the finite horizon's early part)
+    k_const = R.k_lo if isinstance(R, RiccatiTable) and G.shape[0] == R.N else 0
+    G_distinct = G if k_const == 0 else G[k_const - 1 :]
+    for name, arr in (("G", G_distinct), ("h", h), ("u_ff", u_ff), ("x_opt", x)):
+        if arr is not None:
+            finite(name, arr)
+    y = None if x is None else scan.apply(pb.D, x)
+    u = None if x is None else _law(G, x, k_const) + u_ff
+    return Solution(
+        t=reference.t,
+        T=T,
+        G=G,
+        h=h,
+        u_ff=u_ff,
+        x_opt=x,
+        y_opt=y,
+        u_opt=u,
+        plants=plants,
+        Q=pb.Q,
+        P=pb.P,
+        S=pb.S,
+        method=method,
+        horizon=horizon,
+        riccati=R,
+        feedback=G_fixed is not None,
+        accel_ff=bool(accel_ff),
+        x_ref=x_ref,
+    )
+
+
+def prepare(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal):
+    """solve's checks of its arguments -> (problem, plants, fixed gain or None, x_ref or None,
+    x_start (J, n)); shared with lqtrack.solution.stream."""
     if method not in ("continuous", "discrete"):
         raise InputError(f"solve: method must be 'continuous' or 'discrete', got {method!r}")
     if horizon not in ("finite", "infinite"):
@@ -237,40 +279,7 @@ def solve(
         if x_start.shape != (J, n) or not np.all(np.isfinite(x_start)):
             raise InputError(f"solve: x0 must be finite, ({n},) or ({J}, {n}), got {x_start.shape}")
 
-    x_start = x_start if predict else None
-    if method == "continuous":
-        out = _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
-    else:
-        out = _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
-    G, R, h, u_ff, x = out
-    # before k_const every gain is G[0] (the steady gain of the finite horizon's early part)
-    k_const = R.k_lo if isinstance(R, RiccatiTable) and G.shape[0] == R.N else 0
-    G_distinct = G if k_const == 0 else G[k_const - 1 :]
-    for name, arr in (("G", G_distinct), ("h", h), ("u_ff", u_ff), ("x_opt", x)):
-        if arr is not None:
-            finite(name, arr)
-    y = None if x is None else scan.apply(pb.D, x)
-    u = None if x is None else _law(G, x, k_const) + u_ff
-    return Solution(
-        t=reference.t,
-        T=T,
-        G=G,
-        h=h,
-        u_ff=u_ff,
-        x_opt=x,
-        y_opt=y,
-        u_opt=u,
-        plants=plants,
-        Q=pb.Q,
-        P=pb.P,
-        S=pb.S,
-        method=method,
-        horizon=horizon,
-        riccati=R,
-        feedback=G_fixed is not None,
-        accel_ff=bool(accel_ff),
-        x_ref=x_ref,
-    )
+    return pb, plants, G_fixed, x_ref, x_start
 
 
 def _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal):
