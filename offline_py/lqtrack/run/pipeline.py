@@ -138,12 +138,16 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
     runs = run_names(job, only)
     outs = files.OutputSet(job_inputs(job))
     paths = {run.name: outs.add(out / f"{stem(job, run)}.lqt", "table file") for run in runs}
-    reference = build_reference(job)
+    # prebuilt sources hold the reference they were made from: a second one is built only
+    # for a run without one (two copies of a long reference would double the peak memory)
+    reference = None
     sources = []
     for run in runs:
         given = (prebuilt or {}).get(run.name)
         try:
             if given is None:
+                if reference is None:
+                    reference = build_reference(job)
                 given = source_for(job, run, reference)
             sources.append((run, given if isinstance(given, TableSource)
                             else from_tables(given)))
@@ -208,6 +212,8 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     q0 = None
     if job.plant["kind"] == "two_link_arm":
         q0 = arm_initial_q(job, np.asarray(reference.r)[0])
+    axes = reference.J
+    del reference  # the generation below builds its own: one long reference at a time
     generating = tables_dir is None
     if tables_dir is None:
         tables_dir = out
@@ -248,7 +254,7 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
         tab = tables_dir / f"{stem(job, spec)}.lqt"
         sense = "state" if spec.law == "lq" else "outputs"
         plant = out / f"{stem(job, spec)}.plant.toml"
-        files.write_text(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0),
+        files.write_text(plant, plant_toml(job, spec, axes=axes, sense=sense, q0=q0),
                          "PLANT.toml")
         log = out / f"{stem(job, spec)}.log.csv"
         fault = None

@@ -148,6 +148,104 @@ def simulate(
         Gc = G[0, j]
         c = uff[:ks, j] @ Bd[j].T
         x[: ks + 1, j] = scan.forward((Ad[j] + Bd[j] @ Gc)[None], c[:, None], x0[j : j + 1])[:, 0]
-        for k in range(ks, N - 1):
-            x[k + 1, j] = Ad[j] @ x[k, j] + Bd[j] @ (G[k, j] @ x[k, j] + uff[k, j])
+        if ks < N - 1:  # the time-varying part: one batched doubling pass, not a step each
+            A_k = Ad[j] + Bd[j] @ G[ks : N - 1, j]
+            c_k = uff[ks : N - 1, j] @ Bd[j].T
+            x[ks:, j] = scan.tv_forward(A_k[:, None], c_k[:, None], x[ks, j][None])[:, 0]
     return x
+
+
+def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray):
+    """R_{N-i}, i = 0..L, of the Riccati difference equation in closed form.
+
+    With X_k = R_k - R_inf, Ac = Ad + Bd G_inf, W = T P + Bd^T R_inf Bd and S = Bd W^-1 Bd^T,
+    the difference equation is X_k = Ac^T X_{k+1} (I + S X_{k+1})^-1 Ac, whose solution is
+        X_{N-i} = (Ac^T)^i X_0 (I + L_i X_0)^-1 Ac^i,   L_i = L_inf - Ac^i L_inf (Ac^T)^i,
+    L_inf = Ac L_inf Ac^T + S (discrete Lyapunov), X_0 = D^T S D - R_inf: only decaying powers.
+    Returns (R (L+1, J, n, n), i_conv (J,): from i_conv on, the axis is within _CONVERGED of
+    R_inf, -1 if never), or None where it does not apply (the caller then sweeps).
+    """
+    from scipy.linalg import solve_discrete_lyapunov
+
+    from lqtrack.solution.continuous import _powers
+
+    N = pb.r.shape[0]
+    J, n, _ = Ad.shape
+    G_inf, _ = gains(pb, Ad, Bd, R_inf)
+    Ac = Ad + Bd @ G_inf
+    W = pb.T * pb.P + tr(Bd) @ R_inf @ Bd
+    Sg = Bd @ np.linalg.solve(W, tr(Bd))
+    rho = max(float(np.abs(np.linalg.eigvals(Ac[j])).max()) for j in range(J))
+    if not 0.0 < rho < 1.0:
+        return None
+    L_inf = np.array([solve_discrete_lyapunov(Ac[j], Sg[j]) for j in range(J)])
+    X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
+    scale = np.abs(R_inf).max(axis=(1, 2))
+    L = min(N, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * np.log(rho)))) + 16)
+    eye = np.eye(n)
+    while True:
+        E = _powers(Ac, L)  # Ac^0..Ac^L
+        Li = L_inf - E @ L_inf @ tr(E)
+        try:
+            Z = np.linalg.solve(eye + Li @ X0, E)
+        except np.linalg.LinAlgError:
+            return None
+        X = tr(E) @ X0 @ Z
+        R = R_inf + 0.5 * (X + tr(X))
+        small = np.abs(X).max(axis=(2, 3)) <= _CONVERGED * scale  # (L+1, J)
+        last_big = np.where(~small, np.arange(L + 1)[:, None], -1).max(axis=0)
+        if np.all(last_big < L) or L == N:
+            break
+        L = min(N, 2 * L)
+    if not np.all(np.isfinite(R)):
+        return None
+    R[0] = tr(pb.D) @ pb.S @ pb.D  # R_N exactly
+    return R, np.where(last_big < L, last_big + 1, -1)
+
+
+def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
+    """finite_sweep's results (same contract) from the closed form of R and one batched gain
+    and adjoint pass (scan.tv_backward) instead of a Python step per sample; finite_sweep
+    itself where the closed form does not apply or does not satisfy the one-step map."""
+    if R_inf is None:
+        return finite_sweep(pb, Ad, Bd, R_inf)
+    cf = _riccati_closed_form(pb, Ad, Bd, R_inf)
+    if cf is None:
+        return finite_sweep(pb, Ad, Bd, R_inf)
+    Ri, i_conv = cf
+    N, J, n, m, _ = pb.shape
+    Lc = Ri.shape[0] - 1  # Ri[i] = R_{N-i}
+    Rrev = Ri[::-1]  # R_{N-Lc}..R_N
+    Gt, Kt = gains(pb, Ad, Bd, Rrev[1:])  # G_k, Kff_k from R_{k+1}, k = N-Lc..N-1
+    Act = Ad + Bd @ Gt
+    T = pb.T
+    DQT = T * tr(pb.D) @ pb.Q
+    Rk = DQT @ pb.D + tr(Act) @ Rrev[1:] @ Act + tr(Gt) @ (T * pb.P) @ Gt
+    err = np.abs(0.5 * (Rk + tr(Rk)) - Rrev[:-1]).max(axis=(0, 2, 3))
+    if not np.all(err <= 1e-11 * np.abs(R_inf).max(axis=(1, 2))):
+        return finite_sweep(pb, Ad, Bd, R_inf)
+    k_switch = np.where(i_conv >= 0, N - i_conv, 0)
+    lo = int(k_switch.min())
+    G = np.empty((N, J, m, n))
+    Kff = np.empty((N, J, m, n))
+    R = np.empty((N + 1, J, n, n))
+    h = np.empty((N + 1, J, n))
+    off = N - Lc
+    G[off:], Kff[off:], R[off:] = Gt, Kt, Rrev
+    Gc, Kc = gains(pb, Ad, Bd, R_inf)
+    if lo > 0:  # every axis converged: contiguous rows filled by doubling copies
+        scan.fill_rows(R[: lo + 1], R_inf)
+        scan.fill_rows(G[:lo], Gc)
+        scan.fill_rows(Kff[:lo], Kc)
+    for j in range(J):
+        ks = int(k_switch[j])
+        if i_conv[j] >= 0 and ks > lo:
+            R[lo : ks + 1, j] = R_inf[j]
+            G[lo:ks, j], Kff[lo:ks, j] = Gc[j], Kc[j]
+    # h_k = Ac_k^T h_{k+1} - T D^T Q r_k on lo..N-1 (axes converged later than lo are filled
+    # by the caller with their constant gain, as after finite_sweep)
+    Ac_lo = Ad + Bd @ G[lo:]
+    c = -np.einsum("jap,kjp->kja", DQT, pb.r[lo:])
+    h[N] = -mv(tr(pb.D) @ pb.S, pb.r[N - 1])
+    h[lo:] = scan.tv_backward(tr(Ac_lo), c, h[N])
+    return k_switch, G, Kff, R, h

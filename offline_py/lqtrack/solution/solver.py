@@ -394,14 +394,19 @@ def _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, termina
         G = G[None]
         ks = np.zeros(J, dtype=int)
     else:
-        ks, G, Kff, Rf, hfull = dt.finite_sweep(work, Ad, Bd, dt.dare(pb, Ad, Bd, check=False))
+        ks, G, Kff, Rf, hfull = dt.finite_sweep_closed(
+            work, Ad, Bd, dt.dare(pb, Ad, Bd, check=False))
         for j in range(J):
             if ks[j] > 0:
                 Ac = Ad[j : j + 1] + Bd[j : j + 1] @ G[0, j : j + 1]
                 hj = dt.h_constant(work.axis(j), Ac, ks[j], hfull[ks[j], j : j + 1])
                 hfull[: ks[j] + 1, j] = hj[:, 0]
-        u_ff = np.einsum("kjmn,kjn->kjm", Kff, hfull[1:])
-        R = Rf[:N]
+        # before lo every axis has its constant gains: one product there, einsum after
+        lo = int(ks.min())
+        u_ff = np.empty((N, J, Kff.shape[2]))
+        u_ff[:lo] = scan.apply(Kff[0], hfull[1 : lo + 1])
+        u_ff[lo:] = np.einsum("kjmn,kjn->kjm", Kff[lo:], hfull[lo + 1 :])
+        R = RiccatiTable(N, lo, Rf[lo:N], Rf[0]) if lo > 0 else Rf[:N]
     h = hfull[:N]
     if accel_ff:
         u_ff = np.asarray(reference.rddot, dtype=np.float64)[:, :, None] - _law(G, x_ref)

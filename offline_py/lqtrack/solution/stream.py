@@ -276,7 +276,8 @@ def _discrete(pb: Any, horizon: str, G_fixed: np.ndarray | None, terminal: str):
         R_inf = dt.dare(pb, Ad, Bd, check=False)
         W = min(N, _WINDOW)
         while True:  # the sweep on the last W samples, W grown until every axis converged
-            ks, Gw, Kw, _Rw, hw = dt.finite_sweep(replace(pb, r=pb.r[N - W:]), Ad, Bd, R_inf)
+            ks, Gw, Kw, _Rw, hw = dt.finite_sweep_closed(
+                replace(pb, r=pb.r[N - W:]), Ad, Bd, R_inf)
             if W == N or ks.min() > 0:
                 break
             W = min(N, 4 * W)
