@@ -9,7 +9,11 @@ horizon in the same run and scaled per step. Prints medians of several runs, wal
 (compare CPU and the ratios on a shared machine), peak memory (tracemalloc) and the load
 average at the start and end of the run.
 
-    PYTHONPATH=offline_py python benchmarks/bench_solver.py [--runs 5]
+Then the peers side by side at 201, 10^4 and 10^6 samples (benchmarks/bench_peers.py: Drake's
+FiniteHorizonLinearQuadraticRegulator continuous and discrete when pydrake is installed, the
+numpy loop, a steady gain plus lfilter by hand; --no-peers skips them).
+
+    PYTHONPATH=offline_py python benchmarks/bench_solver.py [--runs 5] [--no-peers]
 """
 
 from __future__ import annotations
@@ -94,6 +98,7 @@ def numpy_loop(A, B, D, q, p, r, T):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
+    ap.add_argument("--no-peers", action="store_true")
     args = ap.parse_args()
     load = os.getloadavg()[0]
     with open("/proc/cpuinfo", encoding="utf-8") as f:
@@ -205,6 +210,13 @@ def main() -> None:
         f" {base2_c / 19999 * steps2 / full2_c:8.1f} x CPU"
     )
     print(f"\nload average (1 min) at start {load:.2f}, at end {os.getloadavg()[0]:.2f}")
+    if not args.no_peers:
+        import subprocess
+        import sys
+
+        peers = os.path.join(os.path.dirname(os.path.abspath(__file__)), "bench_peers.py")
+        print("\npeers side by side (bench_peers.py)", flush=True)
+        subprocess.run([sys.executable, peers, "--runs", str(args.runs)], check=True)
 
 
 if __name__ == "__main__":

@@ -250,3 +250,33 @@ def test_generate_memory_does_not_grow_with_the_job(tmp_path):
     short, long_ = peaks
     assert long_ < 1000.0
     assert long_ - short < 120.0, peaks
+
+
+@pytest.mark.parametrize("plant, Q, S, T", [
+    (plants.double_integrator(), 1e4, 10.0, 0.001),
+    (plants.double_integrator(), 1e4, 0.0, 0.001),
+    (plants.hydraulic(80.0, 0.3, 0.4), 1e3, 0.0, 0.01),
+])
+def test_discrete_closed_form_against_the_sweep(plant, Q, S, T):
+    """The closed-form Riccati difference solution (steady state plus a decaying terminal
+    correction) against the per-step sweep: G, Kff, R and h within 1e-10 relative where both
+    vary, R = the DARE solution (scipy) before both switch samples."""
+    from scipy.linalg import solve_discrete_are
+
+    from lqtrack.solution import discrete as dt
+
+    N = 20000
+    t = np.arange(N) * T
+    ref = refs.samples(np.stack([np.sin(t), 0.5 * np.cos(0.7 * t)], -1), T)
+    pb, *_ = solver.prepare(plant, ref, Q, 1.0, S, "discrete", "finite", None, False, None,
+                            "boundary")
+    Ad, Bd = dt.zoh(pb.A, pb.B, pb.T)
+    R_inf = dt.dare(pb, Ad, Bd, check=False)
+    sweep = dt.finite_sweep(pb, Ad, Bd, R_inf)
+    closed = dt.finite_sweep_closed(pb, Ad, Bd, R_inf)
+    lo = int(max(sweep[0].max(), closed[0].max()))
+    assert lo > N // 2  # both stop early
+    for a, b in zip(sweep[1:], closed[1:], strict=True):
+        assert np.abs(a[lo:] - b[lo:]).max() <= 1e-10 * np.abs(a[lo:]).max()
+    dare = solve_discrete_are(Ad[0], Bd[0], T * Q * pb.D[0].T @ pb.D[0], T * np.eye(1))
+    assert np.abs(closed[3][0, 0] - dare).max() <= 1e-9 * np.abs(dare).max()
