@@ -5,7 +5,7 @@ the same run, the same 20-min job made whole (the tables materialised, then enco
 the baseline. Target: peak RSS <= 1 GB whatever the length; 20 min in <= 5 s on an idle
 2-core machine.
 
-    PYTHONPATH=offline_py python benchmarks/bench_generate.py [--hours 2] [--skip-long]
+    python benchmarks/bench_generate.py [--hours 2] [--skip-long]   (the installed lqtrack)
 """
 
 from __future__ import annotations
