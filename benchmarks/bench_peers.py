@@ -13,8 +13,8 @@ trajectory, at N = 201, 10^4 and 10^6 samples, for
   careful user).
 
 Each figure: the median of --runs runs (wall), its ratio to lqtrack continuous in the same run,
-and the peak memory of one call measured in a fresh process (peak RSS minus the RSS after the
-imports, from getrusage). Beside them, the physical floor: the bytes lqtrack's result holds
+and the peak memory of one call measured in a fresh process (peak RSS, VmHWM, minus the RSS
+after the imports). Beside them, the physical floor: the bytes lqtrack's result holds
 written at the memory bandwidth measured here (a large numpy copy).
 
     PYTHONPATH=offline_py python benchmarks/bench_peers.py [--runs 5] [--sizes 201,10000,1000000]
@@ -26,7 +26,6 @@ import argparse
 import gc
 import json
 import os
-import resource
 import statistics
 import subprocess
 import sys
@@ -160,16 +159,17 @@ def peak_child(name: str, N: int) -> None:
     gc.collect()
     base = _rss_mb()
     f(ref)
-    print(json.dumps({"peak_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-                      - base}))
+    # VmHWM, not getrusage: Linux keeps ru_maxrss across exec, so a child would report its
+    # parent's peak
+    print(json.dumps({"peak_mb": _rss_mb("VmHWM:") - base}))
 
 
-def _rss_mb() -> float:
+def _rss_mb(key: str = "VmRSS:") -> float:
     with open("/proc/self/status", encoding="ascii") as fh:
         for line in fh:
-            if line.startswith("VmRSS:"):
+            if line.startswith(key):
                 return int(line.split()[1]) / 1024.0
-    return 0.0
+    return float("nan")
 
 
 def bandwidth_gbs() -> float:
