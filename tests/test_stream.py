@@ -203,8 +203,8 @@ Q = 1e4
 def _job(tmp_path: Path, minutes: float, chunk: int) -> Path:
     t_end = 60.0 * minutes
     path = tmp_path / f"long-{minutes:g}-{chunk}.toml"
-    # three legs of length ~1.6, 2.8 and 1.4 (6 axes) over most of the program
-    path.write_text(JOB.format(chunk=chunk, speed=5.8 / (t_end - 5.0), t_end=t_end))
+    # three legs of length 1.58, 3.16 and 1.58 (6 axes) over most of the program
+    path.write_text(JOB.format(chunk=chunk, speed=6.4 / (t_end - 5.0), t_end=t_end))
     return path
 
 
