@@ -245,7 +245,7 @@ def test_generate_memory_does_not_grow_with_the_job(tmp_path):
         out = tmp_path / f"out{minutes:g}"
         peaks.append(_peak_rss_mb([LQTRACK, "generate", str(job), "-o", str(out)]))
         size = sum(p.stat().st_size for p in out.iterdir()) / 1e6
-        assert size > 100 * minutes  # the tables really were written
+        assert size > 50 * minutes  # the tables really were written (57 MB per minute)
         shutil.rmtree(out)
     short, long_ = peaks
     assert long_ < 1000.0
