@@ -9,31 +9,42 @@ from lqtrack.commands.check import refuse, warn
 from lqtrack.job.feasibility import Infeasible, check
 from lqtrack.run.pipeline import generate, load_job, run_names
 
+PREDICTED_MAX_BYTES = 256 << 20
+
 
 def run(args: argparse.Namespace) -> int:
     out = output_dir(args.output)
     job = load_job(args.job)
     # the checks of `lqtrack check` first: a refusal writes nothing; their tables are reused
+    # the limits are checked on the blocks as they are written (one pass over the samples)
     try:
         reports, warnings = check(job, run_names(job, args.run),
-                                  allow_saturation=args.allow_saturation, dtype=args.dtype)
+                                  allow_saturation=args.allow_saturation, dtype=args.dtype,
+                                  limits_later=True)
+        written, sat = generate(job, out, args.run, dtype=args.dtype,
+                                prebuilt={rep.run: rep.tables for rep in reports},
+                                watches={rep.run: rep.watch for rep in reports},
+                                allow_saturation=args.allow_saturation)
     except Infeasible as exc:
         return refuse("generate", exc)
-    warn("generate", warnings)
-    written = generate(job, out, args.run, dtype=args.dtype,
-                       prebuilt={rep.run: rep.tables for rep in reports})
+    warn("generate", warnings + sat)
     from lqtrack.report.predicted import describe, predicted
     from lqtrack.run.pipeline import build_reference
+    from lqtrack.tables import read_tables
 
-    reference = build_reference(job)
-    tables = {rep.run: rep.tables for rep in reports}
+    # The predicted figures need the whole y* at once: for tables up to PREDICTED_MAX_BYTES
+    # (a long program's are streamed; `lqtrack report` measures its run).
+    small = [name for name, path in written.items() if path.stat().st_size <= PREDICTED_MAX_BYTES]
+    reference = build_reference(job) if small else None
     for name, path in written.items():
         print(f"{name}: {path}")
-        if tables.get(name) is not None:  # what the run is predicted to do, before it runs
-            run_spec = job.run(name)
-            fig = predicted(job, run_spec, reference, tables[name])
-            for line in describe(job, run_spec, fig, corners=args.corners):
-                print(line)
+        if name not in small:
+            print(f"  predicted: not printed for a table over {PREDICTED_MAX_BYTES >> 20} MB")
+            continue
+        run_spec = job.run(name)  # what the run is predicted to do, before it runs
+        fig = predicted(job, run_spec, reference, read_tables(path))
+        for line in describe(job, run_spec, fig, corners=args.corners):
+            print(line)
     return 0
 
 

@@ -182,6 +182,8 @@ JOB_KEYS: Schema = {
     "unit": (_str(), None),    # of the reference and outputs, for tables and figures
     "u_unit": (_str(), None),  # of the control u
     "max_table_mb": (_POS, 256.0),  # MB (10^6 bytes) per table file, checked before solving
+    # samples per block when the tables are made and written (memory bounded by a block)
+    "chunk_samples": (_int(256, 1 << 24), 1 << 16),
 }
 
 PLANT_KEYS: dict[str, Schema] = {
@@ -400,6 +402,7 @@ class Job:
     design: dict[str, Any] | None = None        # [design], when given
     time_scaling: dict[str, Any] | None = None  # [time_scaling], when given
     truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
+    chunk_samples: int = 1 << 16
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -555,7 +558,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
-               time_scaling=scaling, truth=truth)
+               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"])
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:
