@@ -160,14 +160,14 @@ def test_time_scaling_keeps_the_geometry(tmp_path):
     # a 2-axis polyline slowed in a window: every sample stays on the path (distance 0 up to
     # rounding), the path speed never exceeds the given one, and the motion takes longer
     from lqtrack.design.reference import scaled_reference
-    from lqtrack.run.pipeline import _reference
+    from lqtrack.run.pipeline import reference_as_given
 
     p = tmp_path / "poly.toml"
     p.write_text('[job]\nname = "poly"\nT = 0.01\n[plant]\nkind = "double_integrator"\n'
                  '[reference]\nkind = "polyline"\nwaypoints = [[0, 0], [1, 0], [1, 1]]\n'
                  'speed = 0.5\nt_start = 0.5\n[[run]]\nname = "lq"\nlaw = "lq"\nQ = 1e4\n')
     job = load_job(p)
-    coarse = _reference(job)
+    coarse = reference_as_given(job)
     ref, tm = scaled_reference(job, coarse, [[2.0, 2.5, 0.3, 0.2]])
     r = np.asarray(ref.r)
     assert float(coarse.path_distance(r).max()) < 1e-12

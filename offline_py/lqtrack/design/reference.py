@@ -13,13 +13,13 @@ from lqtrack.model.references import Reference
 def fine_reference(job: Job, coarse: Reference) -> Reference:
     """The job's reference r0 sampled fine_factor(N) times finer than T, to the end of
     `coarse`: the scaled reference is read from it between its samples."""
-    from lqtrack.run.pipeline import _reference
+    from lqtrack.run.pipeline import reference_as_given
 
     f = fine_factor(coarse.N)
     ref = dict(job.reference)
     if "t_end" in ref:  # the same end as the controller grid's, not the fine grid's own
         ref["t_end"] = coarse.t0 + (coarse.N - 1) * coarse.T
-    return _reference(replace(job, T=job.T / f, reference=ref, time_scaling=None))
+    return reference_as_given(replace(job, T=job.T / f, reference=ref, time_scaling=None))
 
 
 def scaled_reference(job: Job, coarse: Reference, windows: Sequence[Window],

@@ -361,14 +361,14 @@ def confirmed(d: Design) -> tuple[float, float]:
 
 def _design(job: Job, reference: Reference | None = None, target: float | None = None
             ) -> Design:
-    from lqtrack.run.pipeline import _reference
+    from lqtrack.run.pipeline import reference_as_given
 
     base = replace(job, time_scaling=None)
     if reference is not None:
         coarse, fine = reference, reference
     else:
         try:
-            coarse, fine = _reference(base), None
+            coarse, fine = reference_as_given(base), None
         except InputError as exc:
             from lqtrack.errors import with_context
 

@@ -64,7 +64,8 @@ def job_inputs(job: Job) -> list[Path]:
     return [job.path, *([job.csv_path()] if job.csv_path() is not None else [])]
 
 
-def _reference(job: Job) -> references.Reference:
+def reference_as_given(job: Job) -> references.Reference:
+    """The job's [reference] as written, before any [time_scaling]; errors unwrapped."""
     ref = job.reference
     kind, T = ref["kind"], job.T
     if kind == "sawtooth":
@@ -91,8 +92,8 @@ def build_reference(job: Job) -> references.Reference:
         if job.time_scaling:  # slowed in windows (lqtrack.design), the geometry kept
             from lqtrack.design.reference import apply_time_scaling
 
-            return apply_time_scaling(job, _reference(job))
-        return _reference(job)
+            return apply_time_scaling(job, reference_as_given(job))
+        return reference_as_given(job)
     except InputError as exc:
         if job.reference["kind"] == "csv":  # from_csv names the CSV file and line itself
             raise
