@@ -110,7 +110,8 @@ if(LQTRACK_PYTHON)
     install(TARGETS _runtime DESTINATION lqtrack)
     install(TARGETS lqtrack-controller DESTINATION "${SKBUILD_SCRIPTS_DIR}")
     # the demo's jobs, kept once in examples/, read with importlib.resources (lqtrack/demo.py)
-    install(FILES examples/tr400.toml examples/arm.toml DESTINATION lqtrack/examples)
+    install(FILES examples/tr400.toml examples/arm.toml examples/tr400_estimator.toml
+            DESTINATION lqtrack/examples)
   endif()
 endif()
 

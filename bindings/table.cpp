@@ -215,6 +215,21 @@ void bind_table(py::module_& m) {
       .def_property_readonly("model", [](const PyTable& p) {
         const Table& t = p.table;
         return copy_array(t.model(), {t.model_size()});
+      })
+      .def_property_readonly("est_model", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (!t.has_estimator()) return py::none();
+        return copy_array(t.est_model(), {t.axes(), t.states() + t.outputs(), t.states() + t.inputs()});
+      })
+      .def_property_readonly("est_gain", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (!t.has_estimator()) return py::none();
+        return copy_array(t.est_gain(), {t.axes(), t.states(), t.outputs()});
+      })
+      .def_property_readonly("est_period", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (!t.has_estimator()) return py::none();
+        return py::float_(t.est_period());
       });
 
   m.def(

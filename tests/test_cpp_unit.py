@@ -101,7 +101,31 @@ def _no_alloc_tables() -> dict[str, Tables]:
             model=np.array([1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.0833, 0.0833, 9.81]),
             provenance={"tool": "cpp test"}),
         "no_alloc_p_2_joints.lqt": _p_table(2, N, 8.0, 0.0, _wave(N, 2, T)),
+        **_no_alloc_estimator_tables(),
     }
+
+
+def _no_alloc_estimator_tables() -> dict[str, Tables]:
+    """The estimator's laws for test_no_alloc.cpp: the filter of the runtime's default joint
+    (omega_h = 62.8, zeta = 0.3, K = 1) at 1 kHz, sigma_w = 0.01, sigma_v = 1e-4; law 8 at
+    T = 0.001 on 3 joints (G = [-8 -0.05 -1e-4], the wave as r and y_opt), law 9 at T = 0.01
+    on 2 joints (Kp = 8)."""
+    from lqtrack.model.plants import hydraulic
+    from lqtrack.solution.estimator import estimator_sections, kalman_design
+
+    pl = hydraulic(62.8, 0.3, 1.0)
+    design = kalman_design(pl.A, pl.B, pl.D, 1e-3, 0.01, 1e-4)
+    N, T = 3000, 1e-3
+    wave3 = _wave(N, 3, T).reshape(N, 3, 1)
+    lq = Tables(law="lq_estimated", T=T, t0=0.0,
+                G=np.broadcast_to([-8.0, -0.05, -1e-4], (1, 3, 1, 3)).copy(),
+                F=np.full((3, 1, 1), 8.0), Kv=np.zeros((3, 1, 1)), r=wave3,
+                u_ff=np.zeros((N, 3, 1)), h=np.zeros((N, 3, 3)), x_opt=np.zeros((N, 3, 3)),
+                y_opt=wave3, u_opt=np.zeros((N, 3, 1)), provenance={"tool": "cpp test"},
+                **estimator_sections(design, 3))
+    p = replace(_p_table(2, N, 8.0, 0.0, _wave(N, 2, 0.01)), law="p_estimated",
+                **estimator_sections(design, 2))
+    return {"no_alloc_lq_estimated.lqt": lq, "no_alloc_p_estimated.lqt": p}
 
 
 @pytest.fixture(scope="module")

@@ -252,6 +252,19 @@ int main() {
                      plant + "[controller]\nrate_hz = 100\ndelay = true\nu_max = 0.05\n"
                      "[faults]\nsaturation_time = 0.5\nreaction = \"hold\"\npost_fault_time = 100.0\n"});
   }
+  // The estimator's laws (tests/test_cpp_unit.py: the 1 kHz filter of the default joint):
+  // law 8 at 1 kHz on 3 joints with process and sensor noise and the watchdog on C xhat; law 9
+  // at 100 Hz with the card at 1 kHz, a NaN between control ticks (card sample 7005) held.
+  {
+    cases.push_back({"lq_estimated_1khz", "no_alloc_lq_estimated.lqt",
+                     "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"estimate\"\n[card]\nrate_hz = 1000\n"
+                     "noise_std = 1e-4\nadc_quantum = 1e-5\ndisturbance_std = 0.01\n[controller]\nrate_hz = 1000\n"
+                     "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+    cases.push_back({"p_estimated_card_1khz", "no_alloc_p_estimated.lqt",
+                     "[plant]\nkind = \"hydraulic\"\naxes = 2\n[card]\nrate_hz = 1000\nnoise_std = 1e-4\n"
+                     "[[card.fault]]\nkind = \"nan\"\ntick = 7005\n[controller]\nrate_hz = 100\n"
+                     "[faults]\nreaction = \"hold\"\npost_fault_time = 100.0\n", 700});
+  }
   for (const Case& c : cases) run_case(c, dir, ticks);
   const std::string cmd = "rm -rf " + dir;
   check(std::system(cmd.c_str()) == 0, "the temporary directory is removed");

@@ -14,6 +14,8 @@ from lqtrack.report.summary import report
 from lqtrack.run.pipeline import load_job, run
 
 EXPERIMENTS = ("tr400", "arm")
+# Not in "all": the 1 kHz estimator's study (examples/tr400_estimator.toml, 21 compiled runs).
+ESTIMATOR = "estimator"
 # a source tree (PYTHONPATH=offline_py) has no installed copy: examples/ of the repository
 _SOURCE_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -36,6 +38,12 @@ atexit.register(_EXTRACTED.close)
 def run_demo(experiment: str, out: Path) -> dict[str, Any]:
     """Generate, run and report `experiment` ("tr400", "arm" or "all") into `out`; returns the
     metrics document plus the list of files written ("files")."""
+    if experiment == ESTIMATOR:
+        from lqtrack.report.estimator_study import study
+
+        doc = study(load_job(job_path("tr400_estimator")), out)
+        doc["files"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+        return doc
     names = EXPERIMENTS if experiment == "all" else (experiment,)
     logs = []
     for name in names:

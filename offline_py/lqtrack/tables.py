@@ -28,7 +28,10 @@ from lqtrack.errors import InputError, TableError
 MAGIC = b"\x89LQT\r\n\x1a\n"
 VERSION_MAJOR = 1
 VERSION_MINOR = 1  # 1.1 adds the plant_model section; a file without it is written as 1.0
-KNOWN_INCOMPAT_FLAGS = 0  # format 1.0 defines no incompatible feature
+VERSION_MINOR_ESTIMATOR = 2  # 1.2 adds the estimator sections 19-21 (laws 8, 9)
+INCOMPAT_ESTIMATOR = 1 << 3  # incompat_flags bit 3: the table carries an estimator
+KNOWN_INCOMPAT_FLAGS = INCOMPAT_ESTIMATOR
+MAX_ESTIMATOR_STEPS = 1000  # largest T / est_period (lqtrack::kMaxEstimatorSteps)
 HEADER_SIZE = 128
 CRC_OFFSET = 124
 DIR_ENTRY_SIZE = 24
@@ -48,7 +51,10 @@ LAWS: dict[str, int] = {
     "p_feedback": 3,
     "fixed_feedback": 4,
     "computed_torque": 5,
+    "lq_estimated": 8,  # u = G xhat + u_ff, the full state estimated from the outputs
+    "p_estimated": 9,   # a P law on the outputs; the estimate feeds the watchdog and the log
 }
+ESTIMATED_LAWS = ("lq_estimated", "p_estimated")
 LAW_NAMES = {v: k for k, v in LAWS.items()}
 DTYPES: dict[str, int] = {"float64": 1, "float32": 2}
 DTYPE_NAMES = {v: k for k, v in DTYPES.items()}
@@ -58,7 +64,9 @@ _NP_DTYPE = {1: np.dtype("<f8"), 2: np.dtype("<f4")}
 SECTION_IDS: dict[str, int] = {
     "G": 1, "F": 2, "Kv": 3, "r": 4, "u_ff": 5, "h": 6,
     "x_opt": 7, "y_opt": 8, "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12,
+    "est_model": 19, "est_gain": 20, "est_period": 21,
 }
+ESTIMATOR = ("est_model", "est_gain", "est_period")
 MAX_PLANT_MODEL = 1024  # bytes of the plant_model text
 SECTION_NAMES = {v: k for k, v in SECTION_IDS.items()}
 ARRAY_SECTIONS = ("G", "F", "Kv", "r", "u_ff", "h", "x_opt", "y_opt", "u_opt", "model")
@@ -99,6 +107,16 @@ class Tables:
     # The canonical description of the plant model the tables were computed for (printable
     # ASCII, docs/table-format.md); the controller compares it with its PLANT.toml.
     plant_model: str = ""
+    # Laws lq_estimated, p_estimated: est_model (J, n + p, n + m) per axis the sampled model
+    # [[Phi, Gamma], [C, 0]] at est_period, est_gain (J, n, p) the Kalman filter gain L,
+    # est_period the card's sample period (T / est_period an integer).
+    est_model: np.ndarray | None = None
+    est_gain: np.ndarray | None = None
+    est_period: float | None = None
+
+    @property
+    def has_estimator(self) -> bool:
+        return self.est_model is not None
 
     @property
     def J(self) -> int:
@@ -202,6 +220,7 @@ def _shapes(d: dict[str, int]) -> dict[str, tuple[int, ...]]:
         "G": (Ng, J, m, nf), "F": (J, m, p), "Kv": (J, m, p), "r": (N, J, p),
         "u_ff": (N, J, m), "h": (N, J, n), "x_opt": (N, J, n), "y_opt": (N, J, p),
         "u_opt": (N, J, m), "model": (d["k"],),
+        "est_model": (J, n + p, n + m), "est_gain": (J, n, p), "est_period": (1,),
     }
 
 
@@ -220,11 +239,11 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
                        f"N = {d['N']} samples cannot fit in a file of {file_size} bytes")
     if d["Ng"] not in (1, d["N"]):
         raise _Refused("kTableDimensions", f"Ng = {d['Ng']}, expected 1 or N = {d['N']}")
-    if law in ("lq_continuous", "lq_discrete") and d["nf"] != d["n"]:
+    if law in ("lq_continuous", "lq_discrete", "lq_estimated") and d["nf"] != d["n"]:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the full state: "
                        f"expected n = {d['n']}")
-    if law in ("p_feedback", "fixed_feedback") and d["nf"] != d["p"]:
+    if law in ("p_feedback", "fixed_feedback", "p_estimated") and d["nf"] != d["p"]:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the outputs: expected p = {d['p']}")
     if law == "computed_torque":
@@ -303,7 +322,8 @@ def _from_view(t: Any, source: str) -> TableFile:
     tables = Tables(law=t.law, T=t.period, t0=t.t0, G=t.G, F=t.F, Kv=t.Kv, r=t.r, u_ff=t.u_ff,
                     h=t.h, x_opt=t.x_opt, y_opt=t.y_opt, u_opt=t.u_opt,
                     model=t.model if t.model_size else np.zeros(0),
-                    provenance=_provenance(t.provenance, source), plant_model=t.plant_model)
+                    provenance=_provenance(t.provenance, source), plant_model=t.plant_model,
+                    est_model=t.est_model, est_gain=t.est_gain, est_period=t.est_period)
     return TableFile(tables=tables, dtype="float32" if t.stored_as_float32 else "float64",
                      version=tuple(t.version), compat_flags=t.compat_flags, crc=t.crc,
                      size=t.size)
@@ -387,6 +407,7 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
         raise InputError("tables: x_opt, y_opt and u_opt must be given together or not at all")
     shapes = _shapes(dims)
     np_dtype = _NP_DTYPE[DTYPES[dtype]]
+    estimator = _estimator_sections(tables, shapes)
     payload: list[tuple[str, bytes]] = []
     for name in ARRAY_SECTIONS:
         value = model if name == "model" else getattr(tables, name)
@@ -415,6 +436,13 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
             raise InputError(f"tables: plant_model must be printable ASCII of at most "
                              f"{MAX_PLANT_MODEL} characters, got {pm[:60]!r}")
         payload.append(("plant_model", pm.encode("ascii")))
+    for name, a in estimator:
+        stored = a.astype(np_dtype)
+        try:
+            _first_nonfinite(name, stored)
+        except _Refused as exc:
+            raise InputError(f"tables: {exc} (as {dtype})") from None
+        payload.append((name, np.ascontiguousarray(stored).tobytes()))
 
     offset = _align(HEADER_SIZE + len(payload) * DIR_ENTRY_SIZE)
     entries = []
@@ -427,13 +455,39 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
                          f"{MAX_TABLE_BYTES}")
     out = bytearray(file_size)
     minor = VERSION_MINOR if tables.plant_model else 0
-    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, 0, 0, DTYPES[dtype],
+    minor = VERSION_MINOR_ESTIMATOR if estimator else minor
+    incompat = INCOMPAT_ESTIMATOR if estimator else 0
+    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, incompat, 0, DTYPES[dtype],
                       LAWS[tables.law], len(payload), dims["J"], dims["n"], dims["nf"], dims["m"],
                       dims["p"], dims["k"], dims["N"], dims["Ng"], T, t0, file_size, 0)
     for i, ((sid, off, length), (_name, blob)) in enumerate(zip(entries, payload, strict=True)):
         _DIR.pack_into(out, HEADER_SIZE + i * DIR_ENTRY_SIZE, sid, 0, off, length)
         out[off:off + length] = blob
     return reseal(out)
+
+
+def _estimator_sections(tables: Tables, shapes: dict[str, tuple[int, ...]]
+                        ) -> list[tuple[str, np.ndarray]]:
+    """The est_* sections (laws lq_estimated, p_estimated only), checked as the reader will."""
+    given = [getattr(tables, s) is not None for s in ESTIMATOR]
+    if (tables.law in ESTIMATED_LAWS) != all(given) or (any(given) and not all(given)):
+        raise InputError(f"tables: law {tables.law} needs est_model, est_gain and est_period "
+                         f"{'all' if tables.law in ESTIMATED_LAWS else 'none'}")
+    if not all(given):
+        return []
+    period = np.array([float(tables.est_period)])  # type: ignore[arg-type]
+    steps = tables.T / period[0]
+    if not (period[0] > 0 and 1 <= round(steps) <= MAX_ESTIMATOR_STEPS
+            and abs(steps - round(steps)) <= 1e-9 * round(steps)):
+        raise InputError(f"tables: est_period = {_g(period[0], 17)} s, expected T / est_period "
+                         f"an integer 1..{MAX_ESTIMATOR_STEPS} (T = {_g(tables.T, 17)} s)")
+    model = _as_array("est_model", tables.est_model, shapes["est_model"])
+    n = shapes["est_gain"][1]
+    if np.any(model[:, n:, n:] != 0):
+        raise InputError("tables: est_model's lower right block must be 0 (no feedthrough)")
+    return [("est_model", model), ("est_gain", _as_array("est_gain", tables.est_gain,
+                                                         shapes["est_gain"])),
+            ("est_period", period)]
 
 
 def write_tables(path: str | os.PathLike[str], tables: Tables, dtype: str = "float64") -> None:

@@ -23,7 +23,8 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   // TableExpect of the load), made before this.
   const bool arm = table.law() == Law::kComputedTorque;
   const int J = table.axes(), nf = table.feedback(), m = table.inputs(), p = table.outputs();
-  const int nin = arm ? 4 : J * nf, nout = arm ? 2 : J * m;
+  const bool est_feedback = table.law() == Law::kLqEstimated;
+  const int nin = arm ? 4 : J * (est_feedback ? p : nf), nout = arm ? 2 : J * m;
   const bool fits =
       arm == (opt.source == FeedbackSource::kArmKinematics) && nf == opt.map_cols && p == opt.map_rows &&
       card.input_channels() == nin && card.output_channels() == nout && opt.input_channels == nin &&
@@ -37,6 +38,13 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
                    law_name(table.law()), J, nf, m, p, table.period(), opt.input_channels,
                    opt.output_channels, opt.rate_hz, card.input_channels(), card.output_channels());
   }
+  est_on_ = est_feedback_ = false;
+  if (table.has_estimator()) {
+    if (est_.configure(table, err) != Status::kOk) return err.status;
+    est_on_ = true;
+    est_feedback_ = est_feedback;
+  }
+  for (double& v : est_u_) v = 0.0;
   opt_ = opt;
   arm_ = arm;
   if (arm) {
@@ -106,6 +114,14 @@ void Controller::form_feedback() {
       q_[i] = y_[i];
       qd_[i] = y_[2 + i];
     }
+    return;
+  }
+  if (est_feedback_) {  // law 8: x = xhat, the card's channels are the outputs
+    const double* xh = est_.state();
+    for (int j = 0; j < J_; ++j) {
+      for (int c = 0; c < nf_; ++c) x_[j](c) = xh[j * nf_ + c];
+    }
+    for (int i = 0; i < J_ * p_; ++i) y_meas_[i] = y_[i];
     return;
   }
   for (int j = 0; j < J_; ++j) {
@@ -188,6 +204,7 @@ bool Controller::sample_and_check() {
   int bad = -1;
   const bool meas_ok = measurement_ok(bad);
   if (!meas_ok) latch(Status::kFaultSensor, opt_.sensor_reaction, bad, y_[bad], opt_.sensor_limit[bad]);
+  if (est_on_) estimator_sample(meas_ok && fresh);
   form_feedback();
   if (meas_ok && fresh) {
     for (int i = 0; i < J_ * p_; ++i) last_good_[i] = y_meas_[i];
@@ -219,9 +236,11 @@ Controller::Row Controller::table_row(std::int64_t k) {
 void Controller::watchdog(std::int64_t row, bool meas_ok) {
   if (!opt_.watchdog || st_.fault != Status::kOk || !meas_ok) return;
   const TableRow yo = table_->y_opt(row);
+  // With an estimator the filtered output C xhat, not one noisy sample, is compared.
+  const double* y = est_on_ ? est_.output() : y_meas_;
   for (int j = 0; j < J_; ++j) {
     for (int i = 0; i < p_; ++i) {
-      const double e = y_meas_[j * p_ + i] - yo[j * p_ + i];
+      const double e = y[j * p_ + i] - yo[j * p_ + i];
       if (std::fabs(e) > opt_.watchdog_limit[j]) {
         latch(Status::kFaultWatchdog, opt_.watchdog_reaction, j, e, opt_.watchdog_limit[j]);
         return;
@@ -371,6 +390,7 @@ void Controller::write_outputs(std::int64_t k, bool normal) {
   computed_ = false;  // committed: a later latch (overrun) starts from r_prev_ and r_prev2_
   if (!opt_.delay) {
     card_->write(out_);
+    estimator_written(out_);
     return;
   }
   // One tick late, except that nothing computed before the fault is written at or after it:
@@ -380,8 +400,27 @@ void Controller::write_outputs(std::int64_t k, bool normal) {
     for (int c = 0; c < nout_; ++c) pending_[c] = 0.0;
   }
   card_->write(pending_);
+  estimator_written(pending_);
   const bool keep = !(fault_now && normal);
   for (int c = 0; c < nout_; ++c) pending_[c] = keep ? out_[c] : 0.0;
+}
+
+void Controller::estimator_sample(bool usable) { est_.correct(y_, usable); }
+
+void Controller::estimator_written(const double* u) {
+  if (!est_on_) return;
+  for (int c = 0; c < nout_; ++c) est_u_[c] = u[c];
+  est_.predict(est_u_);
+}
+
+void Controller::sub_sample() {
+  if (table_ == nullptr || !est_on_) return;
+  const bool fresh = card_->read(y_);
+  int bad = -1;
+  const bool meas_ok = measurement_ok(bad);
+  if (!meas_ok) latch(Status::kFaultSensor, opt_.sensor_reaction, bad, y_[bad], opt_.sensor_limit[bad]);
+  estimator_sample(meas_ok && fresh);
+  est_.predict(est_u_);
 }
 
 void Controller::tick() {

@@ -19,7 +19,7 @@ namespace {
 
 constexpr std::uint8_t kMagic[8] = {0x89, 'L', 'Q', 'T', '\r', '\n', 0x1a, '\n'};
 constexpr std::uint16_t kVersionMajor = 1;
-constexpr std::uint32_t kKnownIncompatFlags = 0;  // format 1.0 defines none
+constexpr std::uint32_t kKnownIncompatFlags = kIncompatEstimator;  // 1.2: bit 3
 constexpr std::size_t kHeaderSize = 128;
 constexpr std::size_t kCrcOffset = 124;
 constexpr std::size_t kDirEntrySize = 24;
@@ -31,9 +31,17 @@ constexpr int kG = Table::kG, kF = Table::kF, kKv = Table::kKv, kR = Table::kR,
               kUff = Table::kUff, kH = Table::kH, kX = Table::kX, kY = Table::kY,
               kU = Table::kU, kModel = Table::kModel, kProvenance = Table::kProvenance,
               kPlantModel = Table::kPlantModel, kNumSec = Table::kNumSections;
+constexpr int kEstModel = Table::kEstModel, kEstGain = Table::kEstGain,
+              kEstPeriod = Table::kEstPeriod;
+// Ids this reader knows have a name; the others (13-18 here) are skipped as unknown.
 const char* const kSecName[kNumSec] = {"",      "G",     "F",     "Kv",    "r",
                                        "u_ff",  "h",     "x_opt", "y_opt", "u_opt",
-                                       "model", "provenance", "plant_model"};
+                                       "model", "provenance", "plant_model", "", "", "", "",
+                                       "", "", "est_model", "est_gain", "est_period"};
+bool known_id(std::uint32_t id) {
+  return id >= 1 && id < static_cast<std::uint32_t>(kNumSec) && kSecName[id][0] != '\0';
+}
+bool estimated(Law law) { return law == Law::kLqEstimated || law == Law::kPEstimated; }
 // Longest plant_model text (the canonical plant description, docs/table-format.md).
 constexpr std::uint64_t kMaxPlantModel = 1024;
 
@@ -83,6 +91,9 @@ void section_shape(const Dims& d, int sec, std::uint64_t shape[4], int& rank) {
     case kUff: case kU: set({N, J, m}); break;
     case kH: case kX: set({N, J, n}); break;
     case kModel: set({d.k}); break;
+    case kEstModel: set({J, n + p, n + m}); break;
+    case kEstGain: set({J, n, p}); break;
+    case kEstPeriod: set({1}); break;
     default: rank = 0; break;
   }
 }
@@ -117,12 +128,14 @@ Status check_dims(Law law, const Dims& d, std::size_t file_size, Error& err) {
     return err.set(Status::kTableDimensions, "Ng = %llu, expected 1 or N = %llu",
                    static_cast<ull>(d.Ng), static_cast<ull>(d.N));
   }
-  if ((law == Law::kLqContinuous || law == Law::kLqDiscrete) && d.nf != d.n) {
+  if ((law == Law::kLqContinuous || law == Law::kLqDiscrete || law == Law::kLqEstimated) &&
+      d.nf != d.n) {
     return err.set(Status::kTableDimensions,
                    "nf = %u, law %s feeds back the full state: expected n = %u", d.nf,
                    law_name(law), d.n);
   }
-  if ((law == Law::kPFeedback || law == Law::kFixedFeedback) && d.nf != d.p) {
+  if ((law == Law::kPFeedback || law == Law::kFixedFeedback || law == Law::kPEstimated) &&
+      d.nf != d.p) {
     return err.set(Status::kTableDimensions,
                    "nf = %u, law %s feeds back the outputs: expected p = %u", d.nf, law_name(law),
                    d.p);
@@ -150,6 +163,8 @@ const char* law_name(Law law) {
     case Law::kPFeedback: return "p_feedback";
     case Law::kFixedFeedback: return "fixed_feedback";
     case Law::kComputedTorque: return "computed_torque";
+    case Law::kLqEstimated: return "lq_estimated";
+    case Law::kPEstimated: return "p_estimated";
   }
   return "unknown";
 }
@@ -159,7 +174,7 @@ struct Table::Header {
   Law law = Law::kPFeedback;
   std::uint8_t dtype = 0;
   std::uint16_t major = 0, minor = 0;
-  std::uint32_t compat = 0, nsec = 0, crc = 0;
+  std::uint32_t compat = 0, incompat = 0, nsec = 0, crc = 0;
   double T = 0.0, t0 = 0.0;
   Dims d{};
   std::size_t item() const { return dtype == 1 ? 8 : 4; }
@@ -287,14 +302,15 @@ Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h
     return err.set(Status::kTableCrc, "CRC-32 = 0x%08x, computed 0x%08x", stored_crc, h.crc);
   }
   h.compat = le32(data + 16);
+  h.incompat = incompat;
   h.dtype = data[20];
   const std::uint8_t law_code = data[21];
   if (h.dtype != 1 && h.dtype != 2) {
     return err.set(Status::kTableBadDtype, "dtype = %u, expected 1 (float64) or 2 (float32)",
                    h.dtype);
   }
-  if (law_code < 1 || law_code > 5) {
-    return err.set(Status::kTableBadLaw, "law = %u, expected 1..5", law_code);
+  if (law_code < 1 || (law_code > 5 && law_code != 8 && law_code != 9)) {
+    return err.set(Status::kTableBadLaw, "law = %u, expected 1..5, 8 or 9", law_code);
   }
   h.law = static_cast<Law>(law_code);
   h.T = load_le_f64(data + 64);
@@ -332,7 +348,7 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
     const std::uint64_t off = le64(e + 8), len = le64(e + 16);
     char unknown[16];
     std::snprintf(unknown, sizeof unknown, "#%u", id);
-    const bool known = id >= 1 && id < static_cast<std::uint32_t>(kNumSec);
+    const bool known = known_id(id);
     const char* name = known ? kSecName[id] : unknown;
     if (id == 0 || reserved != 0) {
       return err.set(Status::kTableBadHeader,
@@ -387,6 +403,20 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
     return err.set(Status::kTableMissingSection, "section model %s with model_size = %u",
                    dir.present[kModel] ? "present" : "absent", h.d.k);
   }
+  // The estimator: laws 8 and 9 need all three sections and incompat bit 3; no other law has
+  // them (an older reader must refuse such a file, not run it without its filter).
+  const bool est_law = estimated(h.law), est_bit = (h.incompat & kIncompatEstimator) != 0;
+  for (int id : {kEstModel, kEstGain, kEstPeriod}) {
+    if (dir.present[id] != est_law) {
+      return err.set(Status::kTableMissingSection, "section %s %s with law %s", kSecName[id],
+                     est_law ? "absent" : "present", law_name(h.law));
+    }
+  }
+  if (est_bit != est_law) {
+    return err.set(Status::kTableIncompatibleFlags,
+                   "incompatible_flags bit 3 (estimator) is %s with law %s", est_bit ? "set" : "clear",
+                   law_name(h.law));
+  }
   dir.ntraj = dir.present[kX] + dir.present[kY] + dir.present[kU];
   if (dir.ntraj != 0 && dir.ntraj != 3) {
     int first = 0, missing = 0;
@@ -414,10 +444,49 @@ Status Table::check_sections(const std::uint8_t* data, const Header& h, const Di
   }
   for (std::uint32_t i = 0; i < h.nsec; ++i) {
     const std::uint32_t id = dir.ids[i];
-    if (id < static_cast<std::uint32_t>(kG) || id > static_cast<std::uint32_t>(kModel)) continue;
+    const bool array = (id >= static_cast<std::uint32_t>(kG) && id <= static_cast<std::uint32_t>(kModel)) ||
+                       (id >= static_cast<std::uint32_t>(kEstModel) && id <= static_cast<std::uint32_t>(kEstPeriod));
+    if (!array) continue;
     if (check_finite(data + dir.off[id], h.dtype == 2, h.d, static_cast<int>(id), err) !=
         Status::kOk) {
       return err.status;
+    }
+  }
+  return Status::kOk;
+}
+
+// After #18, for laws 8 and 9: the card period divides T, and the model has no feedthrough.
+Status Table::check_estimator(const std::uint8_t* data, const Header& h, const Directory& dir,
+                              int& steps, double& Te, Error& err) {
+  steps = 0;
+  Te = 0.0;
+  if (!dir.present[kEstPeriod]) return Status::kOk;
+  const bool f32 = h.dtype == 2;
+  const auto at = [&](int id, std::uint64_t e) {
+    const std::uint8_t* p = data + dir.off[id];
+    return f32 ? static_cast<double>(load_le_f32(p + e * 4)) : load_le_f64(p + e * 8);
+  };
+  Te = at(kEstPeriod, 0);
+  const double ratio = h.T / Te;
+  const double whole = std::round(ratio);
+  if (!(Te > 0.0) || !(whole >= 1.0 && whole <= kMaxEstimatorSteps) ||
+      std::fabs(ratio - whole) > 1e-9 * whole) {
+    return err.set(Status::kTableDimensions,
+                   "est_period = %s s, expected T / est_period an integer 1..%d (T = %s s)", Num(Te, 17).s,
+                   kMaxEstimatorSteps, Num(h.T, 17).s);
+  }
+  steps = static_cast<int>(whole);
+  const std::uint64_t n = h.d.n, m = h.d.m, p = h.d.p;
+  for (std::uint64_t j = 0; j < h.d.J; ++j) {
+    for (std::uint64_t i = n; i < n + p; ++i) {
+      for (std::uint64_t c = n; c < n + m; ++c) {
+        const double v = at(kEstModel, (j * (n + p) + i) * (n + m) + c);
+        if (v != 0.0) {
+          return err.set(Status::kTableDimensions,
+                         "section est_model element [%llu, %llu, %llu] = %s, expected 0 (no feedthrough)",
+                         static_cast<ull>(j), static_cast<ull>(i), static_cast<ull>(c), Num(v).s);
+        }
+      }
     }
   }
   return Status::kOk;
@@ -456,6 +525,9 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
       check_sections(data, h, dir, err) != Status::kOk) {
     return err.status;
   }
+  int est_steps = 0;
+  double est_period = 0.0;
+  if (check_estimator(data, h, dir, est_steps, est_period, err) != Status::kOk) return err.status;
   Table t;
   t.law_ = h.law;
   t.axes_ = static_cast<int>(h.d.J);
@@ -467,6 +539,8 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
   t.samples_ = static_cast<std::int64_t>(h.d.N);
   t.period_ = h.T;
   t.t0_ = h.t0;
+  t.est_steps_ = est_steps;
+  t.est_period_ = est_period;
   t.per_sample_gains_ = h.d.Ng > 1;
   t.has_trajectory_ = dir.ntraj == 3;
   t.float32_ = h.dtype == 2;

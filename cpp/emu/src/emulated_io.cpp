@@ -83,6 +83,10 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
                      "%s.dac_min[%d], dac_max[%d] = %.15g, %.15g, expected dac_min <= 0 <= dac_max, dac_min < dac_max",
                      prefix, i, i, c.min, c.max);
     }
+    if (!(c.disturbance_std >= 0.0) || !std::isfinite(c.disturbance_std)) {
+      return err.set(Status::kConfigRange, "%s.disturbance_std[%d] = %.15g, expected a finite value >= 0",
+                     prefix, i, c.disturbance_std);
+    }
     if (c.bits < 0 || c.bits > 24) {
       return err.set(Status::kConfigRange, "%s.dac_bits[%d] = %d, expected 0..24 (0 for none)", prefix, i,
                      c.bits);
@@ -126,6 +130,8 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
   nout_ = nout;
   nfaults_ = p.faults;
   nnoisy_ = 0;
+  ndisturbed_ = 0;
+  for (int i = 0; i < nout; ++i) ndisturbed_ += p.out[i].disturbance_std > 0.0 ? 1 : 0;
   for (int i = 0; i < nin; ++i) {
     if (p.in[i].noise_std > 0.0) {
       noisy_[nnoisy_] = i;
@@ -160,6 +166,7 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
 
 void EmulatedIo::reset() {
   rng_.reseed(p_.seed);
+  dist_rng_.reseed(p_.seed ^ 0x9e3779b97f4a7c15ULL);
   fresh_ = true;
   rejected_ = 0;
   for (int i = 0; i < kMaxChannels; ++i) {
@@ -241,6 +248,15 @@ void EmulatedIo::sample(std::int64_t tick) {
   }
 }
 
-void EmulatedIo::advance() { plant_->step(dac_); }
+void EmulatedIo::advance() {
+  if (ndisturbed_ == 0) {
+    plant_->step(dac_);
+    return;
+  }
+  double z[kMaxChannels], v[kMaxChannels];
+  dist_rng_.normals(z, nout_);
+  for (int i = 0; i < nout_; ++i) v[i] = dac_[i] + p_.out[i].disturbance_std * z[i];
+  plant_->step(v);
+}
 
 }  // namespace lqtrack

@@ -513,6 +513,7 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   int sense = 0;
   LQ_TRY(rd.choice(plant, "plant", row("plant", "sense"), sense));
   const SenseMode mode = sense == 1 ? SenseMode::kState : SenseMode::kOutputs;
+  cfg.sense_estimate = sense == 2;  // the card senses the outputs; x is the estimate
   LtiAxisParams axis;
   if (model == PlantModel::kHydraulic) {
     hw.kind = PlantKind::kHydraulic;
@@ -588,10 +589,10 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   c.input_channels = J * per_axis;
   c.output_channels = J * axis.m;
   c.map_rows = axis.p;
-  c.map_cols = per_axis;
+  c.map_cols = cfg.sense_estimate ? axis.n : per_axis;
   for (int i = 0; i < axis.p; ++i) {
-    for (int k = 0; k < per_axis; ++k) {
-      c.output_map[i][k] = mode == SenseMode::kState ? axis.D[i][k] : (i == k ? 1.0 : 0.0);
+    for (int k = 0; k < c.map_cols; ++k) {
+      c.output_map[i][k] = mode == SenseMode::kState || cfg.sense_estimate ? axis.D[i][k] : (i == k ? 1.0 : 0.0);
     }
   }
   return Status::kOk;
@@ -630,6 +631,10 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
   LQ_TRY(rd.per(card, "card", row("card", "dac_min"), nout, dlo));
   LQ_TRY(rd.per(card, "card", row("card", "dac_max"), nout, dhi));
   LQ_TRY(rd.per_int(card, "card", row("card", "dac_bits"), nout, bits));
+  double dist[kMaxChannels];
+  LQ_TRY(rd.per(card, "card", row("card", "disturbance_std"), nout, dist));
+  cfg.card_rate_hz = std::numeric_limits<double>::quiet_NaN();  // default: controller.rate_hz
+  LQ_TRY(rd.number(card, "card", row("card", "rate_hz"), cfg.card_rate_hz));
   char lo_text[32], hi_text[32];
   for (int i = 0; i < nin; ++i) {
     if (!(lo[i] < hi[i])) {
@@ -661,6 +666,7 @@ Status read_card(Reader& rd, const Value& card, RunConfig& cfg) {
                      rd.file(), v ? v->line : card.line, index, written(v, i, bits[i], lo_text));
     }
     io.out[i].min = dlo[i], io.out[i].max = dhi[i], io.out[i].bits = bits[i];
+    io.out[i].disturbance_std = dist[i];
   }
   std::int64_t seed = 1;
   LQ_TRY(rd.integer(card, "card", row("card", "seed"), seed));
@@ -725,6 +731,18 @@ Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig
   c.at_end = static_cast<AtEnd>(at_end);
   LQ_TRY(rd.per(t, "controller", row("controller", "u_max"), c.output_channels, c.u_max));
   LQ_TRY(rd.per(t, "controller", row("controller", "stop_decel"), cfg.axes, c.stop_decel));
+  if (std::isnan(cfg.card_rate_hz)) cfg.card_rate_hz = c.rate_hz;
+  {
+    const double ratio = cfg.card_rate_hz / c.rate_hz;
+    if (std::fabs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0 ||
+        std::round(ratio) > kMaxEstimatorSteps) {
+      const Value* rate_v = t.find("rate_hz");
+      return err.set(Status::kConfigRange,
+                     "%s:%d: card.rate_hz = %.17g Hz is not an integer multiple (1..%d) of controller.rate_hz = %.17g Hz",
+                     rd.file(), rate_v ? rate_v->line : t.line, cfg.card_rate_hz, kMaxEstimatorSteps, c.rate_hz);
+    }
+    cfg.card_steps = static_cast<int>(std::round(ratio));
+  }
   if (cfg.hardware.kind == PlantKind::kArm) {
     const double ratio = cfg.hardware.arm.sub_rate / c.rate_hz;
     if (std::fabs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
@@ -1090,6 +1108,22 @@ Status check_table(const RunConfig& cfg, const Table& table, const char* table_n
   if (ct && table.model_size() != kArmModelParams) {
     return err.set(Status::kTableExpectMismatch, "%s: computed_torque table has %d model values, expected %d (l1, l2, m1, m2, lc1, lc2, I1, I2, g)",
                    table_name, table.model_size(), kArmModelParams);
+  }
+  // The estimator's laws: law 8 needs plant.sense = "estimate", law 9 the outputs, and the card
+  // must sample at the estimator's rate; without an estimator the card runs at the control rate.
+  const bool est8 = table.law() == Law::kLqEstimated;
+  if (est8 != cfg.sense_estimate) {
+    return err.set(Status::kTableExpectMismatch, "%s: law %s %s plant.sense = \"estimate\" (%s)", table_name,
+                   law_name(table.law()), est8 ? "needs" : "cannot run with", cfg.source.c_str());
+  }
+  const int steps = table.has_estimator() ? table.est_steps() : 1;
+  if (steps != cfg.card_steps) {
+    return err.set(Status::kTableExpectMismatch,
+                   "%s: %s card samples per control tick (est_period %.17g s), but %s has card.rate_hz = %.17g Hz "
+                   "= %d x controller.rate_hz: set card.rate_hz = %.17g",
+                   table_name, table.has_estimator() ? "the estimator needs" : "a table without an estimator reads 1 of the",
+                   table.has_estimator() ? table.est_period() : table.period(), cfg.source.c_str(), cfg.card_rate_hz,
+                   cfg.card_steps, static_cast<double>(steps) * cfg.controller.rate_hz);
   }
   if (table.feedback() != cfg.controller.map_cols || table.outputs() != cfg.controller.map_rows ||
       table.axes() != cfg.axes || table.inputs() != cfg.inputs) {

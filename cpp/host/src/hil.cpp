@@ -203,7 +203,8 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
   if (table_file_.load(table_path, table_expect(cfg_), err) != Status::kOk) return err.status;
   if (check_table(cfg_, table_, table_path, err) != Status::kOk) return err.status;
   HardwareParams& hw = cfg_.hardware;
-  const double T = table_.period(), t0 = table_.t0();
+  // The plant and the card step at the card rate (card_steps samples per control tick).
+  const double T = table_.period() / cfg_.card_steps, t0 = table_.t0();
   hw.linear.T = hw.hydraulic.T = hw.arm.T = T;
   hw.linear.t0 = hw.hydraulic.t0 = hw.arm.t0 = t0;
   if (hw_.configure(hw, err) != Status::kOk) {
@@ -217,6 +218,7 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
     return err.set(err.status, "%s with %s: %s", table_path, cfg_.source.c_str(), inner);
   }
   layout_.init(ctl_.axes(), ctl_.outputs_per_axis(), ctl_.inputs_per_axis(), ctl_.computed_torque());
+  if (ctl_.has_estimator()) layout_.add_estimate(ctl_.estimator().states());
   jitter_hist_.assign(static_cast<std::size_t>(kJitterBins), 0);
   return Status::kOk;
 }
@@ -237,11 +239,18 @@ std::int64_t HilRun::post_fault_ticks() const {
 
 void HilRun::step() {
   EmulatedIo& io = hw_.io();
-  io.sample(k_);
+  const int steps = cfg_.card_steps;
+  io.sample(k_ * steps);
   hw_.plant().true_outputs(ytrue_);  // before the plant moves on: same instant as the sample
   ctl_.tick();
   fill_row();
   io.advance();
+  // The card's other samples of this control period (laws 8, 9 at the estimator's rate).
+  for (int s = 1; s < steps; ++s) {
+    io.sample(k_ * steps + s);
+    ctl_.sub_sample();
+    io.advance();
+  }
   ++k_;
 }
 
@@ -275,6 +284,18 @@ void HilRun::fill_row() {
       for (int i = 0; i < m; ++i) {
         row_[L.u(j, i)] = u[j * m + i];
         row_[L.uff(j, i)] = uff[j * m + i];
+      }
+    }
+  }
+  if (L.states() > 0) {
+    const double* xh = ctl_.estimate();
+    const int n = L.states();
+    for (int j = 0; j < L.axes(); ++j) {
+      const double* xt = hw_.kind() == PlantKind::kHydraulic ? hw_.hydraulic().linear().state(j)
+                                                             : hw_.linear().state(j);
+      for (int c = 0; c < n; ++c) {
+        row_[L.xhat(j, c)] = xh[j * n + c];
+        row_[L.xtrue(j, c)] = xt[c];
       }
     }
   }

@@ -28,9 +28,11 @@ const SchemaKey kSchema[] = {
      "an integer 1..8", "",
      "number of axes (joints). `two_link_arm`: must be 2 if given"},
     {"plant", "sense", kLinearKinds, T::kString, S::kOne, 0, 0, false, false, false, false, kNone,
-     "`\"outputs\"`", "outputs state", "", "",
+     "`\"outputs\"`", "outputs state estimate", "", "",
      "what the sensors deliver: `\"outputs\"` (D x, the position, per axis: P laws `p_feedback`, "
-     "`fixed_feedback`) or `\"state\"` (every state per axis: `lq_continuous`, `lq_discrete`)"},
+     "`fixed_feedback`, `p_estimated`) or `\"state\"` (every state per axis: `lq_continuous`, "
+     "`lq_discrete`) or `\"estimate\"` (the outputs; the controller feeds back the table's "
+     "estimator's state: `lq_estimated`)"},
     {"plant", "x0", kLinearKinds, T::kNumber, S::kState, -kInf, kInf, false, false, false, false,
      0.0, "zeros", "", "a finite number", "state units",
      "initial state, an array of n numbers (every axis) or an array of `axes` such arrays"},
@@ -117,6 +119,15 @@ const SchemaKey kSchema[] = {
      kInf, "inf", "", "a number (or -inf, inf)", "actuator units", "D/A range, high end (>= 0)"},
     {"card", "dac_bits", "", T::kInteger, S::kPerOutput, 0, 24, false, false, false, false, 0, "0",
      "", "an integer 0..24", "bits", "D/A resolution (0: none; > 0 needs a finite range)"},
+    {"card", "rate_hz", "", T::kNumber, S::kOne, 0, 1e6, true, false, false, false, kNone,
+     "`controller.rate_hz`", "", "a number > 0 and <= 1e6 Hz", "Hz",
+     "card sample rate: an integer multiple of `controller.rate_hz`, equal to 1 / est_period of "
+     "a table with an estimator (laws `lq_estimated`, `p_estimated`), else equal to "
+     "`controller.rate_hz`. The plant is stepped and the card samples at this rate"},
+    {"card", "disturbance_std", "", T::kNumber, S::kPerOutput, 0, kInf, false, false, false, false,
+     0.0, "0", "", "a finite number >= 0", "actuator units",
+     "Gaussian disturbance added to what each D/A output delivers to the plant, drawn anew at "
+     "every card sample (the process noise of the estimator's model)"},
     {"card", "seed", "", T::kInteger, S::kOne, 0, 9223372036854775807.0, false, false, false,
      false, 1, "1", "", "an integer >= 0", "",
      "noise generator seed: the same seed gives the same run bit for bit"},

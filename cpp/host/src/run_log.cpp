@@ -65,7 +65,7 @@ std::string indexed(const char* stem, int j, int i, bool several) {
 }  // namespace
 
 void LogLayout::init(int axes, int p, int m, bool arm) {
-  axes_ = axes, p_ = p, m_ = m, arm_ = arm;
+  axes_ = axes, p_ = p, m_ = m, arm_ = arm, n_ = 0, est_first_ = 0;
   per_axis_ = 3 * p + 2 * m;
   names_ = {"tick", "t", "fault_code", "reaction"};
   for (int j = 0; j < axes; ++j) {
@@ -80,6 +80,15 @@ void LogLayout::init(int axes, int p, int m, bool arm) {
       names_.push_back("q" + std::to_string(i));
       names_.push_back("tau" + std::to_string(i));
     }
+  }
+}
+
+void LogLayout::add_estimate(int states) {
+  n_ = states;
+  est_first_ = columns();
+  for (int j = 0; j < axes_; ++j) {
+    for (int c = 0; c < states; ++c) names_.push_back(indexed("xhat", j, c, true));
+    for (int c = 0; c < states; ++c) names_.push_back(indexed("xtrue", j, c, true));
   }
 }
 

@@ -5,12 +5,20 @@ from __future__ import annotations
 import argparse
 
 from lqtrack.commands import output_dir
-from lqtrack.demo import EXPERIMENTS, run_demo
+from lqtrack.demo import ESTIMATOR, EXPERIMENTS, run_demo
 from lqtrack.report.summary import format_table
 
 
 def run(args: argparse.Namespace) -> int:
     doc = run_demo(args.experiment, output_dir(args.output))
+    if args.experiment == ESTIMATOR:
+        print(f"{'run':<16} {'T [s]':>7} {'corner dev.':>12} {'ramp error':>11} {'RMS error':>10}")
+        for name, m in doc["runs"].items():
+            print(f"{name:<16} {m['T']:>7g} {m['max_corner_deviation']:>12.3e} "
+                  f"{m['ramp_error']:>11.3e} {m['rms_error']:>10.3e}")
+        print(f"{len(doc['files'])} files in {args.output}: the study's metrics (*.json) and "
+              "figure (*.png)")
+        return 0
     print(format_table(list(doc["runs"].values())))
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "
           "metrics.json, figures (*.png)")
@@ -22,8 +30,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        description="Generate, run on the compiled controller and report the "
                        "paper's experiments (§5 computed torque on a 2-link arm, §6 TR400 "
                        "saw-tooth) into one folder.")
-    p.add_argument("experiment", nargs="?", default="all", choices=(*EXPERIMENTS, "all"),
-                   help="which experiment (default: all)")
+    p.add_argument("experiment", nargs="?", default="all", choices=(*EXPERIMENTS, "all", ESTIMATOR),
+                   help="which experiment (default: all; `estimator`: the 1 kHz estimator's "
+                   "study, not part of all)")
     p.add_argument("-o", "--output", metavar="DIR", default="lqtrack-demo",
                    help="output folder (default ./lqtrack-demo)")
     p.set_defaults(func=run)

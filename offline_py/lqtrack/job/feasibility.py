@@ -26,7 +26,7 @@ import csv
 import json
 import math
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -276,13 +276,17 @@ def layout(job: Job, run: RunSpec, N: int, J: int) -> dict[str, int]:
     kind, law = job.plant["kind"], run.law
     n_model = {"hydraulic": 3, "single_integrator": 1}.get(kind, 2)
     Ng = N if run.horizon == "finite" else 1
+    if run.estimator is not None and law != "lq_estimated":  # p_estimated: n = the model's
+        return {**layout(job, replace(run, estimator=None), N, J), "n": n_model, "est": 1}
     if law in ("p", "p_velff") or (law == "two_step" and kind != "two_link_arm"):
         return dict(J=J, n=1, nf=1, m=1, p=1, N=N, Ng=1, traj=0, model=0)
     if law == "lq_simplified":
         return dict(J=J, n=1, nf=1, m=1, p=1, N=N, Ng=1, traj=1, model=0)
     if law == "lq_full":
         return dict(J=J, n=n_model, nf=1, m=1, p=1, N=N, Ng=1, traj=1, model=0)
-    if law == "lq":
+    if law == "lq_estimated":
+        return dict(J=J, n=n_model, nf=n_model, m=1, p=1, N=N, Ng=Ng, traj=1, model=0, est=1)
+    if law in ("lq", "lq_estimated"):
         return dict(J=J, n=n_model, nf=n_model, m=1, p=1, N=N, Ng=Ng, traj=1, model=0)
     return dict(J=J, n=2, nf=2, m=1, p=1, N=N, Ng=Ng, traj=1, model=9)  # computed torque
 
@@ -298,13 +302,18 @@ def table_bytes(d: dict[str, int], provenance_bytes: int, itemsize: int = 8,
         counts += [N * J * n, N * J * p, N * J * m]
     if d["model"]:
         counts.append(d["model"])
+    # est_model, est_gain, est_period (format 1.2), written after the texts
+    est = [J * (n + p) * (n + m), J * n * p, 1] if d.get("est") else []
     texts = 1 + (plant_model_bytes > 0)
-    offset = _align(HEADER_SIZE + (len(counts) + texts) * DIR_ENTRY_SIZE)
+    offset = _align(HEADER_SIZE + (len(counts) + texts + len(est)) * DIR_ENTRY_SIZE)
     for c in counts:
         offset = _align(offset + c * itemsize)
+    end = offset + provenance_bytes
     if plant_model_bytes:
-        return _align(offset + provenance_bytes) + plant_model_bytes
-    return offset + provenance_bytes
+        end = _align(end) + plant_model_bytes
+    for c in est:
+        end = _align(end) + c * itemsize
+    return end
 
 
 def _align(x: int) -> int:
@@ -462,7 +471,7 @@ def predicted_control(job: Job, run: RunSpec, tables: Tables
     r = tables.r
     n, m = Ad.shape[0], Bd.shape[1]
     c = tables.u_ff.copy()
-    if tables.law in ("p_feedback", "fixed_feedback"):
+    if tables.law in ("p_feedback", "fixed_feedback", "p_estimated"):
         rp = np.concatenate([r[:1], r[:-1]])
         c += np.einsum("jmp,kjp->kjm", tables.F, r) + np.einsum(
             "jmp,kjp->kjm", tables.Kv, (r - rp) / T)
@@ -562,41 +571,50 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
     if lines:
         raise Infeasible(lines)
     reports = [RunReport(r.name) for r in runs]
-    counted = sample_count(job)
-    if counted is not None:
-        lines = [m for r, rep in zip(runs, reports, strict=True)
-                 if (m := check_size(job, r, *counted, dtype, rep))]
-        if lines:
-            raise Infeasible(lines)
+    # Each run on its own grid: lq_estimated's is the estimator's rate (jobs.control_period).
+    rjobs = [_run_job(job, r) for r in runs]
+    counts = [sample_count(rj) for rj in rjobs]
+    lines = [m for r, rj, c, rep in zip(runs, rjobs, counts, reports, strict=True)
+             if c is not None and (m := check_size(rj, r, *c, dtype, rep))]
+    if lines:
+        raise Infeasible(lines)
     from lqtrack.run.pipeline import build_reference, tables_for
 
     reference = build_reference(job)
-    if counted is None:  # the CSV's count, now that the builder has read it
-        lines = [m for r, rep in zip(runs, reports, strict=True)
-                 if (m := check_size(job, r, reference.N, reference.J, dtype, rep))]
-        if lines:
-            raise Infeasible(lines)
+    refs = [reference if rj is job else build_reference(rj) for rj in rjobs]
+    lines = [m for r, rj, c, rf, rep in zip(runs, rjobs, counts, refs, reports, strict=True)
+             if c is None and (m := check_size(rj, r, rf.N, rf.J, dtype, rep))]
+    if lines:  # the CSV's count, now that the builder has read it
+        raise Infeasible(lines)
     warnings: list[str] = []
-    for run, rep in zip(runs, reports, strict=True):
+    for run, rjob, rep in zip(runs, rjobs, reports, strict=True):
         p_loop = run.law in P_LAWS or (run.law == "two_step"
-                                       and job.plant["kind"] != "two_link_arm")
-        if p_loop and (msg := check_p_loop(job, run, rep)):
+                                       and rjob.plant["kind"] != "two_link_arm")
+        if p_loop and (msg := check_p_loop(rjob, run, rep)):
             lines.append(msg)
             continue
         try:
-            tables = tables_for(job, run, reference)
+            tables = tables_for(rjob, run, reference)
         except (InputError, SolverError) as exc:
-            lines.append(f"{job.path}: run {run.name!r}: {exc}")
+            lines.append(f"{rjob.path}: run {run.name!r}: {exc}")
             continue
         rep.tables = tables
-        if not p_loop and (msg := check_gain_loop(job, run, tables, rep)):
+        if not p_loop and (msg := check_gain_loop(rjob, run, tables, rep)):
             lines.append(msg)
             continue
-        sat = check_limits(job, run, tables, rep)
+        sat = check_limits(rjob, run, tables, rep)
         (warnings if allow_saturation else lines).extend(sat)
     if lines:
         raise Infeasible(lines)
     return reports, warnings
+
+
+def _run_job(job: Job, run: RunSpec) -> Job:
+    """The job as `run` sees it: T is the run's table period (jobs.control_period)."""
+    from lqtrack.job.jobs import control_period
+
+    T = control_period(job, run)
+    return job if T == job.T else replace(job, T=T)
 
 
 def describe(job: Job, rep: RunReport) -> str:

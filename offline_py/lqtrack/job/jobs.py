@@ -25,7 +25,8 @@ from lqtrack.errors import InputError
 from lqtrack.job.plant_config import check_hardware
 from lqtrack.model.references import refuse_lone_cr
 
-LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step")
+LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step",
+        "lq_estimated")
 PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "two_link_arm")
 REFERENCE_KINDS = ("sawtooth", "polyline", "line_arc", "csv")
 _NAME = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.-]{0,63}$")
@@ -245,6 +246,18 @@ RUN_KEYS: Schema = {
     "feedforward": (_str(("velocity", "velocity_accel")), "velocity_accel"),
 }
 
+# [run.estimator]: the card rate and the noise model the steady-state Kalman filter is designed
+# for (lqtrack.solution.estimator). A P-servo law with it becomes p_estimated; lq_estimated
+# always has one (these defaults when the table is absent).
+ESTIMATOR_KEYS: Schema = {
+    "rate": (_num(1.0, 1e6), 1000.0),           # Hz, card and filter rate
+    "process_noise": (_POS, None),              # sigma_w, valve units per card sample
+    "measurement_noise": (_POS, None),          # sigma_v, output units
+}
+# Laws whose tables carry the full model's n states (p, p_velff: h = 0), as the filter needs;
+# lq_simplified's are the single integrator's one state.
+ESTIMATOR_LAWS = ("p", "p_velff", "lq_full", "lq_estimated")
+
 
 @dataclass(frozen=True)
 class RunSpec:
@@ -263,6 +276,8 @@ class RunSpec:
     blend: float | None
     feedforward: str
     hardware: dict[str, Any]
+    # [run.estimator] with defaults filled in; None without one (law lq_estimated: always set)
+    estimator: dict[str, Any] | None = None
 
 
 @dataclass(frozen=True)
@@ -375,12 +390,21 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         where = f"run[{i}]"
         if not isinstance(rr, dict):
             raise InputError(f"{path}: {where}: expected a table")
-        body = _section(path, where, rr, RUN_KEYS, extra=("hardware",))
+        body = _section(path, where, rr, RUN_KEYS, extra=("hardware", "estimator"))
         hw = _section(path, f"{where}.hardware", rr.get("hardware", {}), HARDWARE_KEYS)
         hw = {k: v for k, v in hw.items() if k in rr.get("hardware", {})}  # overrides only
         _hardware_fits(path, f"{where}.hardware", hw, plant["kind"])
-        spec = RunSpec(hardware=hw, **body)
+        est = None
+        if "estimator" in rr or body["law"] == "lq_estimated":
+            est = _section(path, f"{where}.estimator", rr.get("estimator", {}), ESTIMATOR_KEYS)
+        spec = RunSpec(hardware=hw, estimator=est, **body)
         _check_run(path, where, spec, plant, servo)
+        if est is not None and spec.law != "lq_estimated":
+            steps = est["rate"] * job["T"]  # card samples per control period
+            if abs(steps - round(steps)) > 1e-9 * steps or not 1 <= round(steps) <= 1000:
+                raise InputError(f"{path}: {where}.estimator.rate: expected an integer "
+                                 f"multiple (1..1000) of 1 / job.T = {1 / job['T']:g} Hz, got "
+                                 f"{est['rate']:g}")
         merged = {**hardware, **hw}
         if merged["dac_bits"] and merged["dac_limit"] is None:
             raise InputError(f"{path}: {where}: hardware.dac_bits = {merged['dac_bits']} needs "
@@ -428,6 +452,8 @@ def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) ->
     bytes, [weights], [servo]), the run's own section, and its [hardware] with the run's
     overrides applied. docs/job-format.md defines it for users."""
     own = {k: v for k, v in run.__dict__.items() if k != "hardware"}
+    if own.get("estimator") is None:  # runs without one hash as before the key existed
+        own.pop("estimator", None)
     # an unlimited hardware limit (inf) is written Infinity: the text is hashed, never parsed
     canon = json.dumps({**depends, "run": own, "hardware": hardware}, sort_keys=True,
                        ensure_ascii=True, allow_nan=True, separators=(",", ":"))
@@ -479,6 +505,7 @@ _LAW_PLANTS = {
     "lq": ("hydraulic", "single_integrator", "double_integrator"),
     "computed_torque": ("two_link_arm",),
     "two_step": ("hydraulic", "single_integrator", "two_link_arm"),
+    "lq_estimated": ("hydraulic", "single_integrator", "double_integrator"),
 }
 
 
@@ -496,6 +523,10 @@ def _check_run(path: Path, where: str, run: RunSpec, plant: dict[str, Any],
         raise InputError(f"{path}: {where}.blend: law 'two_step' needs the corner blend time, s")
     if run.law != "two_step" and run.blend is not None:
         raise InputError(f"{path}: {where}.blend: only law 'two_step' takes a blend time")
+    if run.estimator is not None:
+        if run.law not in ESTIMATOR_LAWS:
+            raise InputError(f"{path}: {where}.estimator: law {run.law!r} takes no estimator "
+                             f"(laws {', '.join(ESTIMATOR_LAWS)} do)")
 
 
 def load_job(path: str | Path) -> Job:
@@ -535,6 +566,14 @@ def _toml_error(msg: str, text: str) -> str:
     else:
         line, column = int(m.group(2)), int(m.group(3))
     return f"line {line}, column {column}: invalid TOML: {m.group(1)}"
+
+
+def control_period(job: Job, run: RunSpec) -> float:
+    """The run's table period: 1 / estimator rate for lq_estimated (the law runs at the card
+    rate), else job.T."""
+    if run.law == "lq_estimated" and run.estimator is not None:
+        return 1.0 / run.estimator["rate"]
+    return job.T
 
 
 def servo_gain(job: Job, run: RunSpec) -> float:

@@ -39,6 +39,7 @@ HARDWARE_MAP = {
     "quantization": "card.adc_quantum",
     "noise_std": "card.noise_std",
     "seed": "card.seed",
+    "disturbance_std": "card.disturbance_std",
 }
 # Limits a job leaves unset (None) by default: the PLANT.toml then has no such key (no limit).
 _LIMITS = ("valve_limit", "torque_limit", "output_limit", "dac_limit")
@@ -123,13 +124,15 @@ def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:
     """The canonical plant-model text of the plant `run` of `job` is computed for (the tables'
     plant_model section; docs/runtime-config.md): the fields in a fixed order, numbers as
     "%.17g", the same text the runtime builds from the PLANT.toml that plant_toml writes."""
+    from lqtrack.job.jobs import control_period
+
     hw = job.run_hardware(run)
     pl = job.plant
     kind = pl["kind"]
     states = {"hydraulic": 3, "single_integrator": 1, "double_integrator": 2,
               "two_link_arm": 4}[kind]
-    fields = [f"kind={kind}", f"axes={axes}", f"states={states}", f"T={_g17(job.T)}",
-              f"delay={1 if hw['delay'] else 0}"]
+    fields = [f"kind={kind}", f"axes={axes}", f"states={states}",
+              f"T={_g17(control_period(job, run))}", f"delay={1 if hw['delay'] else 0}"]
     if kind == "hydraulic":
         fields += [f"K={_g17(pl['K'])}", f"omega_h={_g17(pl['omega_h'])}",
                    f"zeta={_g17(pl['zeta'])}"]
@@ -172,6 +175,8 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
                q0: Sequence[float] | None = None) -> str:
     """PLANT.toml text for `run` of `job` with `axes` axes; `sense` "outputs" (P laws) or
     "state" (full-state LQ laws); `q0` the arm's initial joint angles."""
+    from lqtrack.job.jobs import control_period
+
     hw = job.run_hardware(run)
     pl = job.plant
     kind = pl["kind"]
@@ -200,10 +205,15 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
             lines.append(f"K = {_v(pl['K'])}")
     lines += ["", "[card]", f"adc_quantum = {_v(hw['quantization'])}",
               f"noise_std = {_v(hw['noise_std'])}", f"seed = {hw['seed']}"]
+    if hw["disturbance_std"]:
+        lines.append(f"disturbance_std = {_v(hw['disturbance_std'])}")
+    if run.estimator is not None:  # the card samples at the estimator's rate
+        lines.append(f"rate_hz = {_v(float(run.estimator['rate']))}")
     if hw["dac_limit"] is not None:
         lines += [f"dac_min = {_v(-hw['dac_limit'])}", f"dac_max = {_v(hw['dac_limit'])}",
                   f"dac_bits = {hw['dac_bits']}"]
-    lines += ["", "[controller]", f"rate_hz = {_v(1.0 / job.T)}", f"delay = {_v(hw['delay'])}",
+    lines += ["", "[controller]", f"rate_hz = {_v(1.0 / control_period(job, run))}",
+              f"delay = {_v(hw['delay'])}",
               f"at_end = {_v(hw['at_end'])}"]
     if hw["output_limit"] is not None:
         lines.append(f"u_max = {_v(hw['output_limit'])}")

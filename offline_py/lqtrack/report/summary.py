@@ -278,6 +278,22 @@ def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _run_grid(job: Job, spec: RunSpec, reference: Any, log: Log) -> tuple[Job, Any, Log]:
+    """The run's own grid (lq_estimated runs at its estimator's rate): the job and reference it
+    is measured on, and its log at the job's T for the figure of every law (every
+    (job.T / T)-th row)."""
+    from dataclasses import replace
+
+    from lqtrack.job.jobs import control_period
+
+    T = control_period(job, spec)
+    if T == job.T:
+        return job, reference, log
+    rjob = replace(job, T=T)
+    step = round(job.T / T)
+    return rjob, build_reference(rjob), {c: np.asarray(v)[::step] for c, v in log.items()}
+
+
 def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
            figures: bool = True) -> dict[str, Any]:
     """Metrics (and figures) of every log; writes out/metrics.json; returns its content.
@@ -308,15 +324,16 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
         if jb.hash not in by_job:
             by_job[jb.hash] = (jb, build_reference(jb), {})
         _, reference, lg = by_job[jb.hash]
+        rjb, rref, log_on_job_grid = _run_grid(jb, spec, reference, log)
         try:
             _columns(log, "r", reference.J)  # the figures plot the reference used
-            m = run_metrics(jb, spec, reference, log)
+            m = run_metrics(rjb, spec, rref, log)
         except InputError as exc:
             raise with_context(exc, str(path)) from None
         m["log"] = path.name
         m["fault"] = meta.get("fault")
-        lg[spec.name] = log
-        measured.append((jb, spec, reference, log, m))
+        lg[spec.name] = log_on_job_grid
+        measured.append((rjb, spec, rref, log, m))
     # metrics.json and the figures: staged, renamed together once all are written
     outs = files.OutputSet([p for path in logs for p in (path, Path(path).with_name(
         Path(path).name.removesuffix(".log.csv") + ".run.json"))])

@@ -219,7 +219,7 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     faults = []
     for spec in runs:
         tab = tables_dir / f"{stem(job, spec)}.lqt"
-        sense = "state" if spec.law == "lq" else "outputs"
+        sense = {"lq": "state", "lq_estimated": "estimate"}.get(spec.law, "outputs")
         plant = out / f"{stem(job, spec)}.plant.toml"
         files.write_text(plant, plant_toml(job, spec, axes=reference.J, sense=sense, q0=q0),
                          "PLANT.toml")

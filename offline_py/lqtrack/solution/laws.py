@@ -12,7 +12,10 @@ TR400 laws on one joint (m = p = nf = 1), the table encoding u_k = G x_k + F r_k
 - ``lq``: the LQ law (13) on the job's plant with the full state fed back;
 - ``computed_torque`` (34)-(38): per task axis the double integrator (33), u = G x + u_ff, the
   controller turning u into torques with its model of the arm;
-- ``two_step``: the baseline (lqtrack.solution.baseline).
+- ``two_step``: the baseline (lqtrack.solution.baseline);
+- ``lq_estimated``: the LQ law (13) at the card rate on the estimate xhat of the steady-state
+  Kalman filter (lqtrack.solution.estimator), position measured only; a P-servo law with
+  ``[run.estimator]`` becomes p_estimated, the filter running beside it at the card rate.
 """
 
 from __future__ import annotations
@@ -71,6 +74,58 @@ def _const(J: int, value: float) -> np.ndarray:
 
 def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
     """Tables for `run` on `reference` (a lqtrack.model.references.Reference)."""
+    if run.estimator is not None:
+        return _with_estimator(job, run, reference)
+    return _build_tables(job, run, reference)
+
+
+def estimator_design(job: Job, run: RunSpec) -> Any:
+    """The run's Kalman filter (lqtrack.solution.estimator.KalmanDesign) from its noise model:
+    [run.estimator] process_noise and measurement_noise, by default the run's hardware
+    disturbance_std and sqrt(noise_std^2 + quantization^2 / 12)."""
+    from lqtrack.solution import estimator
+
+    est = run.estimator
+    assert est is not None
+    hw = job.run_hardware(run)
+    sw = est["process_noise"] if est["process_noise"] is not None else hw["disturbance_std"]
+    sv = est["measurement_noise"]
+    if sv is None:
+        sv = estimator.measurement_std(hw["noise_std"], hw["quantization"])
+    for key, v, hint in (("process_noise", sw, "hardware.disturbance_std"),
+                         ("measurement_noise", sv, "hardware.noise_std or quantization")):
+        if not v > 0:
+            raise InputError(f"{job.path}: run {run.name!r}: estimator.{key}: expected a number "
+                             f"> 0 (the filter's noise model), and {hint} gives 0")
+    model = model_plant(job)
+    return estimator.kalman_design(model.A, model.B, model.D, 1.0 / est["rate"], sw, sv)
+
+
+def _with_estimator(job: Job, run: RunSpec, reference: Any) -> Tables:
+    from dataclasses import replace
+
+    from lqtrack.solution import estimator
+
+    design = estimator_design(job, run)
+    if run.law == "lq_estimated":
+        from lqtrack.run.pipeline import build_reference
+
+        fast = build_reference(replace(job, T=design.Te))  # the law runs at the card rate
+        tab = _build_tables(job, replace(run, law="lq", method="discrete"), fast)
+        law = "lq_estimated"
+    else:
+        tab = _build_tables(job, run, reference)
+        law = "p_estimated"
+        n = design.Phi.shape[0]
+        if tab.n != n:  # p, p_velff: h = 0 of one state, written for the filter's n
+            tab = replace(tab, h=np.zeros((tab.N, tab.J, n)))
+    prov = {**tab.provenance, "law": run.law,
+            "estimator": {"rate": run.estimator["rate"], "process_noise": design.sigma_w,
+                          "measurement_noise": design.sigma_v}}  # type: ignore[index]
+    return replace(tab, law=law, provenance=prov, **estimator.estimator_sections(design, tab.J))
+
+
+def _build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
     from lqtrack.solution import baseline, solver
 
     N, J, T = reference.N, reference.J, reference.T

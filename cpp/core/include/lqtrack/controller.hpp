@@ -13,6 +13,7 @@
 
 #include "lqtrack/arm_model.hpp"
 #include "lqtrack/controller_options.hpp"
+#include "lqtrack/estimator.hpp"
 #include "lqtrack/io.hpp"
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"
@@ -54,6 +55,10 @@ class Controller {
   // the run ends first (then at the tick that overran).
   void report_overrun(std::int64_t missed);
   void latch_pending_overrun();
+  // Laws 8 and 9: one card sample between control ticks (est_steps - 1 of them per tick):
+  // read the card, check the sample, correct the estimate, predict over the held output. A
+  // sensor fault is latched here and acted on at the next tick.
+  void sub_sample();
 
   const ControllerStatus& status() const { return st_; }
   bool faulted() const { return st_.fault != Status::kOk; }
@@ -76,6 +81,11 @@ class Controller {
   const double* feedforward() const { return uff_used_; }  // J*m: u_ff used (0 in a safe state)
   const double* outputs() const { return out_; }           // output channels, limited
   const double* joints() const { return q_; }              // CT: measured q1, q2
+  // Laws 8, 9: the estimator, its corrected estimate of the last sample (J*n) and C xhat (J*p).
+  bool has_estimator() const { return est_on_; }
+  const Estimator& estimator() const { return est_; }
+  const double* estimate() const { return est_.state(); }
+  int card_steps() const { return est_on_ ? est_.steps() : 1; }  // card samples per tick
 
  private:
   using XVec = VecN<kMaxFeedback>;
@@ -103,6 +113,8 @@ class Controller {
   void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
   void limit_and_check();                // finiteness, u_max, saturation check
   void write_outputs(std::int64_t k, bool normal);  // commit the history; write (or delay)
+  void estimator_sample(bool usable);    // correct with the card's sample (laws 8, 9)
+  void estimator_written(const double* u);  // predict over what the card was given
 
   const Table* table_ = nullptr;
   IoCard* card_ = nullptr;
@@ -140,6 +152,12 @@ class Controller {
   double out_[kMaxChannels] = {};
   double pending_[kMaxChannels] = {};  // delay: computed last tick, written this tick
   double q_[2] = {0.0, 0.0}, qd_[2] = {0.0, 0.0};
+
+  // Laws 8, 9: the filter, and what the D/A holds (the estimator's u between ticks).
+  Estimator est_;
+  bool est_on_ = false;        // the table has an estimator
+  bool est_feedback_ = false;  // law 8: x is the estimate, the card measures only the outputs
+  double est_u_[kMaxChannels] = {};
 };
 
 }  // namespace lqtrack

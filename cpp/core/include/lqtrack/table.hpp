@@ -27,7 +27,16 @@ enum class Law : std::uint8_t {
                         // ((44), (46) and (41))
   kFixedFeedback = 4,   // P feedback (47) plus the sub-optimal h of the full model (§6)
   kComputedTorque = 5,  // task-space computed torque (§5) with u from (34)
+  // With the steady-state Kalman filter of the est_* sections (card sampled at 1 / est_period):
+  kLqEstimated = 8,     // u_k = G_k xhat_k + u_ff_k, full-state LQ on the estimate (nf = n)
+  kPEstimated = 9,      // a P law (nf = p) on the measured output; the estimate feeds the
+                        // watchdog and the log
 };
+
+// incompat_flags bit 3: the table carries an estimator (laws 8 and 9, sections 19-21).
+constexpr std::uint32_t kIncompatEstimator = 1u << 3;
+// Largest card-to-control rate ratio T / est_period.
+constexpr int kMaxEstimatorSteps = 1000;
 
 const char* law_name(Law law);
 
@@ -168,10 +177,19 @@ class Table {
   TableRow u_opt(std::int64_t k) const;  // axes * m, only if has_trajectory()
   TableRow model() const;                // model_size() values, law-specific
   int model_size() const { return model_size_; }
+  // The estimator (laws 8, 9): est_model (J, n + p, n + m) is per axis the sampled model
+  // [[Phi, Gamma], [C, 0]] at est_period; est_gain (J, n, p) the filter gain L of
+  // xhat = xbar + L (y - C xbar); est_period the card's sample period, T / est_period an integer.
+  bool has_estimator() const { return off_[kEstModel] != 0; }
+  TableRow est_model() const { return row(kEstModel, 0, 0); }
+  TableRow est_gain() const { return row(kEstGain, 0, 0); }
+  double est_period() const { return est_period_; }
+  int est_steps() const { return est_steps_; }  // card samples per table row, T / est_period
 
   // Section ids of docs/table-format.md; the array sections are kG..kModel.
   enum Section : int {
-    kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel, kNumSections
+    kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel,
+    kEstModel = 19, kEstGain = 20, kEstPeriod = 21, kNumSections
   };
 
  private:
@@ -184,6 +202,8 @@ class Table {
                                 Directory& dir, Error& err);
   static Status check_sections(const std::uint8_t* data, const Header& h, const Directory& dir,
                                Error& err);
+  static Status check_estimator(const std::uint8_t* data, const Header& h, const Directory& dir,
+                                int& steps, double& Te, Error& err);
   TableRow row(int section, std::int64_t k, std::int64_t width) const {
     return TableRow(data_ + off_[section], float32_) + static_cast<std::ptrdiff_t>(k * width);
   }
@@ -191,7 +211,8 @@ class Table {
   Law law_ = Law::kPFeedback;
   int axes_ = 0, states_ = 0, feedback_ = 0, inputs_ = 0, outputs_ = 0, model_size_ = 0;
   std::int64_t samples_ = 0;
-  double period_ = 0.0, t0_ = 0.0;
+  double period_ = 0.0, t0_ = 0.0, est_period_ = 0.0;
+  int est_steps_ = 0;
   bool per_sample_gains_ = false, has_trajectory_ = false, float32_ = false;
   std::uint32_t crc_ = 0, compat_flags_ = 0;
   int version_major_ = 0, version_minor_ = 0;

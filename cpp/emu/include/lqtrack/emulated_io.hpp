@@ -31,6 +31,9 @@ struct OutputChannelParams {
   double min = -std::numeric_limits<double>::infinity();
   double max = std::numeric_limits<double>::infinity();
   int bits = 0;  // 0 = no quantisation, else 1..24
+  // >= 0: Gaussian disturbance added to what the plant receives, drawn at every advance()
+  // (process noise), from a stream of its own so the measurement noise is unchanged.
+  double disturbance_std = 0.0;
 };
 
 enum class FaultKind : std::uint8_t {
@@ -78,7 +81,7 @@ class EmulatedIo : public IoCard {
   void write(const double* u) override;   // D/A: clamp, quantise, hold (non-finite: zero output)
 
   void sample(std::int64_t tick);  // before the controller reads, at tick k
-  void advance();                  // plant.step(dac()): the plant moves over one period
+  void advance();                  // plant.step(dac() + disturbance): one card period
   const double* dac() const { return dac_; }  // what the plant gets
   bool fresh() const { return fresh_; }
   // Non-finite values write() refused (and replaced by the channel's zero output) since reset().
@@ -96,6 +99,8 @@ class EmulatedIo : public IoCard {
   int nin_ = 0, nout_ = 0, nfaults_ = 0;
   IoParams p_;
   Rng rng_;
+  Rng dist_rng_;         // the disturbance's stream (seed mixed with a constant)
+  int ndisturbed_ = 0;   // outputs with a disturbance
   // Taken from p_ in configure(), so a tick does no per-channel set-up: the channels with
   // noise (in channel order) and their noise_std; each D/A's code count and LSB.
   int nnoisy_ = 0;

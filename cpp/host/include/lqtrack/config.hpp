@@ -33,6 +33,11 @@ struct RunConfig {
   int outputs = 1;          // p per axis
   HardwareParams hardware;  // plant and card, T and t0 set from the table at start-up
   ControllerOptions controller;
+  // card.rate_hz: the card's (and the plant's) sample rate; card_steps samples per control
+  // tick (1 unless the table has an estimator).
+  double card_rate_hz = 0.0;
+  int card_steps = 1;
+  bool sense_estimate = false;  // plant.sense = "estimate": law 8, x is the estimator's state
   int stalls = 0;
   StallEvent stall[kMaxFaultEvents];
 };

@@ -16,11 +16,18 @@
 
 namespace lqtrack {
 
-constexpr int kMaxLogColumns = 4 + kMaxAxes * (3 * kMaxOutputs + 2 * kMaxInputs) + 4;
+constexpr int kMaxLogColumns =
+    4 + kMaxAxes * (3 * kMaxOutputs + 2 * kMaxInputs) + 4 + 2 * kMaxAxes * kMaxStates;
 
 class LogLayout {
  public:
   void init(int axes, int p, int m, bool arm);
+  // Laws 8, 9: after init, per axis j and state c the columns `xhat{j}.{c}` (the estimate at
+  // the control tick's sample) and `xtrue{j}.{c}` (the emulated plant's state then).
+  void add_estimate(int states);
+  int states() const { return n_; }
+  int xhat(int axis, int c) const { return est_first_ + 2 * axis * n_ + c; }
+  int xtrue(int axis, int c) const { return est_first_ + 2 * axis * n_ + n_ + c; }
   int columns() const { return static_cast<int>(names_.size()); }
   const std::string& name(int c) const { return names_[static_cast<std::size_t>(c)]; }
   bool integer_column(int c) const { return c == 0 || c == 2 || c == 3; }
@@ -39,7 +46,7 @@ class LogLayout {
 
  private:
   std::vector<std::string> names_;
-  int axes_ = 0, p_ = 1, m_ = 1, per_axis_ = 0;
+  int axes_ = 0, p_ = 1, m_ = 1, per_axis_ = 0, n_ = 0, est_first_ = 0;
   bool arm_ = false;
 };
 
