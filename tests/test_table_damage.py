@@ -56,14 +56,14 @@ def test_trailing_bytes_are_refused():
         f"file has {SIZE + 1} bytes, header says {SIZE}")
 
 
-def _flip_status(byte: int) -> str:
+def _flip_status(byte: int, bit: int) -> str:
     """Which check a one-bit flip at `byte` meets first (docs/table-format.md, "Checks")."""
     if byte < 8:
         return "kTableBadMagic"
     if byte < 10:
         return "kTableVersion"
-    if 12 <= byte < 16:
-        return "kTableIncompatibleFlags"
+    if 12 <= byte < 16:  # bit 3 (the estimator, format 1.2) is known: the CRC catches it
+        return "kTableCrc" if (byte, bit) == (12, 3) else "kTableIncompatibleFlags"
     if 80 <= byte < 88:
         return "size"
     return "kTableCrc"
@@ -78,7 +78,7 @@ def test_a_flipped_bit_anywhere_is_refused(data):
         for bit in range(8) if byte < payload else [int(rng.integers(8))]:
             damaged = bytearray(data)
             damaged[byte] ^= 1 << bit
-            status = _flip_status(byte)
+            status = _flip_status(byte, bit)
             if status == "size":
                 status = ("kTableTruncated" if field(bytes(damaged), "file_size") > len(data)
                           else "kTableSizeMismatch")
@@ -180,8 +180,9 @@ def test_zero_samples():
     ("model_size", 65, "kTableDimensions", "model_size = 65, expected 0..64"),
     ("model_size", 9, "kTableMissingSection", "section model absent with model_size = 9"),
     ("law", 5, "kTableDimensions", "n = 3, law computed_torque expects 2"),
-    ("law", 0, "kTableBadLaw", "law = 0, expected 1..5"),
-    ("law", 6, "kTableBadLaw", "law = 6, expected 1..5"),
+    ("law", 0, "kTableBadLaw", "law = 0, expected 1..5, 8 or 9"),
+    ("law", 6, "kTableBadLaw", "law = 6, expected 1..5, 8 or 9"),
+    ("law", 9, "kTableMissingSection", "section est_model absent with law p_estimated"),
     ("dtype", 3, "kTableBadDtype", "dtype = 3, expected 1 (float64) or 2 (float32)"),
     ("dtype", 2, "kTableSizeMismatch", "section G length = 192 bytes, expected 96"),
     ("T", 0.0, "kTableBadHeader", "T = 0, expected finite and > 0"),

@@ -476,7 +476,7 @@ def _estimator_sections(tables: Tables, shapes: dict[str, tuple[int, ...]]
     if not all(given):
         return []
     period = np.array([float(tables.est_period)])  # type: ignore[arg-type]
-    steps = tables.T / period[0]
+    steps = tables.T / period[0]  # float64 here; the reader allows float32's rounding
     if not (period[0] > 0 and 1 <= round(steps) <= MAX_ESTIMATOR_STEPS
             and abs(steps - round(steps)) <= 1e-9 * round(steps)):
         raise InputError(f"tables: est_period = {_g(period[0], 17)} s, expected T / est_period "

@@ -469,8 +469,9 @@ Status Table::check_estimator(const std::uint8_t* data, const Header& h, const D
   Te = at(kEstPeriod, 0);
   const double ratio = h.T / Te;
   const double whole = std::round(ratio);
+  const double tol = f32 ? 1e-6 : 1e-9;  // est_period rounded to float32 in a float32 file
   if (!(Te > 0.0) || !(whole >= 1.0 && whole <= kMaxEstimatorSteps) ||
-      std::fabs(ratio - whole) > 1e-9 * whole) {
+      std::fabs(ratio - whole) > tol * whole) {
     return err.set(Status::kTableDimensions,
                    "est_period = %s s, expected T / est_period an integer 1..%d (T = %s s)", Num(Te, 17).s,
                    kMaxEstimatorSteps, Num(h.T, 17).s);
