@@ -124,7 +124,7 @@ def _no_alloc_estimator_tables() -> dict[str, Tables]:
                 y_opt=wave3, u_opt=np.zeros((N, 3, 1)), provenance={"tool": "cpp test"},
                 **estimator_sections(design, 3))
     p = replace(_p_table(2, N, 8.0, 0.0, _wave(N, 2, 0.01)), law="p_estimated",
-                **estimator_sections(design, 2))
+                h=np.zeros((N, 2, 3)), **estimator_sections(design, 2))  # n: the filter's
     return {"no_alloc_lq_estimated.lqt": lq, "no_alloc_p_estimated.lqt": p}
 
 
