@@ -244,3 +244,38 @@ def test_tables_round_trip_estimator_fields():
         np.testing.assert_array_equal(back.est_model, model.astype(dtype).astype(float))
         np.testing.assert_array_equal(back.est_gain, t.est_gain.astype(dtype).astype(float))
         assert back.est_period == pytest.approx(0.001, rel=1e-7)
+
+
+def test_cli_check_run_report(tmp_path):
+    """`lqtrack check`, `run` and `report` take lq_estimated (its own 1 kHz grid) beside a
+    100 Hz law: without noise the reported corner deviation of the rigorous law is that of its
+    predicted trajectory (19), measured here from the table's y_opt."""
+    import contextlib
+    import io
+    import json
+
+    from lqtrack.cli import main
+    from lqtrack.report import metrics
+
+    jp = _job(tmp_path, '[[run]]\nname = "lqe"\nlaw = "lq_estimated"\n[run.estimator]\n'
+                        'process_noise = 0.02\nmeasurement_noise = 2e-4\n'
+                        '[[run]]\nname = "p"\nlaw = "p"\n')
+    out = tmp_path / "out"
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["check", str(jp)]) == 0
+        assert main(["run", str(jp), "-o", str(out)]) == 0
+        assert main(["report", *map(str, sorted(out.glob("*.log.csv"))), "-o",
+                     str(out / "rep")]) == 0
+    doc = json.loads((out / "rep" / "metrics.json").read_text())
+    m = doc["runs"]["est/lqe"]
+    assert m["samples"] == round(5.0 / 1e-3) + 1 and m["T"] == pytest.approx(1e-3)
+    tab = read_tables(out / "est-lqe.lqt")
+    job = load_job(jp)
+    from dataclasses import replace as dc_replace
+    ref = build_reference(dc_replace(job, T=1e-3))
+    t, r = ref.t, np.asarray(ref.r, float).reshape(-1, 1)
+    pred = metrics.corner_metrics(t, r, tab.y_opt[:, :, 0], [c for c in ref.corners
+                                                            if t[0] < c < t[-1]], ref.segments)
+    assert m["max_corner_deviation"] == pytest.approx(max(c["deviation"] for c in pred),
+                                                      rel=1e-6)
+    assert doc["runs"]["est/p"]["T"] == 0.01
