@@ -279,3 +279,29 @@ def test_cli_check_run_report(tmp_path):
     assert m["max_corner_deviation"] == pytest.approx(max(c["deviation"] for c in pred),
                                                       rel=1e-6)
     assert doc["runs"]["est/p"]["T"] == 0.01
+
+
+def test_p_estimated_watchdog_compares_the_estimate(tmp_path):
+    """Law 9's watchdog compares C xhat with y_opt. With sigma_v = 3 mrad of encoder noise and a
+    5 mrad limit, one raw sample beyond it has probability 2 (1 - Phi(5/3)) = 9.6 %: the plain
+    law (fixed_feedback, the watchdog on y) trips within the first second, while the filter's
+    position error (sqrt of (I - L C) P's first entry, 0.16 mrad here) never comes near it."""
+    sv = 3e-3
+    jp = _job(tmp_path, '[[run]]\nname = "lf"\nlaw = "lq_full"\nmethod = "discrete"\n'
+                        f'[run.estimator]\nprocess_noise = 0.02\nmeasurement_noise = {sv}\n'
+                        '[[run]]\nname = "lf0"\nlaw = "lq_full"\nmethod = "discrete"\n',
+              hardware=f"noise_std = {sv}\ndisturbance_std = 0.02\n")
+    assert math.sqrt(_filter(1e-3, 0.02, sv)[4][0, 0]) < 2e-4
+    job = load_job(jp)
+    faults = {}
+    for name in ("lf", "lf0"):
+        run = job.run(name)
+        path = tmp_path / f"{name}.lqt"
+        write_tables(path, tables_for(job, run, build_reference(job)))
+        text = plant_toml(job, run, axes=1) + "\n[faults]\nwatchdog_limit = 0.005\n"
+        hil = _runtime.Hil(path, plant_text=text, name=f"{name}.plant.toml")
+        log = hil.run()
+        codes = np.asarray(log["fault_code"])
+        faults[name] = (int(codes.max()), float(np.asarray(log["t"])[np.argmax(codes > 0)]))
+    assert faults["lf"][0] == 0
+    assert faults["lf0"][0] == 302 and faults["lf0"][1] < 1.0  # kFaultWatchdog
