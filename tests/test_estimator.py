@@ -305,3 +305,33 @@ def test_p_estimated_watchdog_compares_the_estimate(tmp_path):
         faults[name] = (int(codes.max()), float(np.asarray(log["t"])[np.argmax(codes > 0)]))
     assert faults["lf"][0] == 0
     assert faults["lf0"][0] == 302 and faults["lf0"][1] < 1.0  # kFaultWatchdog
+
+
+def test_inspect_and_export_show_the_filter(tmp_path):
+    """`lqtrack inspect --json` reports the card period, the samples per row and L; `export`
+    writes est_model, est_gain and est_period as CSV with the values of the table."""
+    import contextlib
+    import io
+    import json
+
+    from lqtrack.cli import main
+
+    jp = _job(tmp_path, '[[run]]\nname = "p"\nlaw = "p"\n[run.estimator]\n'
+                        'process_noise = 0.02\nmeasurement_noise = 2e-4\n')
+    job = load_job(jp)
+    tab = tables_for(job, job.run("p"), build_reference(job))
+    path = tmp_path / "p.lqt"
+    write_tables(path, tab)
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        assert main(["inspect", str(path), "--json"]) == 0
+    with contextlib.redirect_stdout(io.StringIO()):
+        assert main(["export", str(path), "--csv", str(tmp_path / "csv")]) == 0
+    est = json.loads(buf.getvalue())["estimator"]
+    L = _filter(1e-3, 0.02, 2e-4)[3]
+    assert est["steps"] == 10 and est["period"] == pytest.approx(1e-3)
+    np.testing.assert_allclose(np.array(est["gain"])[0], L, rtol=1e-9)
+    gain = np.loadtxt(tmp_path / "csv" / "est_gain.csv", delimiter=",", skiprows=1)
+    np.testing.assert_array_equal(gain, tab.est_gain.ravel())
+    period = np.loadtxt(tmp_path / "csv" / "est_period.csv", skiprows=1)
+    assert float(period) == tab.est_period

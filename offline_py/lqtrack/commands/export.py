@@ -22,6 +22,9 @@ PER_SAMPLE = ("r", "u_ff", "h", "x_opt", "y_opt", "u_opt")
 
 def _sections(t: Tables) -> dict[str, np.ndarray]:
     out = {name: getattr(t, name) for name in ARRAY_SECTIONS}
+    if t.has_estimator:  # laws 8, 9 (format 1.2)
+        out.update(est_model=t.est_model, est_gain=t.est_gain,
+                   est_period=np.array([t.est_period]))
     return {k: v for k, v in out.items() if v is not None and (k != "model" or v.size)}
 
 
@@ -33,6 +36,8 @@ def section_csv(t: Tables, name: str, a: np.ndarray) -> str:
         cols = list(ARM_MODEL_NAMES) if t.law == "computed_torque" else [
             f"m{i}" for i in range(a.size)]
         rows = a.reshape(1, -1)
+    elif name == "est_period":
+        cols, rows = ["est_period"], a.reshape(1, -1)
     else:
         body = a if per_sample else a[np.newaxis]
         inner = body.shape[2:]

@@ -30,6 +30,10 @@ def summary(f: TableFile) -> dict[str, Any]:
         "model": t.model.tolist(),
         "provenance": t.provenance,
         "plant_model": t.plant_model,
+        # laws 8, 9: the card period, card samples per row and the Kalman gain L (J, n, p)
+        "estimator": None if not t.has_estimator else {
+            "period": t.est_period, "steps": round(t.T / t.est_period),
+            "gain": t.est_gain.tolist()},
     }
 
 
@@ -47,6 +51,9 @@ def _text(path: str, s: dict[str, Any]) -> str:
         f"  trajectory  {'x_opt, y_opt, u_opt' if s['trajectory'] else 'none'}",
         f"  model       {', '.join(f'{v:.9g}' for v in s['model']) or 'none'}",
         f"  plant model {s['plant_model'] or '(none)'}",
+        *([f"  estimator   card T = {s['estimator']['period']:.9g} s, "
+           f"{s['estimator']['steps']} samples per row, L = "
+           f"{json.dumps(s['estimator']['gain'])}"] if s["estimator"] else []),
         "  provenance",
     ]
     prov = s["provenance"]

@@ -425,7 +425,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                              f"{exc.strerror or exc}") from None
     canon = json.dumps({"job": job, "plant": plant, "hardware": hardware, "reference": reference,
                         "weights": weights, "servo": servo,
-                        "runs": [r.__dict__ for r in runs]}, sort_keys=True)
+                        "runs": [_hashed(r.__dict__) for r in runs]}, sort_keys=True)
     digest = hashlib.sha256(canon.encode() + hashlib.sha256(csv_bytes).digest()).hexdigest()
     arm = plant["kind"] == "two_link_arm"
     unit = job["unit"] or ("m" if arm else "rad")
@@ -445,15 +445,19 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                runs=tuple(runs), hash=digest, run_hashes=run_hashes)
 
 
+def _hashed(run: dict[str, Any]) -> dict[str, Any]:
+    """A run's keys as the hashes see them: a run without [run.estimator] hashes as it did
+    before that key existed."""
+    return {k: v for k, v in run.items() if not (k == "estimator" and v is None)}
+
+
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:
     """SHA-256 of what one run depends on, as canonical JSON of the validated values (defaults
     filled in, so comments, key order, number spelling and the other [[run]]s do not change it):
     `depends` (the [job] keys a run uses, [plant], [reference], the SHA-256 of a CSV reference's
     bytes, [weights], [servo]), the run's own section, and its [hardware] with the run's
     overrides applied. docs/job-format.md defines it for users."""
-    own = {k: v for k, v in run.__dict__.items() if k != "hardware"}
-    if own.get("estimator") is None:  # runs without one hash as before the key existed
-        own.pop("estimator", None)
+    own = _hashed({k: v for k, v in run.__dict__.items() if k != "hardware"})
     # an unlimited hardware limit (inf) is written Infinity: the text is hashed, never parsed
     canon = json.dumps({**depends, "run": own, "hardware": hardware}, sort_keys=True,
                        ensure_ascii=True, allow_nan=True, separators=(",", ":"))
