@@ -7,6 +7,10 @@ namespace lqtrack {
 
 Status PlantServer::setup(const RunConfig& cfg, const UdpEndpoint& listen, Error& err) {
   cfg_ = cfg;
+  if (cfg_.card_steps > 1) {
+    return err.set(Status::kUsage, "%s: card.rate_hz above controller.rate_hz: the I/O link "
+                   "carries one sample per control tick (docs/io-protocol.md)", cfg_.source.c_str());
+  }
   // A correct controller skips at most faults.dropout_limit + 1 ticks before it faults: a
   // larger jump is not from it, and stepping it would stall the server.
   max_gap_ = static_cast<std::int64_t>(cfg_.controller.dropout_limit) + 2;

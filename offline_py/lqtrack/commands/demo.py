@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lqtrack.commands import output_dir
-from lqtrack.demo import EXPERIMENTS, run_demo
+from lqtrack.demo import ESTIMATOR, EXPERIMENTS, run_demo
 from lqtrack.report.summary import format_table
 
 
@@ -13,6 +13,14 @@ def run(args: argparse.Namespace) -> int:
     if args.experiment == "design":
         return _design(args)
     doc = run_demo(args.experiment, output_dir(args.output))
+    if args.experiment == ESTIMATOR:
+        print(f"{'run':<16} {'T [s]':>7} {'corner dev.':>12} {'ramp error':>11} {'RMS error':>10}")
+        for name, m in doc["runs"].items():
+            print(f"{name:<16} {m['T']:>7g} {m['max_corner_deviation']:>12.3e} "
+                  f"{m['ramp_error']:>11.3e} {m['rms_error']:>10.3e}")
+        print(f"{len(doc['files'])} files in {args.output}: the study's metrics (*.json) and "
+              "figure (*.png)")
+        return 0
     print(format_table(list(doc["runs"].values())))
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "
           "metrics.json, figures (*.png)")
@@ -35,9 +43,10 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "paper's experiments (§5 computed torque on a 2-link arm, §6 TR400 "
                        "saw-tooth) into one folder.")
     p.add_argument("experiment", nargs="?", default="all",
-                   choices=(*EXPERIMENTS, "all", "design"),
+                   choices=(*EXPERIMENTS, "all", "design", ESTIMATOR),
                    help="which experiment (default: all, the paper's two); design: the design "
-                   "to a specification examples (docs/job-format.md, [design])")
+                   "to a specification examples (docs/job-format.md, [design]); estimator: the "
+                   "1 kHz estimator's study (neither is part of all)")
     p.add_argument("-o", "--output", metavar="DIR", default="lqtrack-demo",
                    help="output folder (default ./lqtrack-demo)")
     p.set_defaults(func=run)

@@ -23,6 +23,9 @@ FORMATS = ("sections", "trajectory", "joint_trajectory")
 
 def _sections(t: Tables) -> dict[str, np.ndarray]:
     out = {name: getattr(t, name) for name in ARRAY_SECTIONS}
+    if t.has_estimator:  # laws 8, 9 (format 1.2)
+        out.update(est_model=t.est_model, est_gain=t.est_gain,
+                   est_period=np.array([t.est_period]))
     return {k: v for k, v in out.items() if v is not None and (k != "model" or v.size)}
 
 

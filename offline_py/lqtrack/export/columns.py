@@ -20,12 +20,15 @@ PER_SAMPLE = ("r", "u_ff", "h", "x_opt", "y_opt", "u_opt")
 INDEX_NAMES = {"G": ("input", "feedback element"), "F": ("input", "output"),
                "Kv": ("input", "output"), "r": ("output",), "u_ff": ("input",),
                "h": ("state",), "x_opt": ("state",), "y_opt": ("output",),
-               "u_opt": ("input",)}
+               "u_opt": ("input",), "est_model": ("row", "column"),
+               "est_gain": ("state", "output")}
 MEANING = {"G": "feedback gain G (14), u = G x + ...", "F": "reference gain F",
            "Kv": "reference-velocity gain Kv", "r": "reference r",
            "u_ff": "feedforward u_ff = -P^-1 B^T h (13)", "h": "adjoint vector h (17)",
            "x_opt": "predicted optimal state x* (19)", "y_opt": "predicted optimal output y* (19)",
-           "u_opt": "predicted optimal control u* (19)"}
+           "u_opt": "predicted optimal control u* (19)",
+           "est_model": "the estimator's sampled model [[Phi, Gamma], [C, 0]] per axis",
+           "est_gain": "the steady-state Kalman gain L per axis"}
 
 
 def names(section: str, axes: int, inner: Sequence[int]) -> list[str]:
@@ -69,13 +72,16 @@ def section_csv(t: Tables, name: str, a: np.ndarray, source: str = "") -> str:
             f"model{i}" for i in range(a.size)]
         return _write([f"lqtrack table section model{of}: the controller's model "
                        "parameters"], cols, a.reshape(1, -1))
+    if name == "est_period":
+        return _write([f"lqtrack table section est_period{of}: the card's sample period Te, s"],
+                      ["est_period"], a.reshape(1, -1))
     per_sample = name in PER_SAMPLE or (name == "G" and t.Ng > 1)
     body = a if per_sample else a[np.newaxis]
     inner = body.shape[2:]
     cols = names(name, body.shape[1], inner)
     shape = {"G": "(Ng, J, m, nf)", "F": "(J, m, p)", "Kv": "(J, m, p)", "r": "(N, J, p)",
              "u_ff": "(N, J, m)", "h": "(N, J, n)", "x_opt": "(N, J, n)", "y_opt": "(N, J, p)",
-             "u_opt": "(N, J, m)"}[name]
+             "u_opt": "(N, J, m)", "est_model": "(J, n + p, n + m)", "est_gain": "(J, n, p)"}[name]
     comments = [f"lqtrack table section {name}{of}: {MEANING[name]}, shape {shape}",
                 f"columns: {'k (sample), t (s, t0 + k T), ' if per_sample else ''}"
                 f"{pattern(name, inner)}, indices 0-based in C order (dimensions of size 1 "

@@ -235,6 +235,22 @@ def format_table(runs: Sequence[Mapping[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def _run_grid(job: Job, spec: RunSpec, reference: Any, log: Log) -> tuple[Job, Any, Log]:
+    """The run's own grid (lq_estimated runs at its estimator's rate): the job and reference it
+    is measured on, and its log at the job's T for the figure of every law (every
+    (job.T / T)-th row)."""
+    from dataclasses import replace
+
+    from lqtrack.job.jobs import control_period
+
+    T = control_period(job, spec)
+    if T == job.T:
+        return job, reference, log
+    rjob = replace(job, T=T)
+    step = round(job.T / T)
+    return rjob, build_reference(rjob), {c: np.asarray(v)[::step] for c, v in log.items()}
+
+
 def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
            figures: bool = True, html: bool = True,
            corner_threshold: float = contour.CSV_CORNER_DEG) -> dict[str, Any]:
@@ -282,14 +298,17 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
             gpath = geometric_path(jb, reference, corner_threshold) if reference.J >= 2 else None
             by_job[jb.hash] = (jb, reference, gpath, [])
         _, reference, gpath, job_views = by_job[jb.hash]
+        # measured on the run's own grid (an estimator's rate); figures on the job's
+        rjb, rref, log_job = _run_grid(jb, spec, reference, log)
+        step = round(jb.T / rjb.T)
         try:
             _columns(log, "r", reference.J)  # the figures plot the reference used
-            tables, source = prediction.run_tables(jb, spec, reference, meta)
-            y_pred, u_pred, what = prediction.predicted(jb, spec, tables)
-            m = run_metrics(jb, spec, reference, log, path=gpath, predicted=(y_pred, what))
+            tables, source = prediction.run_tables(rjb, spec, rref, meta)
+            y_pred, u_pred, what = prediction.predicted(rjb, spec, tables)
+            m = run_metrics(rjb, spec, rref, log, path=gpath, predicted=(y_pred, what))
         except InputError as exc:
             raise with_context(exc, str(path)) from None
-        m["law_info"] = loop.law_summary(jb, spec, tables)
+        m["law_info"] = loop.law_summary(rjb, spec, tables)
         bw = m["law_info"]["bandwidth"]
         m["bandwidth_hz"] = None if bw is None else bw / (2 * np.pi)
         m["table"] = {"source": source, "provenance": json.loads(
@@ -297,7 +316,8 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
         m["log"] = path.name
         m["fault"] = meta.get("fault")
         m["fault_log"] = rawlog.fault_of(log)
-        v = RunView(jb, spec, reference, log, m, y_pred, u_pred, gpath)
+        v = RunView(jb, spec, reference, log_job, m, y_pred[::step],
+                    None if u_pred is None else u_pred[::step], gpath)
         job_views.append(v)
         views.append(v)
     # metrics.json, the figures and report.html: staged, renamed together once all are written

@@ -22,7 +22,8 @@ from lqtrack.job import jobs
 from lqtrack.job.jobs import Job, RunSpec, check_made_for
 from lqtrack.model import references
 from lqtrack.table_stream import TableSource, from_tables, materialise, write_source
-from lqtrack.tables import Tables, read_tables
+from lqtrack.tables import Tables, read_tables, write_tables
+from lqtrack.tables import replace as replace_tables
 
 
 def load_job(path: str | os.PathLike[str], *, design: bool = True) -> Job:
@@ -118,15 +119,18 @@ def stem(job: Job, run: RunSpec) -> str:
 def source_for(job: Job, run: RunSpec, reference: references.Reference) -> TableSource:
     """The run's tables as a TableSource (made block by block when written)."""
     from lqtrack.job.plant_config import plant_model
-    from lqtrack.solution.laws import stream_tables
+    from lqtrack.solution.laws import build_tables, stream_tables
 
-    return stream_tables(job, run, reference).replace(
-        plant_model=plant_model(job, run, axes=reference.J))
+    model = plant_model(job, run, axes=reference.J)
+    if run.estimator is not None:  # laws 8, 9: made whole
+        return replace_tables(build_tables(job, run, reference), plant_model=model)
+    return stream_tables(job, run, reference).replace(plant_model=model)
 
 
 def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
     """The run's tables, whole."""
-    return materialise(source_for(job, run, reference), job.chunk_samples)
+    src = source_for(job, run, reference)
+    return src if isinstance(src, Tables) else materialise(src, job.chunk_samples)
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
@@ -160,7 +164,8 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
                 if reference is None:
                     reference = build_reference(job)
                 given = source_for(job, run, reference)
-            sources.append((run, given if isinstance(given, TableSource)
+            whole = isinstance(given, Tables) and given.has_estimator  # laws 8, 9
+            sources.append((run, given if isinstance(given, TableSource) or whole
                             else from_tables(given)))
         except (InputError, SolverError) as exc:
             raise with_context(exc, str(job.path), f"run {run.name!r}") from None
@@ -171,7 +176,10 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
         for run, src in sources:
             watch = (watches or {}).get(run.name)
             try:
-                write_source(paths[run.name], src, dtype, job.chunk_samples, on_block=watch)
+                if isinstance(src, Tables):  # written whole (its limits were checked whole)
+                    write_tables(paths[run.name], src, dtype)
+                else:
+                    write_source(paths[run.name], src, dtype, job.chunk_samples, on_block=watch)
             except (InputError, SolverError) as exc:
                 raise with_context(exc, str(job.path), f"run {run.name!r}") from None
             if watch is not None:
@@ -266,7 +274,7 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     faults = []
     for spec in runs:
         tab = tables_dir / f"{stem(job, spec)}.lqt"
-        sense = "state" if spec.law == "lq" else "outputs"
+        sense = {"lq": "state", "lq_estimated": "estimate"}.get(spec.law, "outputs")
         plant = out / f"{stem(job, spec)}.plant.toml"
         files.write_text(plant, plant_toml(job, spec, axes=axes, sense=sense, q0=q0, x0=x0),
                          "PLANT.toml")
