@@ -41,7 +41,8 @@ std::string fspath(const py::object& p) {
 class Hil {
  public:
   Hil(const py::object& tables, const std::optional<py::object>& plant,
-      const std::optional<std::string>& plant_text, const std::string& name)
+      const std::optional<std::string>& plant_text, const std::string& name,
+      const std::optional<py::object>& reference)
       : cfg_(std::make_unique<RunConfig>()), hil_(std::make_unique<HilRun>()) {
     Error err;
     if (plant.has_value() == plant_text.has_value()) {
@@ -56,6 +57,8 @@ class Hil {
       raise_error(err);
     }
     const std::string tpath = fspath(tables);
+    const std::string rpath = reference ? fspath(*reference) : std::string();
+    if (reference) hil_->set_reference(rpath.c_str());
     if (hil_->setup(*cfg_, tpath.c_str(), err) != Status::kOk) raise_error(err);
   }
 
@@ -180,9 +183,13 @@ void bind_runtime(py::module_& m) {
                   "A hardware-in-the-loop run: the compiled controller on a table against the\n"
                   "emulated plant and I/O card of a PLANT.toml (docs/runtime-config.md).")
       .def(py::init<const py::object&, const std::optional<py::object>&,
-                    const std::optional<std::string>&, const std::string&>(),
+                    const std::optional<std::string>&, const std::string&,
+                    const std::optional<py::object>&>(),
            py::arg("tables"), py::arg("plant") = py::none(), py::kw_only(),
-           py::arg("plant_text") = py::none(), py::arg("name") = "<plant_text>")
+           py::arg("plant_text") = py::none(), py::arg("name") = "<plant_text>",
+           py::arg("reference") = py::none(),
+           "reference: preview tables only, a reference stream file (docs/runtime-config.md) read\n"
+           "instead of the table's r; the run then lasts until its 'end' line.")
       .def("step", &Hil::step, py::arg("n") = 1, "Run n lockstep ticks without logging.")
       .def("step_controller", &Hil::step_controller, py::arg("n") = 1,
            "Run n controller ticks alone: the card is not resampled and the plant does not\n"
@@ -204,7 +211,9 @@ void bind_runtime(py::module_& m) {
       .def_property_readonly("period", [](Hil& h) { return h.hil().table().period(); })
       .def_property_readonly("t0", [](Hil& h) { return h.hil().table().t0(); })
       .def_property_readonly("samples", [](Hil& h) { return h.hil().table().samples(); })
-      .def_property_readonly("post_fault_ticks", [](Hil& h) { return h.hil().post_fault_ticks(); });
+      .def_property_readonly("post_fault_ticks", [](Hil& h) { return h.hil().post_fault_ticks(); })
+      .def_property_readonly("reference_error", [](Hil& h) { return std::string(h.hil().reference_error()); },
+                             "The streamed reference's first error (line and reason), or ''.");
 }
 
 }  // namespace lqtrack::bindings

@@ -154,7 +154,14 @@ void bind_table(py::module_& m) {
       .def_property_readonly("samples", [](const PyTable& p) { return p.table.samples(); })
       .def_property_readonly("period", [](const PyTable& p) { return p.table.period(); })
       .def_property_readonly("t0", [](const PyTable& p) { return p.table.t0(); })
-      .def_property_readonly("per_sample_gains", [](const PyTable& p) { return p.table.per_sample_gains(); })
+      .def_property_readonly("per_sample_gains", [](const PyTable& p) {
+        return p.table.per_sample_gains() || p.table.gain_segment_rows() > 0;
+      })
+      .def_property_readonly("compact", [](const PyTable& p) { return p.table.compact(); })
+      .def_property_readonly("gain_segment_start", [](const PyTable& p) -> py::object {
+        if (p.table.gain_segment_rows() == 0) return py::none();
+        return py::int_(p.table.gain_segment_start());
+      })
       .def_property_readonly("has_trajectory", [](const PyTable& p) { return p.table.has_trajectory(); })
       .def_property_readonly("stored_as_float32", [](const PyTable& p) { return p.table.stored_as_float32(); })
       .def_property_readonly("crc", [](const PyTable& p) { return p.table.crc(); })
@@ -174,6 +181,16 @@ void bind_table(py::module_& m) {
       .def_property_readonly("model_size", [](const PyTable& p) { return p.table.model_size(); })
       .def_property_readonly("G", [](const PyTable& p) {
         const Table& t = p.table;
+        if (t.gain_segment_rows() > 0) {  // compact: the constant part and the segment, per sample
+          py::array_t<double> a({ss(t.samples()), ss(t.axes()), ss(t.inputs()), ss(t.feedback())});
+          double* out = a.mutable_data();
+          const std::int64_t w = std::int64_t{t.axes()} * t.inputs() * t.feedback();
+          for (std::int64_t k = 0; k < t.samples(); ++k) {
+            const TableRow g = t.G(k);
+            for (std::int64_t i = 0; i < w; ++i) out[k * w + i] = g[i];
+          }
+          return py::object(std::move(a));
+        }
         const std::int64_t ng = t.per_sample_gains() ? t.samples() : 1;
         return copy_array(t.G(0), {ss(ng), t.axes(), t.inputs(), t.feedback()});
       })
@@ -189,17 +206,29 @@ void bind_table(py::module_& m) {
         const Table& t = p.table;
         return copy_array(t.r(0), {ss(t.samples()), t.axes(), t.outputs()});
       })
-      .def_property_readonly("u_ff", [](const PyTable& p) {
+      .def_property_readonly("u_ff", [](const PyTable& p) -> py::object {
         const Table& t = p.table;
+        if (!t.has_section(Table::kUff)) return py::none();  // law preview
         return copy_array(t.u_ff(0), {ss(t.samples()), t.axes(), t.inputs()});
       })
-      .def_property_readonly("h", [](const PyTable& p) {
+      .def_property_readonly("h", [](const PyTable& p) -> py::object {
         const Table& t = p.table;
+        if (!t.has_section(Table::kH)) return py::none();
         return copy_array(t.h(0), {ss(t.samples()), t.axes(), t.states()});
+      })
+      .def_property_readonly("kernel", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (t.preview_rows() == 0) return py::none();
+        return copy_array(t.kernel(0), {ss(t.preview_rows()), t.axes(), t.inputs(), t.outputs()});
+      })
+      .def_property_readonly("preview", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (t.preview_rows() == 0) return py::none();
+        return py::make_tuple(t.preview_tolerance(), t.preview_window_needed(), t.preview_decay());
       })
       .def_property_readonly("x_opt", [](const PyTable& p) -> py::object {
         const Table& t = p.table;
-        if (!t.has_trajectory()) return py::none();
+        if (!t.has_section(Table::kX)) return py::none();
         return copy_array(t.x_opt(0), {ss(t.samples()), t.axes(), t.states()});
       })
       .def_property_readonly("y_opt", [](const PyTable& p) -> py::object {
@@ -209,7 +238,7 @@ void bind_table(py::module_& m) {
       })
       .def_property_readonly("u_opt", [](const PyTable& p) -> py::object {
         const Table& t = p.table;
-        if (!t.has_trajectory()) return py::none();
+        if (!t.has_section(Table::kU)) return py::none();
         return copy_array(t.u_opt(0), {ss(t.samples()), t.axes(), t.inputs()});
       })
       .def_property_readonly("model", [](const PyTable& p) {

@@ -23,13 +23,15 @@ double touch(const lqtrack::Table& t) {
   for (std::int64_t k = 0; k < t.samples(); ++k) {
     for (std::int64_t i = 0; i < J * m * nf; ++i) sum += t.G(k)[i];
     for (std::int64_t i = 0; i < J * p; ++i) sum += t.r(k)[i];
-    for (std::int64_t i = 0; i < J * m; ++i) sum += t.u_ff(k)[i];
-    for (std::int64_t i = 0; i < J * n; ++i) sum += t.h(k)[i];
-    if (t.has_trajectory()) {
-      for (std::int64_t i = 0; i < J * n; ++i) sum += t.x_opt(k)[i];
-      for (std::int64_t i = 0; i < J * p; ++i) sum += t.y_opt(k)[i];
-      for (std::int64_t i = 0; i < J * m; ++i) sum += t.u_opt(k)[i];
-    }
+    using T = lqtrack::Table;
+    if (t.has_section(T::kUff)) for (std::int64_t i = 0; i < J * m; ++i) sum += t.u_ff(k)[i];
+    if (t.has_section(T::kH)) for (std::int64_t i = 0; i < J * n; ++i) sum += t.h(k)[i];
+    if (t.has_section(T::kX)) for (std::int64_t i = 0; i < J * n; ++i) sum += t.x_opt(k)[i];
+    if (t.has_section(T::kY)) for (std::int64_t i = 0; i < J * p; ++i) sum += t.y_opt(k)[i];
+    if (t.has_section(T::kU)) for (std::int64_t i = 0; i < J * m; ++i) sum += t.u_opt(k)[i];
+  }
+  for (std::int64_t i = 0; i < t.preview_rows(); ++i) {
+    for (std::int64_t c = 0; c < J * m * p; ++c) sum += t.kernel(i)[c];
   }
   for (std::int64_t i = 0; i < J * m * p; ++i) sum += t.F()[i] + t.Kv()[i];
   for (int i = 0; i < t.model_size(); ++i) sum += t.model()[i];

@@ -28,7 +28,8 @@ from lqtrack.errors import InputError, TableError
 MAGIC = b"\x89LQT\r\n\x1a\n"
 VERSION_MAJOR = 1
 VERSION_MINOR = 1  # 1.1 adds the plant_model section; a file without it is written as 1.0
-KNOWN_INCOMPAT_FLAGS = 0  # format 1.0 defines no incompatible feature
+FLAG_COMPACT = 1 << 0  # format 1.2: no h, y_opt may stand alone, gain segment G_seg
+KNOWN_INCOMPAT_FLAGS = FLAG_COMPACT
 HEADER_SIZE = 128
 CRC_OFFSET = 124
 DIR_ENTRY_SIZE = 24
@@ -39,6 +40,7 @@ MAX_TABLE_BYTES = 1 << 32  # lqtrack::kMaxTableBytes
 # Limits of cpp/core/include/lqtrack/types.hpp.
 MAX_AXES, MAX_STATES, MAX_FEEDBACK, MAX_INPUTS, MAX_OUTPUTS = 8, 8, 8, 4, 4
 MAX_MODEL = 64
+MAX_PREVIEW = 1 << 20  # lqtrack::kMaxPreview: kernel rows
 MAX_JSON_DEPTH = 64  # lqtrack::kMaxJsonDepth
 ARM_MODEL_PARAMS = 9  # l1, l2, m1, m2, lc1, lc2, I1, I2, g
 
@@ -48,6 +50,7 @@ LAWS: dict[str, int] = {
     "p_feedback": 3,
     "fixed_feedback": 4,
     "computed_torque": 5,
+    "preview": 6,  # format 1.2: u_ff on line from the kernel (lqtrack.solution.preview)
 }
 LAW_NAMES = {v: k for k, v in LAWS.items()}
 DTYPES: dict[str, int] = {"float64": 1, "float32": 2}
@@ -58,7 +61,10 @@ _NP_DTYPE = {1: np.dtype("<f8"), 2: np.dtype("<f4")}
 SECTION_IDS: dict[str, int] = {
     "G": 1, "F": 2, "Kv": 3, "r": 4, "u_ff": 5, "h": 6,
     "x_opt": 7, "y_opt": 8, "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12,
+    "kernel": 13, "preview": 14,  # format 1.2, law preview
+    "G_seg": 15,  # format 1.2, compact tables: the gains where they vary
 }
+PREVIEW_MINOR = 2  # a file with a 1.2 section is written as 1.2
 MAX_PLANT_MODEL = 1024  # bytes of the plant_model text
 SECTION_NAMES = {v: k for k, v in SECTION_IDS.items()}
 ARRAY_SECTIONS = ("G", "F", "Kv", "r", "u_ff", "h", "x_opt", "y_opt", "u_opt", "model")
@@ -99,6 +105,12 @@ class Tables:
     # The canonical description of the plant model the tables were computed for (printable
     # ASCII, docs/table-format.md); the controller compares it with its PLANT.toml.
     plant_model: str = ""
+    # Law "preview" (format 1.2): u_ff and h are None; kernel (L, J, m, p) gives
+    # u_ff_k = sum_i kernel[i] r_{k+i}; preview = (tolerance, window the 1e-9 bound needs,
+    # ||(A_cl^T)^L|| at the cut); states = n (there is no h to take it from).
+    kernel: np.ndarray | None = None
+    preview: tuple[float, int, float] | None = None
+    states: int = 0
 
     @property
     def J(self) -> int:
@@ -114,7 +126,7 @@ class Tables:
 
     @property
     def n(self) -> int:
-        return int(np.shape(self.h)[2])
+        return self.states if self.h is None else int(np.shape(self.h)[2])
 
     @property
     def p(self) -> int:
@@ -224,6 +236,14 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the full state: "
                        f"expected n = {d['n']}")
+    if law == "preview":
+        if d["nf"] not in (d["n"], d["p"]):
+            raise _Refused("kTableDimensions",
+                           f"nf = {d['nf']}, law preview feeds back the state (n = {d['n']}) or "
+                           f"the outputs (p = {d['p']})")
+        if d["Ng"] != 1:
+            raise _Refused("kTableDimensions",
+                           f"Ng = {d['Ng']}, law preview needs constant gains (1)")
     if law in ("p_feedback", "fixed_feedback") and d["nf"] != d["p"]:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the outputs: expected p = {d['p']}")
@@ -303,7 +323,8 @@ def _from_view(t: Any, source: str) -> TableFile:
     tables = Tables(law=t.law, T=t.period, t0=t.t0, G=t.G, F=t.F, Kv=t.Kv, r=t.r, u_ff=t.u_ff,
                     h=t.h, x_opt=t.x_opt, y_opt=t.y_opt, u_opt=t.u_opt,
                     model=t.model if t.model_size else np.zeros(0),
-                    provenance=_provenance(t.provenance, source), plant_model=t.plant_model)
+                    provenance=_provenance(t.provenance, source), plant_model=t.plant_model,
+                    kernel=t.kernel, preview=t.preview, states=t.states)
     return TableFile(tables=tables, dtype="float32" if t.stored_as_float32 else "float64",
                      version=tuple(t.version), compat_flags=t.compat_flags, crc=t.crc,
                      size=t.size)
@@ -360,8 +381,36 @@ def _as_array(name: str, value: Any, shape: tuple[int, ...]) -> np.ndarray:
     return a
 
 
-def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
-    """The bytes of a table file (docs/table-format.md); raises InputError on bad tables."""
+def compact_gains(G: np.ndarray) -> tuple[np.ndarray, np.ndarray | None]:
+    """G (Ng, J, m, nf) as the constant rows before the first sample whose gain differs from
+    G_0 (bit for bit), and the segment of rows from there to the end (None: constant)."""
+    flat = G.reshape(G.shape[0], -1)
+    same = np.all(flat == flat[0], axis=1)
+    if same.all():
+        return G[:1], None
+    return G[:1], G[int(np.argmin(same)):]
+
+
+def _compacted(tables: Tables) -> tuple[Tables, np.ndarray | None]:
+    """What the runtime reads: no h, no x_opt or u_opt, the gains as constant plus segment."""
+    if tables.law == "preview":
+        raise InputError("tables: a preview table is compact already (no u_ff, h or gains per "
+                         "sample); write it without compact")
+    if np.ndim(tables.G) != 4 or np.ndim(tables.h) != 3:
+        raise InputError(f"tables: G has shape {np.shape(tables.G)} and h {np.shape(tables.h)}, "
+                         f"expected (Ng, J, m, nf) and (N, J, n)")
+    G0, seg = compact_gains(np.asarray(tables.G, dtype=np.float64))
+    return dataclasses.replace(tables, G=G0, h=None, x_opt=None, u_opt=None,
+                               states=tables.n), seg
+
+
+def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False) -> bytes:
+    """The bytes of a table file (docs/table-format.md); raises InputError on bad tables.
+    compact: store only what the runtime reads (format 1.2, incompat bit 0): no h, the
+    trajectory's y_opt alone, the gains once plus the segment where they vary (G_seg)."""
+    seg = None
+    if compact:
+        tables, seg = _compacted(tables)
     if dtype not in DTYPES:
         raise InputError(f"tables: dtype = {dtype!r}, expected 'float64' or 'float32'")
     if tables.law not in LAWS:
@@ -371,7 +420,8 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
         raise InputError(f"tables: T = {_g(T)}, expected finite and > 0")
     if not math.isfinite(t0):
         raise InputError(f"tables: t0 = {_g(t0)}, expected finite")
-    for name in ("G", "r", "h"):
+    preview = tables.law == "preview"
+    for name in ("G", "r") if preview or compact else ("G", "r", "h"):
         if np.ndim(getattr(tables, name)) != (4 if name == "G" else 3):
             raise InputError(f"tables: {name} has shape {np.shape(getattr(tables, name))}, "
                              f"expected {'(Ng, J, m, nf)' if name == 'G' else '(N, J, ...)'}")
@@ -383,14 +433,17 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
     except _Refused as exc:
         raise InputError(f"tables: {exc}") from None
     traj = [getattr(tables, s) is not None for s in TRAJECTORY]
-    if any(traj) and not all(traj):
+    if any(traj) and not all(traj) and not (compact and traj == [False, True, False]):
         raise InputError("tables: x_opt, y_opt and u_opt must be given together or not at all")
     shapes = _shapes(dims)
     np_dtype = _NP_DTYPE[DTYPES[dtype]]
     payload: list[tuple[str, bytes]] = []
     for name in ARRAY_SECTIONS:
         value = model if name == "model" else getattr(tables, name)
-        if value is None or (name == "model" and model.size == 0):
+        if value is None and (name == "u_ff" or (name == "h" and not compact)) and not preview:
+            raise InputError(f"tables: {name} is required for law {tables.law}")
+        if value is None or (name == "model" and model.size == 0) or (
+                preview and name in ("u_ff", "h")):
             continue
         a = _as_array(name, value, shapes[name])
         with np.errstate(over="ignore"):  # overflow to inf is refused just below
@@ -415,6 +468,9 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
             raise InputError(f"tables: plant_model must be printable ASCII of at most "
                              f"{MAX_PLANT_MODEL} characters, got {pm[:60]!r}")
         payload.append(("plant_model", pm.encode("ascii")))
+    payload += _preview_sections(tables, dims, np_dtype, dtype)
+    if seg is not None:
+        payload.append(("G_seg", _stored("G_seg", seg, np_dtype, dtype)))
 
     offset = _align(HEADER_SIZE + len(payload) * DIR_ENTRY_SIZE)
     entries = []
@@ -426,8 +482,9 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
         raise InputError(f"tables: file would have {file_size} bytes, readers accept at most "
                          f"{MAX_TABLE_BYTES}")
     out = bytearray(file_size)
-    minor = VERSION_MINOR if tables.plant_model else 0
-    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, 0, 0, DTYPES[dtype],
+    minor = PREVIEW_MINOR if preview or compact else VERSION_MINOR if tables.plant_model else 0
+    _HEADER.pack_into(out, 0, MAGIC, VERSION_MAJOR, minor, FLAG_COMPACT if compact else 0, 0,
+                      DTYPES[dtype],
                       LAWS[tables.law], len(payload), dims["J"], dims["n"], dims["nf"], dims["m"],
                       dims["p"], dims["k"], dims["N"], dims["Ng"], T, t0, file_size, 0)
     for i, ((sid, off, length), (_name, blob)) in enumerate(zip(entries, payload, strict=True)):
@@ -436,10 +493,53 @@ def encode_tables(tables: Tables, dtype: str = "float64") -> bytes:
     return reseal(out)
 
 
-def write_tables(path: str | os.PathLike[str], tables: Tables, dtype: str = "float64") -> None:
+def _preview_sections(tables: Tables, dims: dict[str, int], np_dtype: np.dtype,
+                      dtype: str) -> list[tuple[str, bytes]]:
+    """The kernel (in the file's dtype) and preview (3 float64) sections of a preview table."""
+    if tables.law != "preview":
+        if tables.kernel is not None or tables.preview is not None:
+            raise InputError(f"tables: kernel and preview belong to law preview, not {tables.law}")
+        return []
+    if tables.kernel is None or tables.preview is None:
+        raise InputError("tables: law preview needs its kernel and preview parameters")
+    W = np.asarray(tables.kernel, dtype=np.float64)
+    want = (dims["J"], dims["m"], dims["p"])
+    if W.ndim != 4 or W.shape[1:] != want or not 1 <= W.shape[0] <= MAX_PREVIEW:
+        raise InputError(f"tables: kernel has shape {W.shape}, expected (L, {', '.join(map(str, want))})"
+                         f" with 1 <= L <= {MAX_PREVIEW}")
+    with np.errstate(over="ignore"):
+        stored = W.astype(np_dtype)
+    try:
+        _first_nonfinite("kernel", W)
+        _first_nonfinite("kernel", stored)
+    except _Refused as exc:
+        raise InputError(f"tables: {exc} (as {dtype})") from None
+    tol, window, decay = (float(v) for v in tables.preview)
+    if not (0.0 < tol < 1.0 and window == int(window) and 1 <= window <= W.shape[0]
+            and math.isfinite(decay) and decay >= 0.0):
+        raise InputError(f"tables: preview = {tables.preview!r}, expected (tolerance in (0, 1), "
+                         f"window 1..{W.shape[0]}, decay >= 0)")
+    info = struct.pack("<3d", tol, float(window), decay)
+    return [("kernel", np.ascontiguousarray(stored).tobytes()), ("preview", info)]
+
+
+def _stored(name: str, a: np.ndarray, np_dtype: np.dtype, dtype: str) -> bytes:
+    """An array's bytes in the file's dtype; a value that is not finite there is refused."""
+    with np.errstate(over="ignore"):
+        stored = a.astype(np_dtype)
+    try:
+        _first_nonfinite(name, a)
+        _first_nonfinite(name, stored)
+    except _Refused as exc:
+        raise InputError(f"tables: {exc} (as {dtype})") from None
+    return np.ascontiguousarray(stored).tobytes()
+
+
+def write_tables(path: str | os.PathLike[str], tables: Tables, dtype: str = "float64",
+                 compact: bool = False) -> None:
     """Write a table file atomically (lqtrack.files: staged in the command's output set, if
-    any); float32 rounds each value to nearest (ties to even)."""
-    files.write_bytes(path, encode_tables(tables, dtype), "table file")
+    any); float32 rounds each value to nearest (ties to even); compact as encode_tables."""
+    files.write_bytes(path, encode_tables(tables, dtype, compact), "table file")
 
 
 def replace(tables: Tables, **changes: Any) -> Tables:

@@ -71,7 +71,19 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   cycle_row_ = 0;
   computed_ = closed_ = target_pending_ = false;
   good_tick_ = -1;
-  const TableRow r0 = table.r(0);
+  preview_ = table.law() == Law::kPreview;
+  if (stream_ != nullptr && (!preview_ || stream_->width() != J * p ||
+                             stream_->capacity() < table.preview_rows() + 1)) {
+    table_ = nullptr;
+    return err.set(Status::kTableExpectMismatch,
+                   "controller: a streamed reference needs a preview table with %d values per sample "
+                   "and a ring of at least %lld samples (law %s, ring of %lld samples of %d values)",
+                   J * p, static_cast<long long>(table.preview_rows() + 1), law_name(table.law()),
+                   static_cast<long long>(stream_->capacity()), stream_->width());
+  }
+  double r0[kMaxAxes * kMaxOutputs];
+  const TableRow tr0 = table.r(0);
+  for (int i = 0; i < J * p; ++i) r0[i] = stream_ != nullptr ? stream_->at(0)[i] : tr0[i];
   for (int i = 0; i < J * p; ++i) {
     r_prev_[i] = r_prev2_[i] = r_used_[i] = r0[i];
     y_meas_[i] = last_good_[i] = hold_[i] = stop_vel_[i] = 0.0;
@@ -231,6 +243,10 @@ void Controller::watchdog(std::int64_t row, bool meas_ok) {
 }
 
 void Controller::law(const Row& rw) {
+  if (preview_) {
+    law_preview(rw);
+    return;
+  }
   if (table_->stored_as_float32()) {
     law_as<float>(rw);
   } else {
@@ -394,7 +410,7 @@ void Controller::tick() {
   latch_pending_overrun();
 
   const bool meas_ok = sample_and_check();
-  const Row rw = table_row(k);
+  const Row rw = stream_ != nullptr ? stream_row(k) : table_row(k);
   watchdog(rw.row, meas_ok);
   const bool normal = st_.reaction == Reaction::kNone;
   bool force_zero = false;
@@ -407,6 +423,7 @@ void Controller::tick() {
   if (force_zero) ++st_.zeroed_outputs;
   limit_and_check();
   write_outputs(k, normal);
+  if (stream_ != nullptr) stream_->release_before(k);  // tick k + 1 reads from sample k on
   next_ = k + 1;
 }
 
@@ -440,6 +457,9 @@ void Controller::describe_fault(char* buf, std::size_t size) const {
       break;
     case Status::kFaultNonFiniteOutput:
       std::snprintf(why, sizeof why, "output channel %d = %g", ch, v);
+      break;
+    case Status::kFaultReferenceDry:
+      std::snprintf(why, sizeof why, "%.0f samples received, the preview window needs %.0f", v, lim);
       break;
     default:
       std::snprintf(why, sizeof why, "code %d", static_cast<int>(st_.fault));

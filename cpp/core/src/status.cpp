@@ -43,6 +43,7 @@ const char* status_message(Status s) {
     case Status::kFaultEndOfTable: return "end of tables reached";
     case Status::kFaultOverrun: return "tick deadline missed";
     case Status::kFaultNonFiniteOutput: return "computed control not finite";
+    case Status::kFaultReferenceDry: return "reference stream ran dry";
     case Status::kNotLoaded: return "controller has no table loaded";
   }
   return "unknown status";

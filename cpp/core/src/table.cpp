@@ -19,7 +19,9 @@ namespace {
 
 constexpr std::uint8_t kMagic[8] = {0x89, 'L', 'Q', 'T', '\r', '\n', 0x1a, '\n'};
 constexpr std::uint16_t kVersionMajor = 1;
-constexpr std::uint32_t kKnownIncompatFlags = 0;  // format 1.0 defines none
+// Format 1.2: bit 0 = compact (no h, y_opt may stand alone, a gain segment G_seg).
+constexpr std::uint32_t kFlagCompact = 1u << 0;
+constexpr std::uint32_t kKnownIncompatFlags = kFlagCompact;
 constexpr std::size_t kHeaderSize = 128;
 constexpr std::size_t kCrcOffset = 124;
 constexpr std::size_t kDirEntrySize = 24;
@@ -30,12 +32,18 @@ constexpr std::uint32_t kMaxModel = 64;
 constexpr int kG = Table::kG, kF = Table::kF, kKv = Table::kKv, kR = Table::kR,
               kUff = Table::kUff, kH = Table::kH, kX = Table::kX, kY = Table::kY,
               kU = Table::kU, kModel = Table::kModel, kProvenance = Table::kProvenance,
-              kPlantModel = Table::kPlantModel, kNumSec = Table::kNumSections;
+              kPlantModel = Table::kPlantModel, kKernel = Table::kKernel,
+              kPreviewInfo = Table::kPreviewInfo, kGSeg = Table::kGSeg,
+              kNumSec = Table::kNumSections;
 const char* const kSecName[kNumSec] = {"",      "G",     "F",     "Kv",    "r",
                                        "u_ff",  "h",     "x_opt", "y_opt", "u_opt",
-                                       "model", "provenance", "plant_model"};
+                                       "model", "provenance", "plant_model", "kernel", "preview",
+                                       "G_seg"};
 // Longest plant_model text (the canonical plant description, docs/table-format.md).
 constexpr std::uint64_t kMaxPlantModel = 1024;
+// The preview section: tolerance, window needed, decay, always float64 (docs/table-format.md).
+constexpr std::uint64_t kPreviewInfoBytes = 3 * 8;
+constexpr std::uint8_t kLastLaw = 6;
 
 std::uint16_t le16(const std::uint8_t* p) {
   return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
@@ -67,6 +75,8 @@ using ull = unsigned long long;
 struct Dims {
   std::uint32_t J, n, nf, m, p, k;
   std::uint64_t N, Ng;
+  std::uint64_t L = 0;  // kernel rows (kPreview), from the kernel section's length
+  std::uint64_t Ns = 0;  // gain segment rows (compact), from G_seg's length
 };
 
 // Element counts of each array section (all products fit in 64 bits once N <= file size).
@@ -83,6 +93,9 @@ void section_shape(const Dims& d, int sec, std::uint64_t shape[4], int& rank) {
     case kUff: case kU: set({N, J, m}); break;
     case kH: case kX: set({N, J, n}); break;
     case kModel: set({d.k}); break;
+    case kKernel: set({d.L, J, m, p}); break;
+    case kPreviewInfo: set({3}); break;
+    case kGSeg: set({d.Ns, J, m, nf}); break;
     default: rank = 0; break;
   }
 }
@@ -127,6 +140,17 @@ Status check_dims(Law law, const Dims& d, std::size_t file_size, Error& err) {
                    "nf = %u, law %s feeds back the outputs: expected p = %u", d.nf, law_name(law),
                    d.p);
   }
+  if (law == Law::kPreview) {
+    if (d.nf != d.n && d.nf != d.p) {
+      return err.set(Status::kTableDimensions,
+                     "nf = %u, law preview feeds back the state (n = %u) or the outputs (p = %u)",
+                     d.nf, d.n, d.p);
+    }
+    if (d.Ng != 1) {
+      return err.set(Status::kTableDimensions, "Ng = %llu, law preview needs constant gains (1)",
+                     static_cast<ull>(d.Ng));
+    }
+  }
   if (law == Law::kComputedTorque) {
     const struct { const char* key; std::uint32_t v, want; } ct[] = {
         {"J", d.J, 2}, {"n", d.n, 2}, {"nf", d.nf, 2}, {"m", d.m, 1}, {"p", d.p, 1},
@@ -150,6 +174,7 @@ const char* law_name(Law law) {
     case Law::kPFeedback: return "p_feedback";
     case Law::kFixedFeedback: return "fixed_feedback";
     case Law::kComputedTorque: return "computed_torque";
+    case Law::kPreview: return "preview";
   }
   return "unknown";
 }
@@ -159,7 +184,7 @@ struct Table::Header {
   Law law = Law::kPFeedback;
   std::uint8_t dtype = 0;
   std::uint16_t major = 0, minor = 0;
-  std::uint32_t compat = 0, nsec = 0, crc = 0;
+  std::uint32_t compat = 0, incompat = 0, nsec = 0, crc = 0;
   double T = 0.0, t0 = 0.0;
   Dims d{};
   std::size_t item() const { return dtype == 1 ? 8 : 4; }
@@ -171,6 +196,8 @@ struct Table::Directory {
   bool present[kNumSec] = {false};
   std::uint32_t ids[kMaxSections] = {0};  // in directory (== file) order
   int ntraj = 0;
+  std::uint64_t L = 0;   // kernel rows
+  std::uint64_t Ns = 0;  // gain segment rows
 };
 
 namespace {
@@ -244,6 +271,24 @@ Status check_plant_model(const std::uint8_t* pm, std::uint64_t len, Error& err) 
   return Status::kOk;
 }
 
+// Checks #18 for the preview section: tolerance in (0, 1), the window the 1e-9 bound needs in
+// [1, L] (a whole number), decay finite and >= 0; always float64.
+Status check_preview_info(const std::uint8_t* p, const Dims& d, Error& err) {
+  if (check_finite(p, false, d, kPreviewInfo, err) != Status::kOk) return err.status;
+  const double tol = load_le_f64(p), window = load_le_f64(p + 8), decay = load_le_f64(p + 16);
+  if (!(tol > 0.0 && tol < 1.0)) {
+    return err.set(Status::kTableBadHeader, "preview tolerance = %s, expected 0 < tol < 1", Num(tol).s);
+  }
+  if (!(window >= 1.0 && window <= static_cast<double>(d.L) && window == std::floor(window))) {
+    return err.set(Status::kTableBadHeader, "preview window = %s, expected a whole number 1..%llu",
+                   Num(window).s, static_cast<ull>(d.L));
+  }
+  if (!(decay >= 0.0)) {
+    return err.set(Status::kTableBadHeader, "preview decay = %s, expected >= 0", Num(decay).s);
+  }
+  return Status::kOk;
+}
+
 }  // namespace
 
 // Checks #1-#12: sizes, identification, CRC (the one pass over the whole buffer, run only once
@@ -270,6 +315,7 @@ Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h
                    h.major, h.minor, kVersionMajor);
   }
   const std::uint32_t incompat = le32(data + 12);
+  h.incompat = incompat;
   if (incompat & ~kKnownIncompatFlags) {
     return err.set(Status::kTableIncompatibleFlags,
                    "incompatible_flags = 0x%08x, unknown bits 0x%08x", incompat,
@@ -293,8 +339,8 @@ Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h
     return err.set(Status::kTableBadDtype, "dtype = %u, expected 1 (float64) or 2 (float32)",
                    h.dtype);
   }
-  if (law_code < 1 || law_code > 5) {
-    return err.set(Status::kTableBadLaw, "law = %u, expected 1..5", law_code);
+  if (law_code < 1 || law_code > kLastLaw) {
+    return err.set(Status::kTableBadLaw, "law = %u, expected 1..%u", law_code, kLastLaw);
   }
   h.law = static_cast<Law>(law_code);
   h.T = load_le_f64(data + 64);
@@ -360,7 +406,33 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
                      "section %s [%llu, +%llu) extends past the end of the file (%zu bytes)", name,
                      static_cast<ull>(off), static_cast<ull>(len), size);
     }
-    if (known && id != kProvenance && id != kPlantModel) {
+    if (id == kKernel) {
+      const std::uint64_t row = std::uint64_t{h.d.J} * h.d.m * h.d.p * h.item();
+      if (len == 0 || len % row != 0 || len / row > static_cast<std::uint64_t>(kMaxPreview)) {
+        return err.set(Status::kTableSizeMismatch,
+                       "section kernel length = %llu bytes, expected 1..%lld rows of %llu bytes",
+                       static_cast<ull>(len), static_cast<long long>(kMaxPreview),
+                       static_cast<ull>(row));
+      }
+      dir.L = len / row;
+    } else if (id == kGSeg) {
+      const std::uint64_t row = std::uint64_t{h.d.J} * h.d.m * h.d.nf * h.item();
+      if (!(h.incompat & kFlagCompact) || h.d.Ng != 1) {
+        return err.set(Status::kTableBadHeader,
+                       "section G_seg needs a compact table (incompat bit 0) with Ng = 1");
+      }
+      if (len == 0 || len % row != 0 || len / row > h.d.N) {
+        return err.set(Status::kTableSizeMismatch,
+                       "section G_seg length = %llu bytes, expected 1..%llu rows of %llu bytes",
+                       static_cast<ull>(len), static_cast<ull>(h.d.N), static_cast<ull>(row));
+      }
+      dir.Ns = len / row;
+    } else if (id == kPreviewInfo) {
+      if (len != kPreviewInfoBytes) {
+        return err.set(Status::kTableSizeMismatch, "section preview length = %llu bytes, expected %llu",
+                       static_cast<ull>(len), static_cast<ull>(kPreviewInfoBytes));
+      }
+    } else if (known && id != kProvenance && id != kPlantModel) {
       const std::uint64_t want = section_count(h.d, static_cast<int>(id)) * h.item();
       if (len != want) {
         return err.set(Status::kTableSizeMismatch, "section %s length = %llu bytes, expected %llu",
@@ -378,9 +450,19 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
     return err.set(Status::kTableSizeMismatch, "sections end at byte %llu, file has %zu bytes",
                    static_cast<ull>(prev_end), size);
   }
-  for (int id : {kG, kF, kKv, kR, kUff, kH, kProvenance}) {
-    if (!dir.present[id]) {
+  const bool preview = h.law == Law::kPreview;
+  for (int id : {kG, kF, kKv, kR, kUff, kH, kProvenance, kKernel, kPreviewInfo}) {
+    // a preview table computes u_ff on line: no u_ff or h, but its kernel and parameters
+    const bool compact = (h.incompat & kFlagCompact) != 0;
+    const bool needed = id == kH ? !preview && !compact
+                        : id == kUff ? !preview
+                        : (id == kKernel || id == kPreviewInfo) ? preview : true;
+    if (needed && !dir.present[id]) {
       return err.set(Status::kTableMissingSection, "section %s absent", kSecName[id]);
+    }
+    if (!needed && dir.present[id] && (id == kKernel || id == kPreviewInfo)) {
+      return err.set(Status::kTableBadHeader, "section %s present in a law %s table", kSecName[id],
+                     law_name(h.law));
     }
   }
   if (dir.present[kModel] != (h.d.k > 0)) {
@@ -388,7 +470,9 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
                    dir.present[kModel] ? "present" : "absent", h.d.k);
   }
   dir.ntraj = dir.present[kX] + dir.present[kY] + dir.present[kU];
-  if (dir.ntraj != 0 && dir.ntraj != 3) {
+  // a compact table may keep only y_opt, what the watchdog reads
+  const bool y_alone = (h.incompat & kFlagCompact) && dir.ntraj == 1 && dir.present[kY];
+  if (dir.ntraj != 0 && dir.ntraj != 3 && !y_alone) {
     int first = 0, missing = 0;
     for (int id : {kX, kY, kU}) {
       if (dir.present[id] && !first) first = id;
@@ -412,14 +496,21 @@ Status Table::check_sections(const std::uint8_t* data, const Header& h, const Di
       check_plant_model(data + dir.off[kPlantModel], dir.len[kPlantModel], err) != Status::kOk) {
     return err.status;
   }
+  Dims d = h.d;
+  d.L = dir.L;
+  d.Ns = dir.Ns;
   for (std::uint32_t i = 0; i < h.nsec; ++i) {
     const std::uint32_t id = dir.ids[i];
-    if (id < static_cast<std::uint32_t>(kG) || id > static_cast<std::uint32_t>(kModel)) continue;
-    if (check_finite(data + dir.off[id], h.dtype == 2, h.d, static_cast<int>(id), err) !=
+    const bool array = (id >= static_cast<std::uint32_t>(kG) && id <= static_cast<std::uint32_t>(kModel)) ||
+                       id == static_cast<std::uint32_t>(kKernel) ||
+                       id == static_cast<std::uint32_t>(kGSeg);
+    if (!array) continue;
+    if (check_finite(data + dir.off[id], h.dtype == 2, d, static_cast<int>(id), err) !=
         Status::kOk) {
       return err.status;
     }
   }
+  if (dir.present[kPreviewInfo]) return check_preview_info(data + dir.off[kPreviewInfo], d, err);
   return Status::kOk;
 }
 
@@ -468,7 +559,9 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
   t.period_ = h.T;
   t.t0_ = h.t0;
   t.per_sample_gains_ = h.d.Ng > 1;
-  t.has_trajectory_ = dir.ntraj == 3;
+  t.has_trajectory_ = dir.present[kY];
+  t.compact_ = (h.incompat & kFlagCompact) != 0;
+  t.seg_rows_ = static_cast<std::int64_t>(dir.Ns);
   t.float32_ = h.dtype == 2;
   t.crc_ = h.crc;
   t.compat_flags_ = h.compat;
@@ -482,6 +575,10 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
     t.plant_model_ = std::string_view(text + dir.off[kPlantModel],
                                       static_cast<std::size_t>(dir.len[kPlantModel]));
   }
+  t.preview_rows_ = static_cast<std::int64_t>(dir.L);
+  if (dir.present[kPreviewInfo]) {
+    for (int i = 0; i < 3; ++i) t.preview_[i] = load_le_f64(data + dir.off[kPreviewInfo] + 8 * i);
+  }
   t.data_ = data;
   for (int id = 0; id < kNumSec; ++id) t.off_[id] = static_cast<std::size_t>(dir.off[id]);
   if (t.check_expect(expect, err) != Status::kOk) return err.status;
@@ -490,7 +587,9 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
 }
 
 TableRow Table::G(std::int64_t k) const {
-  return row(kG, per_sample_gains_ ? k : 0, std::int64_t{axes_} * inputs_ * feedback_);
+  const std::int64_t width = std::int64_t{axes_} * inputs_ * feedback_;
+  if (seg_rows_ > 0 && k >= samples_ - seg_rows_) return row(kGSeg, k - (samples_ - seg_rows_), width);
+  return row(kG, per_sample_gains_ ? k : 0, width);
 }
 TableRow Table::F() const { return row(kF, 0, 0); }
 TableRow Table::Kv() const { return row(kKv, 0, 0); }
@@ -501,5 +600,8 @@ TableRow Table::x_opt(std::int64_t k) const { return row(kX, k, std::int64_t{axe
 TableRow Table::y_opt(std::int64_t k) const { return row(kY, k, std::int64_t{axes_} * outputs_); }
 TableRow Table::u_opt(std::int64_t k) const { return row(kU, k, std::int64_t{axes_} * inputs_); }
 TableRow Table::model() const { return row(kModel, 0, 0); }
+TableRow Table::kernel(std::int64_t i) const {
+  return row(kKernel, i, std::int64_t{axes_} * inputs_ * outputs_);
+}
 
 }  // namespace lqtrack

@@ -36,6 +36,8 @@ const char kUsage[] =
     "                        (docs/runtime-config.md)\n"
     "  --log FILE            per-tick CSV log, written atomically (kept when the run faults)\n"
     "  --duration S          run for S seconds of controller time (default: the table's length)\n"
+    "  --reference FILE|-    preview tables: stream the reference from FILE or stdin (format:\n"
+    "                        docs/runtime-config.md); the run lasts until its 'end' line\n"
     "  --realtime            pace ticks at the controller rate; report jitter and missed deadlines\n"
     "  --stats-interval S    print tracking statistics every S seconds as JSON lines on stdout\n"
     "                        (then --log is optional: long runs without a per-tick log)\n"
@@ -150,6 +152,7 @@ struct Args {
   double log_buffer = 10.0;
   const char* log_buffer_text = nullptr;
   bool has_log_buffer = false;
+  const char* reference = nullptr;  // --reference: the streamed reference of a preview table
 };
 
 // A decimal number of seconds: from_chars, unlike strtod, takes no hex, no leading blanks and
@@ -185,6 +188,7 @@ int parse_args(int argc, char** argv, Args& a) {
     else if (std::strcmp(f, "--plant") == 0) slot = &a.plant;
     else if (std::strcmp(f, "--log") == 0) slot = &a.log;
     else if (std::strcmp(f, "--check") == 0) slot = &a.check;
+    else if (std::strcmp(f, "--reference") == 0) slot = &a.reference;
     if (slot != nullptr || std::strcmp(f, "--duration") == 0 || std::strcmp(f, "--stats-interval") == 0 ||
         std::strcmp(f, "--log-buffer") == 0) {
       if (i + 1 >= argc) {
@@ -232,7 +236,7 @@ int parse_args(int argc, char** argv, Args& a) {
     }
   }
   if (a.check != nullptr) {
-    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer) {
+    if (a.tables || a.log || a.reference || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer) {
       return refuse("--check takes only a table file and optionally --plant (see --help)");
     }
     return -1;
@@ -274,6 +278,7 @@ int run(const Args& a) {
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   if (lqtrack::load_config_file(a.plant, *cfg, err) != lqtrack::Status::kOk) return refuse(err.message);
   auto hil = std::make_unique<lqtrack::HilRun>();
+  hil->set_reference(a.reference);
   if (hil->setup(*cfg, a.tables, err) != lqtrack::Status::kOk) return refuse(err.message);
   lqtrack::HilOptions o;
   lqtrack::format_shortest(rate, cfg->controller.rate_hz);
@@ -342,6 +347,7 @@ int run(const Args& a) {
       print_error(msg);
     }
   }
+  if (hil->reference_error()[0] != '\0') print_error(hil->reference_error());
   if (faulted) print_error(res.fault);
   if (res.stopped) return kExitSignal + static_cast<int>(g_signal);
   return status;

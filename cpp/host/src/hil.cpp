@@ -211,6 +211,7 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
     std::memcpy(inner, err.message, sizeof inner);
     return err.set(err.status, "%s: %s", cfg_.source.c_str(), inner);
   }
+  if (!reference_path_.empty() && open_reference(err) != Status::kOk) return err.status;
   if (ctl_.configure(cfg_.controller, table_, hw_.io(), err) != Status::kOk) {
     char inner[sizeof err.message];
     std::memcpy(inner, err.message, sizeof inner);
@@ -219,6 +220,36 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err) {
   layout_.init(ctl_.axes(), ctl_.outputs_per_axis(), ctl_.inputs_per_axis(), ctl_.computed_torque());
   jitter_hist_.assign(static_cast<std::size_t>(kJitterBins), 0);
   return Status::kOk;
+}
+
+// Samples the ring holds beyond the window: how far the reader may run ahead of the ticks.
+constexpr std::int64_t kReadAhead = 1024;
+
+Status HilRun::open_reference(Error& err) {
+  const char* path = reference_path_.c_str();
+  if (table_.law() != Law::kPreview) {
+    return err.set(Status::kUsage, "--reference %s: needs a preview table (lqtrack generate --preview), "
+                   "the table has law %s", path, law_name(table_.law()));
+  }
+  const int w = table_.axes() * table_.outputs();
+  const std::int64_t cap = table_.preview_rows() + 1 + kReadAhead;
+  stream_buf_.assign(static_cast<std::size_t>(cap * w), 0.0);
+  if (stream_.init(stream_buf_.data(), cap, w, err) != Status::kOk) return err.status;
+  if (reader_.open(path, w, err) != Status::kOk) return err.status;
+  // the first window before the first tick: a bad line here refuses the run (nothing ran)
+  if (reader_.fill(stream_, true, err) != Status::kOk) return err.status;
+  if (stream_.end() == 0) return err.set(Status::kConfigSyntax, "%s: no reference sample", reader_.name());
+  stream_failed_ = false;
+  return ctl_.attach_reference(&stream_, err);
+}
+
+void HilRun::feed_reference() {
+  if (stream_failed_) return;
+  Error e;
+  if (reader_.fill(stream_, stream_wait_, e) != Status::kOk) {
+    stream_err_ = e;
+    stream_failed_ = true;
+  }
 }
 
 Status HilRun::ticks_for(double seconds, std::int64_t& ticks, Error& err) const {
@@ -239,6 +270,7 @@ void HilRun::step() {
   EmulatedIo& io = hw_.io();
   io.sample(k_);
   hw_.plant().true_outputs(ytrue_);  // before the plant moves on: same instant as the sample
+  if (reader_.is_open()) feed_reference();  // file or pipe I/O here, never inside the tick
   ctl_.tick();
   fill_row();
   io.advance();
@@ -289,7 +321,10 @@ void HilRun::fill_row() {
 Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& err) {
   res = HilResult();
   if (!hw_.configured()) return err.set(Status::kNotLoaded, "HIL run not set up");
-  const std::int64_t total = o.ticks < 0 ? table_.samples() : o.ticks;
+  // a streamed program runs until its end line has come and its last sample has been used
+  const bool until_end = reader_.is_open() && o.ticks < 0;
+  const std::int64_t total = until_end ? kMaxTicks : o.ticks < 0 ? table_.samples() : o.ticks;
+  stream_wait_ = !o.realtime;
   if (total < 1 || total > kMaxTicks) {
     return err.set(Status::kUsage, "HIL run of %lld ticks, expected 1 to 2^40", static_cast<long long>(total));
   }
@@ -337,6 +372,7 @@ Status HilRun::run(const HilOptions& o, LogSink* sink, HilResult& res, Error& er
   const auto stop_requested = [&o] { return o.stop != nullptr && *o.stop != 0; };
 
   while (k_ < end) {
+    if (until_end && !ctl_.faulted() && stream_.closed() && k_ >= stream_.end()) break;
     if (stop_requested()) {
       res.stopped = true;
       break;

@@ -5,9 +5,20 @@ from __future__ import annotations
 import argparse
 
 from lqtrack.commands import output_dir
+from lqtrack.errors import InputError
 from lqtrack.commands.check import refuse, warn
 from lqtrack.job.feasibility import Infeasible, check
 from lqtrack.run.pipeline import generate, load_job, run_names
+
+
+def _tolerance(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        v = float("nan")
+    if not 0.0 < v < 1.0:
+        raise argparse.ArgumentTypeError(f"expected a number 0 < TOL < 1, got {text!r}")
+    return v
 
 
 def run(args: argparse.Namespace) -> int:
@@ -20,8 +31,16 @@ def run(args: argparse.Namespace) -> int:
     except Infeasible as exc:
         return refuse("generate", exc)
     warn("generate", warnings)
+    preview = None
+    if args.preview:
+        from lqtrack.solution.preview import DEFAULT_TOL
+
+        preview = DEFAULT_TOL if args.preview_tol is None else args.preview_tol
+    elif args.preview_tol is not None:
+        raise InputError("generate: --preview-tol needs --preview")
     written = generate(job, out, args.run, dtype=args.dtype,
-                       prebuilt={rep.run: rep.tables for rep in reports})
+                       prebuilt={rep.run: rep.tables for rep in reports}, preview=preview,
+                       compact=args.compact)
     for name, path in written.items():
         print(f"{name}: {path}")
     return 0
@@ -39,6 +58,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="only this run (repeatable; default: every run)")
     p.add_argument("--dtype", choices=("float64", "float32"), default="float64",
                    help="table scalar type (default float64)")
+    p.add_argument("--compact", action="store_true",
+                   help="store only what the controller reads: gains once plus the segment "
+                   "where they vary, u_ff, r and y_opt; no h, x_opt, u_opt (format 1.2)")
+    p.add_argument("--preview", action="store_true",
+                   help="write preview tables: constant gains and the kernel of the feedforward, "
+                   "which the controller computes on line from the reference ahead "
+                   "(docs/table-format.md, law preview)")
+    p.add_argument("--preview-tol", type=_tolerance, metavar="TOL", default=None,
+                   help="cut the kernel where ||(A_cl^T)^k|| < TOL (default 1e-13)")
     p.add_argument("--allow-saturation", action="store_true",
                    help="write the tables even where the predicted control exceeds a limit "
                    "(a warning on stderr instead of a refusal)")

@@ -103,25 +103,30 @@ def stem(job: Job, run: RunSpec) -> str:
     return f"{job.name}-{run.name}"
 
 
-def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
+def tables_for(job: Job, run: RunSpec, reference: references.Reference,
+               preview: float | None = None) -> Tables:
+    """The run's tables; preview (a kernel tolerance): its preview table instead."""
     from dataclasses import replace
 
     from lqtrack.job.plant_config import plant_model
-    from lqtrack.solution.laws import build_tables
+    from lqtrack.solution.laws import build_preview_tables, build_tables
 
-    return replace(build_tables(job, run, reference),
+    built = (build_tables(job, run, reference) if preview is None
+             else build_preview_tables(job, run, reference, preview))
+    return replace(built,
                    plant_model=plant_model(job, run, axes=reference.J))
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
-             dtype: str = "float64", prebuilt: dict[str, Tables | None] | None = None
-             ) -> dict[str, Path]:
+             dtype: str = "float64", prebuilt: dict[str, Tables | None] | None = None,
+             preview: float | None = None, compact: bool = False) -> dict[str, Path]:
     """Write one table file per run into directory `out`; returns run name -> path.
 
     Every output path is checked, and every run solved, before the first file is written; the
     tables are staged and renamed together, so a refusal leaves no table of the others behind.
     `prebuilt`: tables already solved per run name (by lqtrack.job.feasibility.check), not solved
-    again.
+    again. `preview`: write preview tables with this kernel tolerance (prebuilt is then unused).
+    `compact`: write only what the runtime reads (lqtrack.tables.encode_tables).
     """
     runs = run_names(job, only)
     outs = files.OutputSet(job_inputs(job))
@@ -129,18 +134,19 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
     reference = build_reference(job)
     built = []
     for run in runs:
-        if prebuilt and prebuilt.get(run.name) is not None:
+        if preview is None and prebuilt and prebuilt.get(run.name) is not None:
             built.append((run, prebuilt[run.name]))
             continue
         try:
-            built.append((run, tables_for(job, run, reference)))
+            built.append((run, tables_for(job, run, reference, preview)))
         except (InputError, SolverError) as exc:
             raise with_context(exc, str(job.path), f"run {run.name!r}") from None
     with outs:
         outs.mkdir(out)
         while built:  # encode and stage one at a time: a table's memory goes once it is staged
             run, tables = built.pop(0)
-            write_tables(paths[run.name], tables, dtype=dtype)
+            write_tables(paths[run.name], tables, dtype=dtype,
+                         compact=compact and tables.law != "preview")
             del tables
     return paths
 

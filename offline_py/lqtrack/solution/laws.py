@@ -121,3 +121,55 @@ def build_tables(job: Job, run: RunSpec, reference: Any) -> Tables:
     if law == "two_step":
         return baseline.two_step_tables(job, run, reference)
     raise InputError(f"{job.path}: run {run.name!r}: unknown law {law!r}")
+
+
+PREVIEW_LAWS = ("lq", "lq_simplified", "lq_full")
+
+
+def build_preview_tables(job: Job, run: RunSpec, reference: Any,
+                         tol: float | None = None) -> Tables:
+    """A preview table (law "preview", docs/table-format.md) for `run`: its constant gains and
+    the kernel of its feedforward, u_ff_k = sum_i W_i r_{k+i}, instead of u_ff and h per
+    sample. Beyond the program's end the reference is held (solve's terminal "hold"); the
+    table records the window the 1e-9 relative bound needs on this reference."""
+    from lqtrack.solution import preview, solver
+
+    where = f"{job.path}: run {run.name!r}"
+    if run.law not in PREVIEW_LAWS:
+        raise InputError(f"{where}: law {run.law!r} has no preview mode (it has "
+                         f"{'no feedforward' if run.law in ('p', 'p_velff') else 'no kernel'}); "
+                         f"preview needs one of {', '.join(PREVIEW_LAWS)}")
+    if run.law == "lq" and run.horizon != "infinite":
+        raise InputError(f"{where}: preview needs constant gains: horizon = \"infinite\", "
+                         f"got {run.horizon!r}")
+    tol = preview.DEFAULT_TOL if tol is None else tol
+    N, J, T = reference.N, reference.J, reference.T
+    r = np.asarray(reference.r, float).reshape(N, J, 1)
+    extra: dict[str, Any] = {}
+    if run.law == "lq":
+        Q, P, S = weights(job, run)
+        model = model_plant(job)
+        sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
+                           horizon="infinite", terminal="hold")
+        G = sol.G
+    else:
+        Kp = servo_gain(job, run)
+        Q, P, S = weights(job, run, Kp)
+        model = (plants.single_integrator(job.plant["K"]) if run.law == "lq_simplified"
+                 else model_plant(job))
+        fb = np.zeros((1, model.n))
+        fb[0, 0] = -Kp  # the P loop (47): u_fb = -Kp z1
+        sol = solver.solve(model, reference, Q=Q, P=P, S=S, method=run.method,
+                           horizon=run.horizon, feedback=fb, terminal="hold")
+        G = np.full((1, J, 1, 1), -Kp)  # fed back on the measured output, as build_tables
+        extra = {"Kp": Kp, "model": model.name}
+    k = preview.kernel_of(sol, tol)
+    window = preview.window_for(k, float(np.abs(sol.h).max()), float(np.abs(sol.u_ff).max()))
+    m, p = model.m, model.p
+    return Tables(law="preview", T=T, t0=reference.t0, G=G, F=np.zeros((J, m, p)),
+                  Kv=np.zeros((J, m, p)), r=r, u_ff=None, h=None, kernel=k.W,
+                  preview=(k.tol, window, k.decay), states=model.n,
+                  provenance=provenance(job, run, Q=Q, P=P, S=S, method=run.method,
+                                        horizon="infinite" if run.law == "lq" else run.horizon,
+                                        terminal="hold", preview_tolerance=k.tol,
+                                        preview_rows=k.L, preview_window_1e9=window, **extra))

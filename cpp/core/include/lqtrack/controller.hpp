@@ -14,6 +14,7 @@
 #include "lqtrack/arm_model.hpp"
 #include "lqtrack/controller_options.hpp"
 #include "lqtrack/io.hpp"
+#include "lqtrack/preview.hpp"
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"
 #include "lqtrack/types.hpp"
@@ -46,6 +47,11 @@ class Controller {
   // The table and the card must outlive the controller. Checks the table's dimensions against
   // the options and the card (a mismatch is a kTableExpectMismatch naming both).
   Status configure(const ControllerOptions& opt, const Table& table, IoCard& card, Error& err);
+
+  // Preview tables only: take the reference from `stream` (filled by the caller between ticks,
+  // holding at least sample 0) instead of the table's r; call before configure(). nullptr:
+  // the table's r. The stream must outlive the controller.
+  Status attach_reference(ReferenceStream* stream, Error& err);
 
   // One control period: read the card, form x, compute, limit, check, write.
   void tick();
@@ -99,6 +105,13 @@ class Controller {
   void law(const Row& row);              // u = G x + F r + Kv dr/T + u_ff (per axis)
   template <class Elem>
   void law_as(const Row& row);           // law() over the table's stored element type
+  // Preview mode (preview.cpp): the row of a streamed tick, the table sample of window index
+  // s (held or wrapped at the end), and the law with the on-line feedforward.
+  Row stream_row(std::int64_t k);
+  std::int64_t preview_index(std::int64_t s) const;
+  void law_preview(const Row& row);
+  template <class Elem, class Ref>
+  void law_preview_as(const Row& row, const Ref& ref);
   bool safe_state(bool meas_ok);         // zero / hold / stop; true if the outputs are forced to 0
   void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
   void limit_and_check();                // finiteness, u_max, saturation check
@@ -106,6 +119,9 @@ class Controller {
 
   const Table* table_ = nullptr;
   IoCard* card_ = nullptr;
+  ReferenceStream* stream_ = nullptr;  // preview: the streamed reference, else the table's r
+  bool preview_ = false;
+  double ref_scratch_[kMaxAxes * kMaxOutputs] = {};
   ControllerOptions opt_;
   ArmParams model_;
   bool arm_ = false;

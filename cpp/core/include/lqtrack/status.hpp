@@ -50,6 +50,7 @@ enum class Status : std::uint16_t {
   kFaultOverrun,             // tick deadline missed in real-time mode
   kFaultNonFiniteOutput,     // the computed control is not finite (never committed)
   kNotLoaded,                // controller used before a table was loaded
+  kFaultReferenceDry,        // preview: the streamed reference ran dry or broke (docs/faults.md)
 };
 
 // Fixed text for a code; never null.

@@ -27,6 +27,8 @@ enum class Law : std::uint8_t {
                         // ((44), (46) and (41))
   kFixedFeedback = 4,   // P feedback (47) plus the sub-optimal h of the full model (§6)
   kComputedTorque = 5,  // task-space computed torque (§5) with u from (34)
+  kPreview = 6,         // constant G, F, Kv; u_ff computed on line from the preview kernel and
+                        // the next L reference samples (lqtrack/preview.hpp); nf = n or p
 };
 
 const char* law_name(Law law);
@@ -45,6 +47,9 @@ struct TableExpect {
   double period = 0.0;    // s; compared to 1e-9 relative
   bool need_trajectory = false;  // the watchdog needs y_opt
 };
+
+// Most preview-kernel rows (samples of reference ahead) a kPreview table may carry.
+constexpr std::int64_t kMaxPreview = std::int64_t{1} << 20;
 
 // Largest table file the reader accepts; the host refuses anything larger before mapping it.
 constexpr std::uint64_t kMaxTableBytes = std::uint64_t{1} << 32;
@@ -143,7 +148,7 @@ class Table {
   double period() const { return period_; }
   double t0() const { return t0_; }
   bool per_sample_gains() const { return per_sample_gains_; }
-  bool has_trajectory() const { return has_trajectory_; }
+  bool has_trajectory() const { return has_trajectory_; }  // y_opt present (the watchdog's)
   bool stored_as_float32() const { return float32_; }
   std::uint32_t crc() const { return crc_; }
   int version_major() const { return version_major_; }
@@ -168,10 +173,27 @@ class Table {
   TableRow u_opt(std::int64_t k) const;  // axes * m, only if has_trajectory()
   TableRow model() const;                // model_size() values, law-specific
   int model_size() const { return model_size_; }
+  // kPreview (format 1.2): kernel row i in [0, preview_rows()), axes * m * p values W_i with
+  // u_ff_k = sum_i W_i r_{k+i}; the cut tolerance, the window the 1e-9 bound needs and the
+  // decay ||(A_cl^T)^L|| at the cut, from the preview section.
+  TableRow kernel(std::int64_t i) const;
+  std::int64_t preview_rows() const { return preview_rows_; }
+  double preview_tolerance() const { return preview_[0]; }
+  std::int64_t preview_window_needed() const { return static_cast<std::int64_t>(preview_[1]); }
+  double preview_decay() const { return preview_[2]; }
+  // Compact tables (incompat bit 0, format 1.2): no h, the trajectory may be y_opt alone, and
+  // the gains are the constant G before gain_segment_start() and the G_seg rows from there to
+  // N - 1 (G(k) reads the right one). 0 rows: no segment.
+  bool compact() const { return compact_; }
+  std::int64_t gain_segment_rows() const { return seg_rows_; }
+  std::int64_t gain_segment_start() const { return samples_ - seg_rows_; }
+  // Whether a section (kUff, kH, ...) is in the file; all required ones are for laws 1-5.
+  bool has_section(int section) const { return off_[section] != 0; }
 
   // Section ids of docs/table-format.md; the array sections are kG..kModel.
   enum Section : int {
-    kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel, kNumSections
+    kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel,
+    kKernel = 13, kPreviewInfo = 14, kGSeg = 15, kNumSections
   };
 
  private:
@@ -192,10 +214,13 @@ class Table {
   int axes_ = 0, states_ = 0, feedback_ = 0, inputs_ = 0, outputs_ = 0, model_size_ = 0;
   std::int64_t samples_ = 0;
   double period_ = 0.0, t0_ = 0.0;
-  bool per_sample_gains_ = false, has_trajectory_ = false, float32_ = false;
+  bool per_sample_gains_ = false, has_trajectory_ = false, float32_ = false, compact_ = false;
+  std::int64_t seg_rows_ = 0;
   std::uint32_t crc_ = 0, compat_flags_ = 0;
   int version_major_ = 0, version_minor_ = 0;
   std::size_t size_ = 0;
+  std::int64_t preview_rows_ = 0;
+  double preview_[3] = {0.0, 0.0, 0.0};
   std::string_view provenance_, plant_model_;
   // The caller's buffer and each section's byte offset in it (0 when absent).
   const std::uint8_t* data_ = nullptr;

@@ -11,10 +11,12 @@
 #include <csignal>
 #include <cstdint>
 #include <cstdio>
+#include <string>
 #include <vector>
 
 #include "lqtrack/config.hpp"
 #include "lqtrack/controller.hpp"
+#include "lqtrack/reference_reader.hpp"
 #include "lqtrack/hardware.hpp"
 #include "lqtrack/run_log.hpp"
 #include "lqtrack/status.hpp"
@@ -62,6 +64,15 @@ class HilRun {
   // table's period and t0, and configures the controller.
   Status setup(const RunConfig& cfg, const char* table_path, Error& err);
 
+  // Preview tables: take the reference from the text stream at `path` ("-": stdin,
+  // reference_reader.hpp) instead of the table's r. Call before setup(), which reads the
+  // first window ahead and refuses a bad first line. Without run()'s tick count the run
+  // lasts until the stream's program ends.
+  void set_reference(const char* path) { reference_path_ = path != nullptr ? path : ""; }
+  bool streaming() const { return reader_.is_open(); }
+  // The stream's first error during the run ("" if none): which line and why.
+  const char* reference_error() const { return stream_failed_ ? stream_err_.message : ""; }
+
   // round(seconds * rate_hz) ticks, or an error for a non-positive / non-finite / huge value.
   Status ticks_for(double seconds, std::int64_t& ticks, Error& err) const;
 
@@ -87,6 +98,8 @@ class HilRun {
 
  private:
   void fill_row();
+  Status open_reference(Error& err);  // the stream of set_reference, read ahead
+  void feed_reference();              // between ticks: read what the ring can take
   void describe_fault(char* buf, std::size_t size) const;
 
   RunConfig cfg_;
@@ -100,6 +113,13 @@ class HilRun {
   double row_[kMaxLogColumns] = {};
   std::vector<std::int64_t> jitter_hist_;  // 1 us bins, taken at setup
   std::vector<double> ring_;               // --realtime rows for the writer, taken before the loop
+  std::string reference_path_;
+  ReferenceReader reader_;
+  ReferenceStream stream_;
+  std::vector<double> stream_buf_;  // the stream's ring, taken at setup
+  bool stream_wait_ = true;         // batch runs block for the next lines; --realtime polls
+  bool stream_failed_ = false;
+  Error stream_err_;
 };
 
 }  // namespace lqtrack
