@@ -16,13 +16,14 @@ from lqtrack import _runtime
 from lqtrack.job.plant_config import plant_toml
 from lqtrack.run.pipeline import load_job
 
+LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 JOB = Path(__file__).resolve().parents[1] / "examples" / "tr400.toml"
 RUNS = ("p_velff", "lq_simplified", "lq_full")
 
 
 def _generate(out: Path, *args: str) -> None:
-    cmd = [sys.executable, "-m", "lqtrack", "generate", str(JOB), "-o", str(out)]
-    for name in RUNS:
+    cmd = [LQTRACK, "generate", str(JOB), "-o", str(out)]
+    for name in RUNS if "--preview" not in args else RUNS[1:]:
         cmd += ["--run", name]
     subprocess.run(cmd + list(args), check=True)
 

@@ -20,6 +20,7 @@ from lqtrack.solution import preview, solver
 from lqtrack.tables import Tables, read_tables, write_tables
 from runtime_support import hydraulic_toml
 
+LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 T = 0.01
 Kp = 46.25  # the TR400 servo gain (examples/tr400.toml: bandwidth 18.5 rad/s, K = 0.4)
 
@@ -224,7 +225,7 @@ def test_generate_preview_matches_full_tables(tmp_path: Path) -> None:
     released at t_f, and preview's held end may differ)."""
     job = Path(__file__).resolve().parents[1] / "examples" / "tr400.toml"
     for args, out in ((["--preview"], tmp_path / "prev"), ([], tmp_path / "full")):
-        subprocess.run([sys.executable, "-m", "lqtrack", "generate", str(job), "-o", str(out),
+        subprocess.run([LQTRACK, "generate", str(job), "-o", str(out),
                         "--run", "lq_full", "--run", "lq_simplified", *args], check=True)
     from lqtrack.job.plant_config import plant_toml
     from lqtrack.run.pipeline import load_job
@@ -244,7 +245,7 @@ def test_generate_preview_matches_full_tables(tmp_path: Path) -> None:
 
 def test_generate_preview_refuses_laws_without_kernel(tmp_path: Path) -> None:
     job = Path(__file__).resolve().parents[1] / "examples" / "tr400.toml"
-    res = subprocess.run([sys.executable, "-m", "lqtrack", "generate", str(job), "-o",
+    res = subprocess.run([LQTRACK, "generate", str(job), "-o",
                           str(tmp_path), "--run", "p", "--preview"], capture_output=True,
                          text=True)
     assert res.returncode == 2

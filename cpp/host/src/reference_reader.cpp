@@ -74,18 +74,14 @@ Status ReferenceReader::take_line(ReferenceStream& stream, const char* line, std
       return err.set(Status::kConfigSyntax, "%s line %lld: '%.*s' is not a finite number", name_.c_str(),
                      static_cast<long long>(line_), static_cast<int>(j - i > 40 ? 40 : j - i), line + i);
     }
-    if (count == width_) {
-      count = width_ + 1;
-      break;
-    }
-    v[count++] = x;
+    if (count < width_) v[count] = x;
+    ++count;
     i = j;
     while (i < e && separator(line[i])) ++i;
   }
   if (count != width_) {
-    return err.set(Status::kConfigSyntax, "%s line %lld: %s%d values, expected %d (axes x outputs)",
-                   name_.c_str(), static_cast<long long>(line_), count > width_ ? "more than " : "",
-                   count > width_ ? width_ : count, width_);
+    return err.set(Status::kConfigSyntax, "%s line %lld: %d values, expected %d (axes x outputs)",
+                   name_.c_str(), static_cast<long long>(line_), count, width_);
   }
   stream.push(v);
   return Status::kOk;
