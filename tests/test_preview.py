@@ -212,8 +212,8 @@ def test_stdin_stream_through_the_executable(tmp_path: Path) -> None:
     plant.write_text(hydraulic_toml(omega_h=80.0, K=0.4))
     exe = _controller()
     base = [exe, "--tables", str(prev), "--plant", str(plant), "--log"]
-    subprocess.run(base + [str(tmp_path / "a.csv")], check=True)
-    subprocess.run(base + [str(tmp_path / "b.csv"), "--reference", "-"], check=True, text=True,
+    subprocess.run([*base, str(tmp_path / "a.csv")], check=True)
+    subprocess.run([*base, str(tmp_path / "b.csv"), "--reference", "-"], check=True, text=True,
                    input=_stream_text(np.asarray(ref.r)))
     assert (tmp_path / "a.csv").read_text() == (tmp_path / "b.csv").read_text()
 

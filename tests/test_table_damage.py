@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 from lqtrack import cli
-from lqtrack.tables import TableExpect, encode_tables
+from lqtrack.tables import KNOWN_INCOMPAT_FLAGS, TableExpect, encode_tables
 from tables_testlib import (
     build,
     directory,
@@ -56,8 +56,11 @@ def test_trailing_bytes_are_refused():
         f"file has {SIZE + 1} bytes, header says {SIZE}")
 
 
-def _flip_status(byte: int) -> str:
-    """Which check a one-bit flip at `byte` meets first (docs/table-format.md, "Checks")."""
+def _flip_status(byte: int, bit: int = 0) -> str:
+    """Which check a one-bit flip at `byte` meets first (docs/table-format.md, "Checks"); a
+    known incompatible-feature bit (1.2: compact) passes check 5 and meets the CRC."""
+    if 12 <= byte < 16 and (1 << (8 * (byte - 12) + bit)) & KNOWN_INCOMPAT_FLAGS:
+        return "kTableCrc"
     if byte < 8:
         return "kTableBadMagic"
     if byte < 10:
@@ -78,7 +81,7 @@ def test_a_flipped_bit_anywhere_is_refused(data):
         for bit in range(8) if byte < payload else [int(rng.integers(8))]:
             damaged = bytearray(data)
             damaged[byte] ^= 1 << bit
-            status = _flip_status(byte)
+            status = _flip_status(byte, bit)
             if status == "size":
                 status = ("kTableTruncated" if field(bytes(damaged), "file_size") > len(data)
                           else "kTableSizeMismatch")
@@ -180,8 +183,9 @@ def test_zero_samples():
     ("model_size", 65, "kTableDimensions", "model_size = 65, expected 0..64"),
     ("model_size", 9, "kTableMissingSection", "section model absent with model_size = 9"),
     ("law", 5, "kTableDimensions", "n = 3, law computed_torque expects 2"),
-    ("law", 0, "kTableBadLaw", "law = 0, expected 1..5"),
-    ("law", 6, "kTableBadLaw", "law = 6, expected 1..5"),
+    ("law", 0, "kTableBadLaw", "law = 0, expected 1..6"),
+    ("law", 6, "kTableDimensions", "Ng = 12, law preview needs constant gains (1)"),
+    ("law", 7, "kTableBadLaw", "law = 7, expected 1..6"),
     ("dtype", 3, "kTableBadDtype", "dtype = 3, expected 1 (float64) or 2 (float32)"),
     ("dtype", 2, "kTableSizeMismatch", "section G length = 192 bytes, expected 96"),
     ("T", 0.0, "kTableBadHeader", "T = 0, expected finite and > 0"),
@@ -285,7 +289,7 @@ DAMAGED = {
     "bit_flip": bytes([*T64[:600], T64[600] ^ 4, *T64[601:]]),
     "magic": b"\x89LQX" + T64[4:],
     "major": edit(T64, "version_major", 2),
-    "incompat": edit(T64, "incompat_flags", 1),
+    "incompat": edit(T64, "incompat_flags", 1 << 7),
     "nan": _poke(T64, "h", (0, 0, 0), (12, 2, 3), math.nan),
     "zero_samples": edit(T64, "N", 0),
     "absurd_N": edit(T64, "N", 1 << 40),

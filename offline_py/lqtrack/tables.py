@@ -505,22 +505,16 @@ def _preview_sections(tables: Tables, dims: dict[str, int], np_dtype: np.dtype,
     W = np.asarray(tables.kernel, dtype=np.float64)
     want = (dims["J"], dims["m"], dims["p"])
     if W.ndim != 4 or W.shape[1:] != want or not 1 <= W.shape[0] <= MAX_PREVIEW:
-        raise InputError(f"tables: kernel has shape {W.shape}, expected (L, {', '.join(map(str, want))})"
-                         f" with 1 <= L <= {MAX_PREVIEW}")
-    with np.errstate(over="ignore"):
-        stored = W.astype(np_dtype)
-    try:
-        _first_nonfinite("kernel", W)
-        _first_nonfinite("kernel", stored)
-    except _Refused as exc:
-        raise InputError(f"tables: {exc} (as {dtype})") from None
+        raise InputError(f"tables: kernel has shape {W.shape}, expected "
+                         f"(L, {', '.join(map(str, want))}) with 1 <= L <= {MAX_PREVIEW}")
+    kernel = _stored("kernel", W, np_dtype, dtype)
     tol, window, decay = (float(v) for v in tables.preview)
     if not (0.0 < tol < 1.0 and window == int(window) and 1 <= window <= W.shape[0]
             and math.isfinite(decay) and decay >= 0.0):
         raise InputError(f"tables: preview = {tables.preview!r}, expected (tolerance in (0, 1), "
                          f"window 1..{W.shape[0]}, decay >= 0)")
     info = struct.pack("<3d", tol, float(window), decay)
-    return [("kernel", np.ascontiguousarray(stored).tobytes()), ("preview", info)]
+    return [("kernel", kernel), ("preview", info)]
 
 
 def _stored(name: str, a: np.ndarray, np_dtype: np.dtype, dtype: str) -> bytes:

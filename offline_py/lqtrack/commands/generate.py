@@ -5,8 +5,8 @@ from __future__ import annotations
 import argparse
 
 from lqtrack.commands import output_dir
-from lqtrack.errors import InputError
 from lqtrack.commands.check import refuse, warn
+from lqtrack.errors import InputError
 from lqtrack.job.feasibility import Infeasible, check
 from lqtrack.run.pipeline import generate, load_job, run_names
 
