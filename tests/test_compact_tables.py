@@ -5,6 +5,7 @@ The float64 run is the reference; the float32 table holds the same values rounde
 
 from __future__ import annotations
 
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -13,8 +14,20 @@ import numpy as np
 import pytest
 
 from lqtrack import _runtime
+from lqtrack.errors import TableError
 from lqtrack.job.plant_config import plant_toml
+from lqtrack.model import plants, references
 from lqtrack.run.pipeline import load_job
+from lqtrack.solution import solver
+from lqtrack.tables import (
+    Tables,
+    decode_table_file,
+    encode_tables,
+    load_table_file,
+    reseal,
+    write_tables,
+)
+from runtime_support import hydraulic_toml
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 JOB = Path(__file__).resolve().parents[1] / "examples" / "tr400.toml"
@@ -79,3 +92,79 @@ def test_preview_table_is_smaller(demo_tables: dict[str, Path]) -> None:
         full = (demo_tables["f64"] / f"tr400-{name}.lqt").stat().st_size
         prev = (demo_tables["prev64"] / f"tr400-{name}.lqt").stat().st_size
         assert prev < full / 4, (name, prev, full)
+
+
+def _finite_lq_tables(N_seconds: float = 4.0) -> tuple[Tables, int]:
+    """Finite-horizon discrete LQ on the hydraulic joint, 2 axes: constant G before the
+    Riccati sweep's switch, time-varying near t_f (lqtrack.solution.discrete)."""
+    ref = references.sawtooth([0.2, 0.15], [0.5, 0.5], 1, 0.01, t_start=0.5, t_end=N_seconds)
+    sol = solver.solve(plants.hydraulic(80.0, 0.3, 0.4), ref, Q=1e4, P=1.0, S=1e3,
+                       method="discrete", horizon="finite")
+    N, J = ref.N, ref.J
+    t = Tables(law="lq_discrete", T=0.01, t0=0.0, G=sol.G, F=np.zeros((J, 1, 1)),
+               Kv=np.zeros((J, 1, 1)), r=np.asarray(ref.r).reshape(N, J, 1), u_ff=sol.u_ff,
+               h=sol.h, x_opt=sol.x_opt, y_opt=sol.y_opt, u_opt=sol.u_opt)
+    # where the gains start to vary, from the solution itself: the first G_k != G_0
+    varies = np.flatnonzero(np.any(sol.G.reshape(N, -1) != sol.G[0].reshape(-1), axis=1))
+    return t, int(varies[0])
+
+
+def test_compact_table_holds_what_the_runtime_reads(tmp_path: Path) -> None:
+    """The compact file: constant G once, the segment from the first sample whose gain
+    differs, u_ff, r and y_opt; no h, x_opt, u_opt. Read back, the gains per sample are the
+    solution's bit for bit."""
+    t, start = _finite_lq_tables()
+    assert 0 < start < t.N - 10
+    full, small = tmp_path / "full.lqt", tmp_path / "compact.lqt"
+    write_tables(full, t)
+    write_tables(small, t, compact=True)
+    tf = load_table_file(small)
+    back = tf.tables
+    assert tf.version == (1, 2)
+    assert back.h is None and back.x_opt is None and back.u_opt is None
+    np.testing.assert_array_equal(back.G, t.G)
+    np.testing.assert_array_equal(back.u_ff, t.u_ff)
+    np.testing.assert_array_equal(back.y_opt, t.y_opt)
+    view = _runtime.load_table(small)
+    assert view.compact and view.gain_segment_start == start
+    # bytes: the full file minus h, x_opt, u_opt (n + n + m per sample and axis) and minus the
+    # constant gain rows, each rounded to the 64-byte alignment
+    J, n, m = t.J, t.n, t.m
+    saved = t.N * J * (2 * n + m) * 8 + start * J * m * n * 8
+    assert abs(full.stat().st_size - small.stat().st_size - saved) <= 4 * 64
+
+
+def test_compact_table_runs_like_full_tables(tmp_path: Path) -> None:
+    """Through the compiled controller the compact table gives the full table's log, bit for
+    bit (the same values, read from other places)."""
+    t, _ = _finite_lq_tables()
+    full, small = tmp_path / "full.lqt", tmp_path / "compact.lqt"
+    write_tables(full, t)
+    write_tables(small, t, compact=True)
+    plant = hydraulic_toml('sense = "state"', axes=2, omega_h=80.0, K=0.4,
+                           faults="watchdog_limit = [0.05, 0.05]")
+    a = _runtime.Hil(full, plant_text=plant).run()
+    b = _runtime.Hil(small, plant_text=plant).run()
+    assert len(a["t"]) == t.N
+    for col in a:
+        np.testing.assert_array_equal(a[col], b[col], err_msg=col)
+
+
+def test_compact_bit_unknown_to_a_1_1_reader_is_the_documented_refusal() -> None:
+    """A compact file's incompat bit 0 is what a format 1.1 reader refuses (check 5); this
+    reader knows it, and refuses the next bit."""
+    t, _ = _finite_lq_tables(3.0)
+    data = bytearray(encode_tables(t, compact=True))
+    flags = struct.unpack_from("<I", data, 12)[0]
+    assert flags == 1
+    struct.pack_into("<I", data, 12, flags | 2)
+    with pytest.raises(TableError, match="unknown bits 0x00000002"):
+        decode_table_file(reseal(bytes(data)))
+
+
+def test_gain_segment_outside_a_compact_table_is_refused() -> None:
+    t, _ = _finite_lq_tables(3.0)
+    data = bytearray(encode_tables(t, compact=True))
+    struct.pack_into("<I", data, 12, 0)  # the segment without the compact bit
+    with pytest.raises(TableError, match="section G_seg needs a compact table"):
+        decode_table_file(reseal(bytes(data)))
