@@ -5,6 +5,7 @@ The float64 run is the reference; the float32 table holds the same values rounde
 
 from __future__ import annotations
 
+import dataclasses
 import struct
 import subprocess
 import sys
@@ -168,3 +169,89 @@ def test_gain_segment_outside_a_compact_table_is_refused() -> None:
     struct.pack_into("<I", data, 12, 0)  # the segment without the compact bit
     with pytest.raises(TableError, match="section G_seg needs a compact table"):
         decode_table_file(reseal(bytes(data)))
+
+
+HOUR = 360_000  # samples of one hour at 100 Hz
+MB_PER_VALUE = 8 * HOUR  # bytes per hour of one float64 value per tick and axis
+
+
+def _hour_of_lq_full() -> tuple[Tables, Tables, references.Reference]:
+    """The TR400 lq_full law (P loop Kp = 46.25 on the hydraulic joint, its adjoint) on an hour
+    of saw-tooth, as full and as preview tables (the demo's plant, examples/tr400.toml)."""
+    from lqtrack.solution import preview
+
+    Kp = 18.5 / 0.4
+    ref = references.sawtooth(0.5, 0.5, 899, 0.01, t_start=0.5, t_end=(HOUR - 1) * 0.01)
+    fb = np.zeros((1, 3))
+    fb[0, 0] = -Kp
+    sol = solver.solve(plants.hydraulic(80.0, 0.3, 0.4), ref, Q=Kp**2, P=1.0,
+                       method="discrete", horizon="infinite", feedback=fb, terminal="hold")
+    N = ref.N
+    r = np.asarray(ref.r).reshape(N, 1, 1)
+    z = np.zeros((1, 1, 1))
+    full = Tables(law="fixed_feedback", T=0.01, t0=0.0, G=np.full((1, 1, 1, 1), -Kp), F=z,
+                  Kv=z, r=r, u_ff=sol.u_ff, h=sol.h, x_opt=sol.x_opt, y_opt=sol.y_opt,
+                  u_opt=sol.u_opt)
+    k = preview.kernel_of(sol)
+    prev = Tables(law="preview", T=0.01, t0=0.0, G=np.full((1, 1, 1, 1), -Kp), F=z, Kv=z, r=r,
+                  u_ff=None, h=None, kernel=k.W, states=3,
+                  preview=(k.tol, preview.window_for(k, float(np.abs(sol.h).max()),
+                                                     float(np.abs(sol.u_ff).max())), k.decay))
+    return full, prev, ref
+
+
+def test_an_hour_of_table_in_bytes_and_resident_memory(tmp_path: Path) -> None:
+    """docs/cycle-budget.md's bytes per hour: the files of an hour of lq_full have the sizes
+    the format gives (values per tick x 8 bytes x 360,000, float32 half), and
+    `lqtrack-controller --check` grows by each file's size, no more."""
+    from test_bad_input_table_files import CONTROLLER, _wait_rss
+
+    full, prev, ref = _hour_of_lq_full()
+    assert ref.N == HOUR
+    forms = {"full64": (full, "float64", False, 10), "compact64": (full, "float64", True, 3),
+             "compact32": (full, "float32", True, 1.5), "preview64": (prev, "float64", False, 1),
+             "preview32": (prev, "float32", False, 0.5)}
+    tiny = tmp_path / "tiny.lqt"
+    write_tables(tiny, Tables(law="p_feedback", T=0.01, t0=0.0, G=np.full((1, 1, 1, 1), -1.0),
+                              F=np.ones((1, 1, 1)), Kv=np.zeros((1, 1, 1)),
+                              r=np.zeros((4, 1, 1)), u_ff=np.zeros((4, 1, 1)),
+                              h=np.zeros((4, 1, 1))))
+    rc, base, err = _wait_rss([str(CONTROLLER), "--check", str(tiny)], tmp_path)
+    assert rc == 0, err
+    sizes, grown = {}, {}
+    for name, (tables, dtype, compact, values) in forms.items():
+        path = tmp_path / f"{name}.lqt"
+        write_tables(path, tables, dtype=dtype, compact=compact)
+        sizes[name] = path.stat().st_size
+        fixed = 16 << 10 if tables.kernel is None else (16 << 10) + tables.kernel.size * 8
+        assert values * MB_PER_VALUE <= sizes[name] <= values * MB_PER_VALUE + fixed, name
+        rc, rss, err = _wait_rss([str(CONTROLLER), "--check", str(path)], tmp_path)
+        assert rc == 0, err
+        grown[name] = rss - base
+        assert sizes[name] * 0.9 - (1 << 20) <= grown[name] <= sizes[name] + (4 << 20), name
+    print({k: f"{v / 1e6:.2f} MB file, RSS +{grown[k] / 1e6:.2f} MB" for k, v in sizes.items()})
+
+
+def test_streamed_preview_run_memory_does_not_grow_with_the_program(tmp_path: Path) -> None:
+    """A preview table of one minute, its reference streamed for a minute and for an hour:
+    the controller's peak resident memory is the same (the ring of L + 1 + 1024 samples),
+    where the hour's full table would add 28.8 MB."""
+    from test_bad_input_table_files import CONTROLLER, _wait_rss
+
+    _, prev, ref = _hour_of_lq_full()
+    minute = 6000
+    table = tmp_path / "preview.lqt"
+    write_tables(table, dataclasses.replace(prev, r=prev.r[:minute]))
+    plant = tmp_path / "p.toml"
+    plant.write_text(hydraulic_toml(omega_h=80.0, K=0.4))
+    r = np.asarray(ref.r)[:, 0]
+    peaks = {}
+    for name, n in (("minute", minute), ("hour", HOUR)):
+        stream = tmp_path / f"{name}.txt"
+        stream.write_text("\n".join(repr(float(v)) for v in r[:n]) + "\nend\n")
+        rc, peaks[name], err = _wait_rss([str(CONTROLLER), "--tables", str(table), "--plant",
+                                          str(plant), "--stats-interval", "600",
+                                          "--reference", str(stream)], tmp_path)
+        assert rc == 0, err
+    print(peaks)
+    assert abs(peaks["hour"] - peaks["minute"]) < 2 << 20, peaks

@@ -101,7 +101,27 @@ def _no_alloc_tables() -> dict[str, Tables]:
             model=np.array([1.0, 1.0, 1.0, 1.0, 0.5, 0.5, 0.0833, 0.0833, 9.81]),
             provenance={"tool": "cpp test"}),
         "no_alloc_p_2_joints.lqt": _p_table(2, N, 8.0, 0.0, _wave(N, 2, T)),
+        # preview (law 6): P loop Kp = 8 on 3 joints, kernel W_i = 0.01 * 0.9^i, 60 rows
+        "no_alloc_preview.lqt": Tables(
+            law="preview", T=T, t0=0.0, G=np.full((1, 3, 1, 1), -8.0),
+            F=np.full((3, 1, 1), 8.0), Kv=np.zeros((3, 1, 1)), r=wave3, u_ff=None, h=None,
+            kernel=np.broadcast_to((0.01 * 0.9 ** np.arange(60.0))[:, None, None, None],
+                                   (60, 3, 1, 1)).copy(),
+            preview=(1e-3, 40, 0.9**60), states=3, provenance={"tool": "cpp test"}),
     }
+
+
+def _no_alloc_compact() -> Tables:
+    """Written compact (test_no_alloc.cpp): lq_discrete on 3 joints whose gains are constant
+    to sample 2500 and vary from there (the gain segment), with the watchdog's y_opt."""
+    T, N = 0.01, 3000
+    wave3 = _wave(N, 3, T).reshape(N, 3, 1)
+    G = np.broadcast_to([-8.0, -0.05, -1e-4], (N, 3, 1, 3)).copy()
+    G[2500:, :, 0, 0] = -8.0 + np.linspace(0.0, 4.0, 500)[:, None]
+    return Tables(law="lq_discrete", T=T, t0=0.0, G=G, F=np.full((3, 1, 1), 8.0),
+                  Kv=np.zeros((3, 1, 1)), r=wave3, u_ff=np.full((N, 3, 1), 0.01),
+                  h=np.zeros((N, 3, 3)), x_opt=np.zeros((N, 3, 3)), y_opt=wave3,
+                  u_opt=np.zeros((N, 3, 1)), provenance={"tool": "cpp test"})
 
 
 @pytest.fixture(scope="module")
@@ -118,6 +138,9 @@ def table_fixtures(tmp_path_factory: pytest.TempPathFactory) -> Path:
         plant_model="double_integrator J=2 T=0.01"))
     for name, tables in {**_controller_tables(), **_no_alloc_tables()}.items():
         write_tables(d / name, tables)
+    write_tables(d / "no_alloc_preview32.lqt", _no_alloc_tables()["no_alloc_preview.lqt"],
+                 dtype="float32")
+    write_tables(d / "no_alloc_compact.lqt", _no_alloc_compact(), compact=True)
     return d
 
 

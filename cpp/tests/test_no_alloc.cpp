@@ -3,7 +3,8 @@
 // AddressSanitizer through its malloc/free hooks, otherwise by interposing malloc, calloc,
 // realloc and free on glibc's), so Eigen's aligned_malloc and stdio buffers are caught too.
 // Across thousands of HIL ticks of every law (P feedback, state feedback with per-sample gains,
-// computed torque), with faults firing and both log sinks taking rows, the count must not move.
+// computed torque, preview with the table's or a streamed reference, compact tables with a gain
+// segment), with faults firing and both log sinks taking rows, the count must not move.
 // Setup (configure, load, opening the log) may allocate. The tables are written at test time by
 // the Python writer (lqtrack.tables.write_tables) into $LQTRACK_TABLE_FIXTURES; their values are
 // given in tests/test_cpp_unit.py (N = 3000 samples at T = 0.01).
@@ -112,6 +113,7 @@ struct Case {
   const char* table;  // the fixture file
   std::string toml;
   std::int64_t fault_tick = -1;  // where the injected fault must latch (-1: not checked)
+  std::string reference;         // preview: the streamed reference file ("" = the table's r)
 };
 
 std::string fixture(const char* name) {
@@ -127,6 +129,7 @@ void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   lqtrack::Error err;
   auto hil = std::make_unique<lqtrack::HilRun>();
+  if (!c.reference.empty()) hil->set_reference(c.reference.c_str());
   const bool set_up = lqtrack::load_config_text(c.toml.data(), c.toml.size(), c.name, *cfg, err) == lqtrack::Status::kOk &&
                       hil->setup(*cfg, tpath.c_str(), err) == lqtrack::Status::kOk;
   std::snprintf(what, sizeof what, "%s: setup: %s", c.name, err.message);
@@ -252,6 +255,33 @@ int main() {
                      plant + "[controller]\nrate_hz = 100\ndelay = true\nu_max = 0.05\n"
                      "[faults]\nsaturation_time = 0.5\nreaction = \"hold\"\npost_fault_time = 100.0\n"});
   }
+  // Preview (law 6): the feedforward from the kernel and the table's r (held past the end),
+  // in float64 and float32; the reference streamed from a file (read ahead between ticks,
+  // held after its end line); a stream that runs dry (no end line: the dry fault, stop).
+  {
+    const std::string plant = "[plant]\nkind = \"hydraulic\"\naxes = 3\n[controller]\nrate_hz = 100\n";
+    cases.push_back({"preview_table_r", "no_alloc_preview.lqt", plant});
+    cases.push_back({"preview_table_r_float32", "no_alloc_preview32.lqt", plant});
+    for (const bool ended : {true, false}) {
+      const std::string path = dir + (ended ? "/stream.txt" : "/stream_dry.txt");
+      std::FILE* f = std::fopen(path.c_str(), "w");
+      if (!check(f != nullptr, "the reference stream file is written")) break;
+      const int samples = ended ? 3000 : 2000;
+      for (int k = 0; k < samples; ++k) {
+        for (int j = 0; j < 3; ++j) std::fprintf(f, "%s%.17g", j ? " " : "", 0.3 * std::sin(0.7 * (j + 1) * k * 0.01));
+        std::fputc('\n', f);
+      }
+      if (ended) std::fputs("end\n", f);
+      std::fclose(f);
+      Case c{ended ? "preview_streamed" : "preview_stream_runs_dry", "no_alloc_preview.lqt",
+             plant + "[faults]\npost_fault_time = 100.0\n", ended ? -1 : 2000 - 60 + 1, path};
+      cases.push_back(c);
+    }
+  }
+  // Compact tables: constant G, then the gain segment from sample 2500; the watchdog on y_opt.
+  cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
+                   "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
+                   "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   for (const Case& c : cases) run_case(c, dir, ticks);
   const std::string cmd = "rm -rf " + dir;
   check(std::system(cmd.c_str()) == 0, "the temporary directory is removed");
