@@ -27,6 +27,12 @@ def summary(f: TableFile) -> dict[str, Any]:
         "t0": t.t0,
         "duration": t.N * t.T,
         "trajectory": t.has_trajectory,
+        # format 1.2: a compact table may keep y_opt alone; a preview table has its kernel
+        "trajectory_sections": [n for n in ("x_opt", "y_opt", "u_opt")
+                                if getattr(t, n) is not None],
+        "preview": None if t.preview is None else {
+            "kernel_rows": int(t.kernel.shape[0]), "tolerance": t.preview[0],
+            "window_1e9": int(t.preview[1]), "decay": t.preview[2]},
         "model": t.model.tolist(),
         "provenance": t.provenance,
         "plant_model": t.plant_model,
@@ -44,7 +50,10 @@ def _text(path: str, s: dict[str, Any]) -> str:
         f"  samples     N = {s['N']}, gains {gains}",
         f"  period      T = {s['T']:.9g} s ({s['rate_hz']:.9g} Hz)",
         f"  time        t0 = {s['t0']:.9g} s, duration N T = {s['duration']:.9g} s",
-        f"  trajectory  {'x_opt, y_opt, u_opt' if s['trajectory'] else 'none'}",
+        f"  trajectory  {', '.join(s['trajectory_sections']) or 'none'}",
+        *([f"  preview     {s['preview']['kernel_rows']} kernel rows (cut at "
+           f"{s['preview']['tolerance']:.3g}), window {s['preview']['window_1e9']} for 1e-9"]
+          if s["preview"] else []),
         f"  model       {', '.join(f'{v:.9g}' for v in s['model']) or 'none'}",
         f"  plant model {s['plant_model'] or '(none)'}",
         "  provenance",
