@@ -29,9 +29,10 @@ FIELDS: dict[str, tuple[int, str]] = {
 }
 MAGIC = b"\x89LQT\r\n\x1a\n"
 SECTION_IDS = {"G": 1, "F": 2, "Kv": 3, "r": 4, "u_ff": 5, "h": 6, "x_opt": 7, "y_opt": 8,
-               "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12}
+               "u_opt": 9, "model": 10, "provenance": 11, "plant_model": 12,
+               "kernel": 13, "preview": 14, "G_seg": 15}  # 13-15: format 1.2
 LAW_CODES = {"lq_continuous": 1, "lq_discrete": 2, "p_feedback": 3, "fixed_feedback": 4,
-             "computed_torque": 5}
+             "computed_torque": 5, "preview": 6}
 
 
 @functools.cache

@@ -6,6 +6,8 @@ comparisons run both tables through the compiled controller."""
 
 from __future__ import annotations
 
+import dataclasses
+import struct
 import subprocess
 import sys
 from pathlib import Path
@@ -17,8 +19,9 @@ from lqtrack import _runtime
 from lqtrack.errors import InputError
 from lqtrack.model import plants, references
 from lqtrack.solution import preview, solver
-from lqtrack.tables import Tables, read_tables, write_tables
+from lqtrack.tables import Tables, encode_tables, read_tables, reseal, write_tables
 from runtime_support import hydraulic_toml
+from tables_testlib import edit, refused, section
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 T = 0.01
@@ -257,3 +260,37 @@ def _controller() -> str:
     from conftest import _tool
 
     return _tool("lqtrack-controller")
+
+
+def _preview_bytes() -> tuple[bytes, Tables]:
+    ref = _reference(1)
+    t = _preview_tables(_fixed_solution(ref, "discrete"), ref, 1)
+    return encode_tables(t), t
+
+
+def test_preview_section_values_are_checked() -> None:
+    """The window must be a whole number 1..L and the tolerance in (0, 1) (check 18)."""
+    data, t = _preview_bytes()
+    L = t.kernel.shape[0]
+    off, _ = section(data, "preview")
+    bad = bytearray(data)
+    struct.pack_into("<d", bad, off + 8, float(L + 1))
+    assert refused(reseal(bytes(bad)), "kTableBadHeader") == (
+        f"preview window = {L + 1}, expected a whole number 1..{L}")
+    bad = bytearray(data)
+    struct.pack_into("<d", bad, off, 1.5)
+    assert refused(reseal(bytes(bad)), "kTableBadHeader") == (
+        "preview tolerance = 1.5, expected 0 < tol < 1")
+
+
+def test_a_preview_table_read_as_another_law_is_refused() -> None:
+    """Its u_ff is computed on line: as law fixed_feedback the file lacks that section."""
+    data, _ = _preview_bytes()
+    assert refused(edit(data, "law", 4), "kTableMissingSection") == "section u_ff absent"
+
+
+def test_kernel_of_a_law_without_preview_is_refused_by_the_writer() -> None:
+    ref = _reference(1)
+    t = _full_tables(_fixed_solution(ref, "discrete"), ref, 1)
+    with pytest.raises(InputError, match="kernel and preview belong to law preview"):
+        encode_tables(dataclasses.replace(t, kernel=np.zeros((3, 1, 1, 1))))
