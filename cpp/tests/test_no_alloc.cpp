@@ -18,6 +18,7 @@
 #include <memory>
 #include <new>
 #include <string>
+#include <utility>
 #include <vector>
 
 #include "lqtrack/config.hpp"
@@ -113,7 +114,6 @@ struct Case {
   const char* table;  // the fixture file
   std::string toml;
   std::int64_t fault_tick = -1;  // where the injected fault must latch (-1: not checked)
-  std::string reference;         // preview: the streamed reference file ("" = the table's r)
 };
 
 std::string fixture(const char* name) {
@@ -121,7 +121,8 @@ std::string fixture(const char* name) {
   return std::string(dir ? dir : ".") + "/" + name;
 }
 
-void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
+// reference: preview tables only, a streamed reference file ("" = the table's r).
+void run_case(const Case& c, const std::string& dir, std::int64_t ticks, const std::string& reference = "") {
   char what[sizeof(lqtrack::Error::message) + 200];
   const std::string tpath = fixture(c.table);
   std::snprintf(what, sizeof what, "%s: the table %s is there", c.name, c.table);
@@ -129,7 +130,7 @@ void run_case(const Case& c, const std::string& dir, std::int64_t ticks) {
   auto cfg = std::make_unique<lqtrack::RunConfig>();
   lqtrack::Error err;
   auto hil = std::make_unique<lqtrack::HilRun>();
-  if (!c.reference.empty()) hil->set_reference(c.reference.c_str());
+  if (!reference.empty()) hil->set_reference(reference.c_str());
   const bool set_up = lqtrack::load_config_text(c.toml.data(), c.toml.size(), c.name, *cfg, err) == lqtrack::Status::kOk &&
                       hil->setup(*cfg, tpath.c_str(), err) == lqtrack::Status::kOk;
   std::snprintf(what, sizeof what, "%s: setup: %s", c.name, err.message);
@@ -193,6 +194,7 @@ int main() {
   const std::string dir = d;
   const std::int64_t ticks = 5000;  // past the tables' end (N = 3000): at_end paths too
   std::vector<Case> cases;
+  std::vector<std::pair<Case, std::string>> streamed;  // and the reference stream file
 
   // P feedback on 6 hydraulic joints with a noisy, quantising card and velocity feedforward
   // (Kp = 8, Kv = 1, r = 0.3 sin(0.7 (j + 1) t)).
@@ -273,9 +275,9 @@ int main() {
       }
       if (ended) std::fputs("end\n", f);
       std::fclose(f);
-      Case c{ended ? "preview_streamed" : "preview_stream_runs_dry", "no_alloc_preview.lqt",
-             plant + "[faults]\npost_fault_time = 100.0\n", ended ? -1 : 2000 - 60 + 1, path};
-      cases.push_back(c);
+      streamed.push_back({Case{ended ? "preview_streamed" : "preview_stream_runs_dry", "no_alloc_preview.lqt",
+                               plant + "[faults]\npost_fault_time = 100.0\n", ended ? -1 : 2000 - 60 + 1},
+                          path});
     }
   }
   // Compact tables: constant G, then the gain segment from sample 2500; the watchdog on y_opt.
@@ -283,6 +285,7 @@ int main() {
                    "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                    "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   for (const Case& c : cases) run_case(c, dir, ticks);
+  for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);
   const std::string cmd = "rm -rf " + dir;
   check(std::system(cmd.c_str()) == 0, "the temporary directory is removed");
   return lqtrack::test::finish("test_no_alloc");
