@@ -37,6 +37,8 @@ const char kUsage[] =
     "                        (docs/runtime-config.md)\n"
     "  --log FILE            per-tick CSV log, written atomically (kept when the run faults)\n"
     "  --duration S          run for S seconds of controller time (default: the table's length)\n"
+    "  --reference FILE|-    preview tables: stream the reference from FILE or stdin (format:\n"
+    "                        docs/runtime-config.md); the run lasts until its 'end' line\n"
     "  --realtime            pace ticks at the controller rate; report jitter and missed deadlines\n"
     "  --stats-interval S    print tracking statistics every S seconds as JSON lines on stdout\n"
     "                        (then --log is optional: long runs without a per-tick log)\n"
@@ -162,6 +164,7 @@ struct Args {
   double io_timeout = 1.0;
   bool has_io_timeout = false;
   bool allow_remote = false;
+  const char* reference = nullptr;  // --reference: the streamed reference of a preview table
 };
 
 // A decimal number of seconds: from_chars, unlike strtod, takes no hex, no leading blanks and
@@ -198,6 +201,7 @@ int parse_args(int argc, char** argv, Args& a) {
     else if (std::strcmp(f, "--log") == 0) slot = &a.log;
     else if (std::strcmp(f, "--check") == 0) slot = &a.check;
     else if (std::strcmp(f, "--io") == 0) slot = &a.io;
+    else if (std::strcmp(f, "--reference") == 0) slot = &a.reference;
     if (slot != nullptr || std::strcmp(f, "--duration") == 0 || std::strcmp(f, "--stats-interval") == 0 ||
         std::strcmp(f, "--log-buffer") == 0 || std::strcmp(f, "--io-timeout") == 0) {
       if (i + 1 >= argc) {
@@ -252,8 +256,8 @@ int parse_args(int argc, char** argv, Args& a) {
     }
   }
   if (a.check != nullptr) {
-    if (a.tables || a.log || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer || a.io ||
-        a.has_io_timeout || a.allow_remote) {
+    if (a.tables || a.log || a.reference || a.has_duration || a.realtime || a.has_stats || a.has_log_buffer ||
+        a.io || a.has_io_timeout || a.allow_remote) {
       return refuse("--check takes only a table file and optionally --plant (see --help)");
     }
     return -1;
@@ -313,6 +317,7 @@ int run(const Args& a) {
     }
   }
   auto hil = std::make_unique<lqtrack::HilRun>();
+  hil->set_reference(a.reference);
   if (hil->setup(*cfg, a.tables, err, a.io ? &remote : nullptr) != lqtrack::Status::kOk) return refuse(err.message);
   lqtrack::HilOptions o;
   lqtrack::format_shortest(rate, cfg->controller.rate_hz);
@@ -382,6 +387,7 @@ int run(const Args& a) {
       print_error(msg);
     }
   }
+  if (hil->reference_error()[0] != '\0') print_error(hil->reference_error());
   if (faulted) print_error(res.fault);
   if (res.stopped) return kExitSignal + static_cast<int>(g_signal);
   return status;

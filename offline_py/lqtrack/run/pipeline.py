@@ -127,15 +127,23 @@ def source_for(job: Job, run: RunSpec, reference: references.Reference) -> Table
     return stream_tables(job, run, reference).replace(plant_model=model)
 
 
-def tables_for(job: Job, run: RunSpec, reference: references.Reference) -> Tables:
-    """The run's tables, whole."""
+def tables_for(job: Job, run: RunSpec, reference: references.Reference,
+               preview: float | None = None) -> Tables:
+    """The run's tables, whole; preview (a kernel tolerance): its preview table instead."""
+    if preview is not None:
+        from lqtrack.job.plant_config import plant_model
+        from lqtrack.solution.laws import build_preview_tables
+
+        return replace_tables(build_preview_tables(job, run, reference, preview),
+                              plant_model=plant_model(job, run, axes=reference.J))
     src = source_for(job, run, reference)
     return src if isinstance(src, Tables) else materialise(src, job.chunk_samples)
 
 
 def generate(job: Job, out: Path, only: Sequence[str] | None = None,
              dtype: str = "float64", prebuilt: dict[str, Any] | None = None,
-             watches: dict[str, Any] | None = None, allow_saturation: bool = False
+             watches: dict[str, Any] | None = None, allow_saturation: bool = False,
+             preview: float | None = None, compact: bool = False
              ) -> tuple[dict[str, Path], list[str]]:
     """Write one table file per run into directory `out`; returns (run name -> path, the
     saturation warnings).
@@ -146,7 +154,9 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
     memory does not grow with the job's length. `prebuilt`: a TableSource (or Tables) per run
     name from lqtrack.job.feasibility.check; `watches`: its LimitWatch per run, run over the
     blocks as they are written: a refusal (without allow_saturation) raises Infeasible, and
-    nothing is left behind.
+    nothing is left behind. `preview`: write preview tables with this kernel tolerance;
+    `compact`: write only what the runtime reads (lqtrack.tables.encode_tables); both are made
+    whole.
     """
     from lqtrack.job.feasibility import Infeasible
 
@@ -158,13 +168,17 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
     reference = None
     sources = []
     for run in runs:
-        given = (prebuilt or {}).get(run.name)
+        given = (prebuilt or {}).get(run.name) if preview is None else None
         try:
             if given is None:
                 if reference is None:
                     reference = build_reference(job)
-                given = source_for(job, run, reference)
-            whole = isinstance(given, Tables) and given.has_estimator  # laws 8, 9
+                given = (tables_for(job, run, reference, preview) if preview is not None
+                         else source_for(job, run, reference))
+            if compact and isinstance(given, TableSource):
+                given = materialise(given, job.chunk_samples)
+            whole = isinstance(given, Tables) and (given.has_estimator or preview is not None
+                                                   or compact)
             sources.append((run, given if isinstance(given, TableSource) or whole
                             else from_tables(given)))
         except (InputError, SolverError) as exc:
@@ -176,8 +190,13 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
         for run, src in sources:
             watch = (watches or {}).get(run.name)
             try:
-                if isinstance(src, Tables):  # written whole (its limits were checked whole)
-                    write_tables(paths[run.name], src, dtype)
+                if isinstance(src, Tables):  # written whole
+                    checked = (prebuilt or {}).get(run.name)
+                    if watch is not None and isinstance(checked, TableSource):
+                        for k0, block in checked.blocks(job.chunk_samples):  # the limits
+                            watch(k0, block)
+                    write_tables(paths[run.name], src, dtype,
+                                 compact=compact and src.law != "preview")
                 else:
                     write_source(paths[run.name], src, dtype, job.chunk_samples, on_block=watch)
             except (InputError, SolverError) as exc:
