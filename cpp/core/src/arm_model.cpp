@@ -56,23 +56,27 @@ Mat2 inertia(const ArmTerms& t, double c2) {
   return M;
 }
 
-Vec2 bias(const ArmTerms& t, const Vec2& q, const Vec2& qd, double s2) {
+// c1 = cos q1, c12 = cos(q1 + q2), s2 = sin q2.
+Vec2 bias(const ArmTerms& t, const Vec2& qd, double c1, double c12, double s2) {
   const double h = t.h0 * s2;
   // Coriolis and centrifugal torques C(q, q') q'.
-  const double c1 = -h * (2.0 * qd(0) * qd(1) + qd(1) * qd(1));
+  const double c1t = -h * (2.0 * qd(0) * qd(1) + qd(1) * qd(1));
   const double cc2 = h * qd(0) * qd(0);
   // Gravity torques dV/dq, V = g (m1 lc1 sin q1 + m2 (l1 sin q1 + lc2 sin(q1 + q2))).
-  const double c12 = std::cos(q(0) + q(1));
-  const double g1 = t.g * (t.g_arm1 * std::cos(q(0)) + t.m_lc * c12);
+  const double g1 = t.g * (t.g_arm1 * c1 + t.m_lc * c12);
   const double g2 = t.g_m_lc * c12;
   Vec2 n;
   for (int i = 0; i < 2; ++i) {
     const double friction =
         t.viscous[i] * qd(i) +
         (t.coulomb[i] != 0.0 ? t.coulomb[i] * std::tanh(qd(i) / t.coulomb_velocity) : 0.0);
-    n(i) = -((i == 0 ? c1 : cc2) + (i == 0 ? g1 : g2) + friction);
+    n(i) = -((i == 0 ? c1t : cc2) + (i == 0 ? g1 : g2) + friction);
   }
   return n;
+}
+
+Vec2 bias(const ArmTerms& t, const Vec2& q, const Vec2& qd, double s2) {
+  return bias(t, qd, std::cos(q(0)), std::cos(q(0) + q(1)), s2);
 }
 
 }  // namespace
@@ -91,24 +95,56 @@ Vec2 arm_bias(const ArmParams& a, const Vec2& q, const Vec2& qd) {
   return bias(arm_terms(a), q, qd, std::sin(q(1)));
 }
 
+ArmTrig arm_trig(const Vec2& q) {
+  const double q12 = q(0) + q(1);
+  ArmTrig tr;
+  tr.s1 = std::sin(q(0)), tr.c1 = std::cos(q(0));
+  tr.s12 = std::sin(q12), tr.c12 = std::cos(q12);
+  tr.s2 = std::sin(q(1)), tr.c2 = std::cos(q(1));
+  return tr;
+}
+
+Vec2 arm_tip(const ArmParams& a, const ArmTrig& tr) {
+  return Vec2(a.l1 * tr.c1 + a.l2 * tr.c12, a.l1 * tr.s1 + a.l2 * tr.s12);
+}
+
+Mat2 arm_jacobian(const ArmParams& a, const ArmTrig& tr) {
+  Mat2 J;
+  J << -a.l1 * tr.s1 - a.l2 * tr.s12, -a.l2 * tr.s12, a.l1 * tr.c1 + a.l2 * tr.c12, a.l2 * tr.c12;
+  return J;
+}
+
+Vec2 arm_jdot_qdot(const ArmParams& a, const ArmTrig& tr, const Vec2& qd) {
+  const double w1 = qd(0) * qd(0), w12 = (qd(0) + qd(1)) * (qd(0) + qd(1));
+  return Vec2(-a.l1 * tr.c1 * w1 - a.l2 * tr.c12 * w12, -a.l1 * tr.s1 * w1 - a.l2 * tr.s12 * w12);
+}
+
+Mat2 arm_inertia(const ArmTerms& t, const ArmTrig& tr) { return inertia(t, tr.c2); }
+
+Vec2 arm_bias(const ArmTerms& t, const ArmTrig& tr, const Vec2& qd) {
+  return bias(t, qd, tr.c1, tr.c12, tr.s2);
+}
+
+// The q-taking forms: the sines and cosines they need, then the same expressions.
 Vec2 arm_tip(const ArmParams& a, const Vec2& q) {
   const double q12 = q(0) + q(1);
-  return Vec2(a.l1 * std::cos(q(0)) + a.l2 * std::cos(q12), a.l1 * std::sin(q(0)) + a.l2 * std::sin(q12));
+  ArmTrig tr{};
+  tr.s1 = std::sin(q(0)), tr.c1 = std::cos(q(0)), tr.s12 = std::sin(q12), tr.c12 = std::cos(q12);
+  return arm_tip(a, tr);
 }
 
 Mat2 arm_jacobian(const ArmParams& a, const Vec2& q) {
   const double q12 = q(0) + q(1);
-  const double s1 = std::sin(q(0)), c1 = std::cos(q(0)), s12 = std::sin(q12), c12 = std::cos(q12);
-  Mat2 J;
-  J << -a.l1 * s1 - a.l2 * s12, -a.l2 * s12, a.l1 * c1 + a.l2 * c12, a.l2 * c12;
-  return J;
+  ArmTrig tr{};
+  tr.s1 = std::sin(q(0)), tr.c1 = std::cos(q(0)), tr.s12 = std::sin(q12), tr.c12 = std::cos(q12);
+  return arm_jacobian(a, tr);
 }
 
 Vec2 arm_jdot_qdot(const ArmParams& a, const Vec2& q, const Vec2& qd) {
   const double q12 = q(0) + q(1);
-  const double w1 = qd(0) * qd(0), w12 = (qd(0) + qd(1)) * (qd(0) + qd(1));
-  return Vec2(-a.l1 * std::cos(q(0)) * w1 - a.l2 * std::cos(q12) * w12,
-              -a.l1 * std::sin(q(0)) * w1 - a.l2 * std::sin(q12) * w12);
+  ArmTrig tr{};
+  tr.s1 = std::sin(q(0)), tr.c1 = std::cos(q(0)), tr.s12 = std::sin(q12), tr.c12 = std::cos(q12);
+  return arm_jdot_qdot(a, tr, qd);
 }
 
 double arm_energy(const ArmParams& a, const Vec2& q, const Vec2& qd) {

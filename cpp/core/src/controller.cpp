@@ -4,12 +4,24 @@
 #include <Eigen/QR>
 #include <cmath>
 #include <cstdio>
+#include <limits>
+#include <type_traits>
 
 namespace lqtrack {
 
 namespace {
 
 double sign(double v) { return v > 0.0 ? 1.0 : (v < 0.0 ? -1.0 : 0.0); }
+
+// Axis j's nf feedback values are input channels j*nf .. j*nf + nf - 1; NF known at compile
+// time makes this a few moves instead of a copy call per axis.
+template <int NF>
+void copy_feedback(const double* y, VecN<kMaxFeedback>* x, int axes) {
+  for (int j = 0; j < axes; ++j) {
+    double* xj = x[j].data();
+    for (int c = 0; c < NF; ++c) xj[c] = y[j * NF + c];
+  }
+}
 
 }  // namespace
 
@@ -80,10 +92,58 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   for (double& v : uff_used_) v = 0.0;
   for (double& v : pending_) v = 0.0;
   for (double& v : out_) v = 0.0;
+  for (int i = 0; i < kMaxChannels; ++i) {
+    sensor_ok_[i] = i < nin ? std::fmin(opt.sensor_limit[i], std::numeric_limits<double>::max()) : 0.0;
+  }
+  if (arm) terms_ = arm_terms(model_);
+  choose_law_kernel(table);
   return Status::kOk;
 }
 
+// Everything about the law that does not change from tick to tick is settled here: the element
+// type, the per-axis shape, where the rows lie, the constant gains as double.
+void Controller::choose_law_kernel(const Table& tb) {
+  const bool f32 = tb.stored_as_float32();
+  law_fn_ = f32 ? &Controller::law_as<float> : &Controller::law_as<double>;
+  const std::ptrdiff_t item = f32 ? 4 : 8;
+  const std::int64_t last = N_ - 1;
+  const bool const_g = !tb.per_sample_gains();
+  G_base_ = tb.G(0).bytes();
+  r_base_ = tb.r(0).bytes();
+  uff_base_ = tb.u_ff(0).bytes();
+  G_step_ = const_g ? 0 : item * J_ * m_ * nf_;
+  r_step_ = item * J_ * p_;
+  uff_step_ = item * J_ * m_;
+  const TableRow G0 = tb.G(0), F = tb.F(), Kv = tb.Kv();
+  for (int i = 0; i < J_ * m_ * nf_; ++i) G_const_[i] = G0[i];
+  for (int i = 0; i < J_ * m_ * p_; ++i) F_const_[i] = F[i], Kv_const_[i] = Kv[i];
+  // Direct row addressing only where the table's accessors agree with it.
+  const bool affine = tb.G(last).bytes() == G_base_ + last * G_step_ &&
+                      tb.r(last).bytes() == r_base_ + last * r_step_ &&
+                      tb.u_ff(last).bytes() == uff_base_ + last * uff_step_;
+  if (!affine || m_ != 1 || p_ != 1) return;
+  using Kernel = void (Controller::*)(const Row&);
+  auto pick = [&](auto nf) -> Kernel {
+    constexpr int NF = decltype(nf)::value;
+    if (f32) return const_g ? &Controller::law_fixed<float, NF, 1, 1, true> : &Controller::law_fixed<float, NF, 1, 1, false>;
+    return const_g ? &Controller::law_fixed<double, NF, 1, 1, true> : &Controller::law_fixed<double, NF, 1, 1, false>;
+  };
+  switch (nf_) {
+    case 1: law_fn_ = pick(std::integral_constant<int, 1>{}); break;  // P laws
+    case 2: law_fn_ = pick(std::integral_constant<int, 2>{}); break;  // computed torque, 2-state plants
+    case 3: law_fn_ = pick(std::integral_constant<int, 3>{}); break;  // full state of a hydraulic joint
+    default: break;
+  }
+}
+
 bool Controller::measurement_ok(int& bad) const {
+  // One compare per value without a branch; the first bad channel is looked for only on a fault.
+  bool ok = true;
+  for (int i = 0; i < nin_; ++i) ok &= std::fabs(y_[i]) <= sensor_ok_[i];
+  if (ok) {
+    bad = -1;
+    return true;
+  }
   for (int i = 0; i < nin_; ++i) {
     if (!std::isfinite(y_[i]) || std::fabs(y_[i]) > opt_.sensor_limit[i]) {
       bad = i;
@@ -97,8 +157,9 @@ bool Controller::measurement_ok(int& bad) const {
 void Controller::form_feedback() {
   if (arm_) {
     const Vec2 q(y_[0], y_[1]), qd(y_[2], y_[3]);
-    const Vec2 pos = arm_tip(model_, q);
-    const Vec2 vel = arm_jacobian(model_, q) * qd;
+    trig_ = arm_trig(q);  // the tick's only sines and cosines
+    const Vec2 pos = arm_tip(model_, trig_);
+    const Vec2 vel = arm_jacobian(model_, trig_) * qd;
     for (int i = 0; i < 2; ++i) {
       x_[i](0) = pos(i);
       x_[i](1) = vel(i);
@@ -108,12 +169,20 @@ void Controller::form_feedback() {
     }
     return;
   }
+  switch (nf_) {
+    case 1: copy_feedback<1>(y_, x_, J_); break;
+    case 2: copy_feedback<2>(y_, x_, J_); break;
+    case 3: copy_feedback<3>(y_, x_, J_); break;
+    default:
+      for (int j = 0; j < J_; ++j) {
+        for (int c = 0; c < nf_; ++c) x_[j](c) = y_[j * nf_ + c];
+      }
+  }
+  if (identity_map_) {  // p = nf: y_meas_[j p + i] = y_[j nf + i] is one contiguous copy
+    for (int i = 0; i < J_ * p_; ++i) y_meas_[i] = y_[i];
+    return;
+  }
   for (int j = 0; j < J_; ++j) {
-    for (int c = 0; c < nf_; ++c) x_[j](c) = y_[j * nf_ + c];
-    if (identity_map_) {
-      for (int i = 0; i < p_; ++i) y_meas_[j * p_ + i] = y_[j * nf_ + i];
-      continue;
-    }
     for (int i = 0; i < p_; ++i) {
       double s = 0.0;
       for (int c = 0; c < nf_; ++c) s += D_(i, c) * x_[j](c);
@@ -230,12 +299,38 @@ void Controller::watchdog(std::int64_t row, bool meas_ok) {
   }
 }
 
-void Controller::law(const Row& rw) {
-  if (table_->stored_as_float32()) {
-    law_as<float>(rw);
-  } else {
-    law_as<double>(rw);
+void Controller::law(const Row& rw) { (this->*law_fn_)(rw); }
+
+// The same sums in the same order as law_as, so the same bits.
+template <class Elem, int NF, int M, int P, bool ConstG>
+void Controller::law_fixed(const Row& rw) {
+  const TypedRow<Elem> G(G_base_ + rw.row * G_step_);
+  const TypedRow<Elem> r(r_base_ + rw.row * r_step_), rp(r_base_ + rw.prev * r_step_);
+  const TypedRow<Elem> uff(uff_base_ + rw.row * uff_step_);
+  const double T = T_;
+  for (int j = 0; j < J_; ++j) {
+    const double* xj = x_[j].data();
+    for (int a = 0; a < M; ++a) {
+      const int ja = j * M + a;
+      const double ff = uff[ja];
+      double s = ff;
+      for (int c = 0; c < NF; ++c) {
+        if constexpr (ConstG) {
+          s += G_const_[ja * NF + c] * xj[c];
+        } else {
+          s += G[ja * NF + c] * xj[c];
+        }
+      }
+      for (int i = 0; i < P; ++i) {
+        const double ri = r[j * P + i];
+        s += F_const_[ja * P + i] * ri + Kv_const_[ja * P + i] * ((ri - rp[j * P + i]) / T);
+      }
+      u_axis_[ja] = s;
+      uff_used_[ja] = ff;
+    }
   }
+  for (int i = 0; i < J_ * P; ++i) r_used_[i] = r[i];
+  computed_ = closed_ = true;
 }
 
 template <class Elem>
@@ -313,11 +408,11 @@ void Controller::output_channels_from_law(bool force_zero) {
     if (force_zero) {
       out_[0] = out_[1] = 0.0;
     } else {
-      const Vec2 q(q_[0], q_[1]), qd(qd_[0], qd_[1]);
+      const Vec2 qd(qd_[0], qd_[1]);
       const Vec2 ut(u_axis_[0], u_axis_[1]);
-      const Mat2 Jq = arm_jacobian(model_, q);
-      const Vec2 qdd = Jq.inverse() * (ut - arm_jdot_qdot(model_, q, qd));
-      const Vec2 tau = arm_inertia(model_, q) * qdd - arm_bias(model_, q, qd);
+      const Mat2 Jq = arm_jacobian(model_, trig_);
+      const Vec2 qdd = Jq.inverse() * (ut - arm_jdot_qdot(model_, trig_, qd));
+      const Vec2 tau = arm_inertia(terms_, trig_) * qdd - arm_bias(terms_, trig_, qd);
       out_[0] = tau(0);
       out_[1] = tau(1);
     }
@@ -328,8 +423,10 @@ void Controller::output_channels_from_law(bool force_zero) {
 
 void Controller::limit_and_check() {
   // Finiteness before anything is committed; then the limits.
+  bool finite = true;
+  for (int c = 0; c < nout_; ++c) finite &= std::isfinite(out_[c]);
   int nonfinite = -1;
-  for (int c = 0; c < nout_ && nonfinite < 0; ++c) {
+  for (int c = 0; c < nout_ && nonfinite < 0 && !finite; ++c) {
     if (!std::isfinite(out_[c])) nonfinite = c;
   }
   if (nonfinite >= 0) {

@@ -49,6 +49,22 @@ ArmTerms arm_terms(const ArmParams& a);
 // M(q) and n(q, q') together (one sine and cosine of q2 for both).
 void arm_dynamics(const ArmTerms& t, const Vec2& q, const Vec2& qd, Mat2& M, Vec2& n);
 
+// The sines and cosines of q1, q1 + q2 and q2 of one configuration: three sin/cos pairs (three
+// FSINCOS on a 68881), formed once per tick and shared by the tip, the Jacobian, J'q', M and n.
+// Each overload below taking an ArmTrig evaluates the same expressions as its q-taking twin,
+// so the results are the same bit for bit.
+struct ArmTrig {
+  double s1, c1;    // sin q1, cos q1
+  double s12, c12;  // sin(q1 + q2), cos(q1 + q2)
+  double s2, c2;    // sin q2, cos q2
+};
+ArmTrig arm_trig(const Vec2& q);
+Vec2 arm_tip(const ArmParams& a, const ArmTrig& tr);
+Mat2 arm_jacobian(const ArmParams& a, const ArmTrig& tr);
+Vec2 arm_jdot_qdot(const ArmParams& a, const ArmTrig& tr, const Vec2& qd);
+Mat2 arm_inertia(const ArmTerms& t, const ArmTrig& tr);
+Vec2 arm_bias(const ArmTerms& t, const ArmTrig& tr, const Vec2& qd);
+
 Mat2 arm_inertia(const ArmParams& a, const Vec2& q);                   // M(q)
 Vec2 arm_bias(const ArmParams& a, const Vec2& q, const Vec2& qd);      // n(q, q')
 Vec2 arm_tip(const ArmParams& a, const Vec2& q);                       // p(q)

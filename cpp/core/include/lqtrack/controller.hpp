@@ -99,6 +99,11 @@ class Controller {
   void law(const Row& row);              // u = G x + F r + Kv dr/T + u_ff (per axis)
   template <class Elem>
   void law_as(const Row& row);           // law() over the table's stored element type
+  // law() for one element type and per-axis shape known at compile time, with constant gains
+  // held as double (ConstG) or read per row; chosen once in configure() (choose_law_kernel).
+  template <class Elem, int NF, int M, int P, bool ConstG>
+  void law_fixed(const Row& row);
+  void choose_law_kernel(const Table& table);
   bool safe_state(bool meas_ok);         // zero / hold / stop; true if the outputs are forced to 0
   void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
   void limit_and_check();                // finiteness, u_max, saturation check
@@ -106,6 +111,23 @@ class Controller {
 
   const Table* table_ = nullptr;
   IoCard* card_ = nullptr;
+  // The law's kernel for this table (law_as or a law_fixed), set in configure().
+  void (Controller::*law_fn_)(const Row&) = nullptr;
+  // The sections the law reads each tick, as first row and row stride in bytes (the table's
+  // rows are contiguous, docs/table-format.md; configure checks the accessors agree), and the
+  // constant gains widened once to double (exact for float32).
+  const std::uint8_t* G_base_ = nullptr;
+  const std::uint8_t* r_base_ = nullptr;
+  const std::uint8_t* uff_base_ = nullptr;
+  std::ptrdiff_t G_step_ = 0, r_step_ = 0, uff_step_ = 0;
+  double G_const_[kMaxAxes * kMaxInputs * kMaxFeedback] = {};
+  double F_const_[kMaxAxes * kMaxInputs * kMaxOutputs] = {};
+  double Kv_const_[kMaxAxes * kMaxInputs * kMaxOutputs] = {};
+  // Sensor limits clipped to the largest double, so one compare |y| <= limit also refuses a
+  // non-finite y.
+  double sensor_ok_[kMaxChannels] = {};
+  ArmTerms terms_{};  // the model's constant products (computed torque)
+  ArmTrig trig_{};    // sin/cos of this tick's q, formed once in form_feedback()
   ControllerOptions opt_;
   ArmParams model_;
   bool arm_ = false;
