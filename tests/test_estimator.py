@@ -331,7 +331,14 @@ def test_inspect_and_export_show_the_filter(tmp_path):
     L = _filter(1e-3, 0.02, 2e-4)[3]
     assert est["steps"] == 10 and est["period"] == pytest.approx(1e-3)
     np.testing.assert_allclose(np.array(est["gain"])[0], L, rtol=1e-9)
-    gain = np.loadtxt(tmp_path / "csv" / "est_gain.csv", delimiter=",", skiprows=1)
-    np.testing.assert_array_equal(gain, tab.est_gain.ravel())
-    period = np.loadtxt(tmp_path / "csv" / "est_period.csv", skiprows=1)
-    assert float(period) == tab.est_period
+    gain = _export_values(tmp_path / "csv" / "est_gain.csv")
+    np.testing.assert_array_equal(gain.ravel(), tab.est_gain.ravel())
+    period = _export_values(tmp_path / "csv" / "est_period.csv")
+    assert float(period[0, 0]) == tab.est_period
+
+
+def _export_values(path):
+    """The values of an export CSV as docs/table-format.md ("Export") has it: `#` comment
+    lines, one header line, then the rows."""
+    lines = [ln for ln in path.read_text().splitlines() if not ln.startswith("#")]
+    return np.array([[float(v) for v in ln.split(",")] for ln in lines[1:]])

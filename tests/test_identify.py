@@ -81,7 +81,7 @@ def _corner_dev(job, law: str, machine_truth: dict, tmp: Path) -> float:
     from lqtrack.study.simulate import with_truth
 
     spec = job.run(law)
-    tables = generate(job, tmp, [law])[law]
+    tables = generate(job, tmp, [law])[0][law]
     jt = with_truth(job, machine_truth)
     log = run_log(jt, spec, tables)
     return run_metrics(jt, spec, build_reference(job), log)["max_corner_deviation"]

@@ -105,7 +105,7 @@ def test_machine_moves_as_the_sampled_loop(tmp_path: Path, truth: dict) -> None:
     job = with_truth(job, truth)
     spec = with_hardware(job.run("p"), {"noise_std": 0.0, "quantization": 0.0, "dac_limit": None,
                                 "dac_bits": 0})
-    tables = generate(job, tmp_path / "t", ["p"])["p"]
+    tables = generate(job, tmp_path / "t", ["p"])[0]["p"]
     log = run_log(job, spec, tables)
     r = np.asarray(build_reference(job).r, float)[:, 0]
     m = {**job.plant, **truth}

@@ -54,7 +54,7 @@ def test_bad_vary(text: str, msg: str) -> None:
 def test_sweep_rows_are_single_runs(tmp_path: Path) -> None:
     job = tr400_job(tmp_path, periods=1)
     runs = [job.run("lq_simplified"), job.run("lq_full")]
-    tables = generate(job, tmp_path / "t", [r.name for r in runs])
+    tables, _ = generate(job, tmp_path / "t", [r.name for r in runs])
     vary = list(sweep.DEFAULT_VARY)
     errors = sweep.design(vary, "monte_carlo", samples=6, seed=3)
     rows = sweep.sweep(job, runs, tables, vary, errors, workers=2)

@@ -9,7 +9,7 @@ from lqtrack.commands.check import refuse, warn
 from lqtrack.job.feasibility import Infeasible, check
 from lqtrack.run.pipeline import generate, load_job, run_names
 
-PREDICTED_MAX_BYTES = 256 << 20
+PREDICTED_MAX_BYTES = 32 << 20  # whole y* in memory: bounded, whatever the job
 
 
 def run(args: argparse.Namespace) -> int:

@@ -33,7 +33,7 @@ def run(args: argparse.Namespace) -> int:
     for suffix, what in ((".csv", "sweep table"), (".json", "sweep summary")):
         outs.add(f"{base}{suffix}", what)
     outs.add(out / f"{job.name}-sweep.png", "figure")
-    tables = generate(job, out, [r.name for r in runs])
+    tables, _warnings = generate(job, out, [r.name for r in runs])
     t0 = time.perf_counter()
     rows = sweep.sweep(job, runs, tables, vary, errors, workers=args.workers)
     wall = time.perf_counter() - t0
