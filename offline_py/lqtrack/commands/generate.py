@@ -10,7 +10,7 @@ from lqtrack.errors import InputError
 from lqtrack.job.feasibility import Infeasible, check
 from lqtrack.run.pipeline import generate, load_job, run_names
 
-PREDICTED_MAX_BYTES = 256 << 20
+PREDICTED_MAX_BYTES = 32 << 20  # whole y* in memory: bounded, whatever the job
 
 
 def _tolerance(text: str) -> float:
