@@ -21,6 +21,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from lqtrack.errors import InputError
+from lqtrack.model.arm import joint_motion
 from lqtrack.tables import Tables
 
 
@@ -127,25 +128,8 @@ def arm_joint_space(t: Tables, p: np.ndarray, pd: np.ndarray, pdd: np.ndarray
     """Tip position, velocity, acceleration (N, 2) of the planar arm -> joint angles q and
     their rates by inverse kinematics on the table's arm (l1, l2; the elbow branch from the
     provenance's plant, default positive): q' = J^-1 p', q'' = J^-1 (p'' - J' q')."""
-    l1, l2 = float(t.model[0]), float(t.model[1])
     elbow = (t.provenance.get("plant") or {}).get("elbow", "positive")
-    c2 = (p[:, 0] ** 2 + p[:, 1] ** 2 - l1 * l1 - l2 * l2) / (2 * l1 * l2)
-    if np.any(np.abs(c2) >= 1.0):
-        k = int(np.argmax(np.abs(c2) >= 1.0))
-        raise InputError(f"y* leaves the arm's reach at sample {k} (|l1 - l2| < |p| < l1 + l2): "
-                         "no joint angles")
-    q2 = np.arccos(c2) * (1.0 if elbow == "positive" else -1.0)
-    q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
-    s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q1 + q2), np.cos(q1 + q2)
-    Jq = np.empty((len(q1), 2, 2))
-    Jq[:, 0, 0], Jq[:, 0, 1] = -l1 * s1 - l2 * s12, -l2 * s12
-    Jq[:, 1, 0], Jq[:, 1, 1] = l1 * c1 + l2 * c12, l2 * c12
-    qd = np.linalg.solve(Jq, pd[..., None])[..., 0]
-    w1, w12 = qd[:, 0], qd[:, 0] + qd[:, 1]
-    jdqd = np.stack([-l1 * c1 * w1**2 - l2 * c12 * w12**2,
-                     -l1 * s1 * w1**2 - l2 * s12 * w12**2], -1)
-    qdd = np.linalg.solve(Jq, (pdd - jdqd)[..., None])[..., 0]
-    return np.stack([q1, q2], -1), qd, qdd
+    return joint_motion(float(t.model[0]), float(t.model[1]), elbow, p, pd, pdd)
 
 
 def _f(v: float) -> str:

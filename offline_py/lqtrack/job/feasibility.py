@@ -35,6 +35,7 @@ from lqtrack.errors import InputError, SolverError
 from lqtrack.job.jobs import Job, RunSpec, servo_gain
 from lqtrack.job.validate import RANGE, RICCATI_RANGE, computable
 from lqtrack.model import references
+from lqtrack.model.arm import joint_motion
 from lqtrack.tables import ALIGN, DIR_ENTRY_SIZE, HEADER_SIZE, MAX_TABLE_BYTES, Tables, json_default
 
 MB = 10**6  # max_table_mb counts decimal megabytes, as file managers show sizes
@@ -563,20 +564,10 @@ def arm_torques(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray) -> np.nd
     """Joint torques (N, 2) of computed torque (34)-(38) along the predicted task trajectory:
     tau = M(q) J^-1 (u - Jdot qdot) + c(q, qdot) + g(q) with the table's arm model."""
     l1, l2, m1, m2, lc1, lc2, I1, I2, g = (float(v) for v in tables.model)
-    p, pd = x[:, :, 0], x[:, :, 1]
-    sign = 1.0 if job.plant["elbow"] == "positive" else -1.0
-    c2 = np.clip((p[:, 0] ** 2 + p[:, 1] ** 2 - l1 * l1 - l2 * l2) / (2 * l1 * l2), -1, 1)
-    q2 = sign * np.arccos(c2)
-    q1 = np.arctan2(p[:, 1], p[:, 0]) - np.arctan2(l2 * np.sin(q2), l1 + l2 * np.cos(q2))
-    s1, c1, s12, c12 = np.sin(q1), np.cos(q1), np.sin(q1 + q2), np.cos(q1 + q2)
-    Jq = np.empty((len(q1), 2, 2))
-    Jq[:, 0, 0], Jq[:, 0, 1] = -l1 * s1 - l2 * s12, -l2 * s12
-    Jq[:, 1, 0], Jq[:, 1, 1] = l1 * c1 + l2 * c12, l2 * c12
-    qd = np.linalg.solve(Jq, pd[..., None])[..., 0]
-    w1, w12 = qd[:, 0], qd[:, 0] + qd[:, 1]
-    jdqd = np.stack([-l1 * c1 * w1**2 - l2 * c12 * w12**2, -l1 * s1 * w1**2 - l2 * s12 * w12**2],
-                    -1)
-    qdd = np.linalg.solve(Jq, (u[:, :, 0] - jdqd)[..., None])[..., 0]
+    q, qd, qdd = joint_motion(l1, l2, job.plant["elbow"], x[:, :, 0], x[:, :, 1], u[:, :, 0],
+                              clip=True)
+    q2 = q[:, 1]
+    c1, c12 = np.cos(q[:, 0]), np.cos(q[:, 0] + q2)
     m22 = m2 * lc2**2 + I2
     h0 = m2 * l1 * lc2
     cq2 = np.cos(q2)
