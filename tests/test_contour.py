@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -183,3 +184,53 @@ def test_bad_paths_are_refused() -> None:
         contour.polyline_path([[0.0, 0.0], [1.0, 0.0]], threshold_deg=180.0)
     with pytest.raises(InputError, match=r"\(M, 2\)"):
         contour.polyline_path([[0.0, 0.0], [1.0, 0.0]]).distance(np.zeros((3, 3)))
+
+
+def _sampled_polyline(W: np.ndarray, step: float) -> np.ndarray:
+    """Points every `step` of arc length along the polyline W and its end, written here
+    independently of lqtrack: the corners of W fall between samples unless a multiple of step
+    hits them."""
+    seg = np.diff(W, axis=0)
+    L = np.linalg.norm(seg, axis=1)
+    s0 = np.concatenate([[0.0], np.cumsum(L)])
+    s = np.arange(0.0, s0[-1], step)
+    i = np.minimum(np.searchsorted(s0, s, side="right") - 1, len(L) - 1)
+    return np.vstack([W[i] + ((s - s0[i]) / L[i])[:, None] * seg[i], W[-1]])
+
+
+@pytest.mark.parametrize("J", [2, 3])
+def test_a_corner_between_two_samples_is_one_corner_at_its_point(J) -> None:
+    W = np.array([[0.0, 0.0, 0.0], [0.1234, 0.0, 0.0], [0.1234, 0.0877, 0.0],
+                  [0.05, 0.15, 0.0311], [0.2, 0.21, 0.0311]])[:, :J]
+    step = 0.00713  # no corner's arc length is a multiple of it
+    P = _sampled_polyline(W, step)
+    raw = contour.polyline_path(P)  # the plain polyline counts each such corner twice
+    assert len(raw.corners) > len(W) - 2
+    path = contour.sampled_path(P)
+    assert len(path.corners) == len(W) - 2
+    for c, w in zip(path.corners, W[1:-1], strict=True):
+        np.testing.assert_allclose(c.point, w, rtol=0, atol=1e-12)
+    d_in, d_out = np.diff(W, axis=0)[:-1], np.diff(W, axis=0)[1:]
+    cos = np.sum(d_in * d_out, 1) / np.linalg.norm(d_in, axis=1) / np.linalg.norm(d_out, axis=1)
+    np.testing.assert_allclose([c.turn for c in path.corners], np.degrees(np.arccos(cos)),
+                               atol=1e-7)
+    # the points between the samples on W's lines are on the path: distance to W is the truth
+    rng = np.random.default_rng(5)
+    pts = rng.uniform(-0.05, 0.25, size=(200, J))
+    np.testing.assert_allclose(path.distance(pts), [poly_dist(p, W) for p in pts],
+                               rtol=0, atol=1e-12)
+
+
+def test_a_log_read_alone_counts_each_corner_once() -> None:
+    from lqtrack.report import rawlog
+
+    W = np.array([[0.0, 0.0], [0.1, 0.0], [0.1, 0.1], [0.0, 0.1]])
+    r = _sampled_polyline(W, 0.0017)
+    n = len(r)
+    log = {"t": np.arange(n) * 0.01, "tick": np.arange(n), "fault_code": np.zeros(n),
+           "reaction": np.zeros(n), "r0": r[:, 0], "r1": r[:, 1],
+           "ytrue0": r[:, 0] + 1e-4, "ytrue1": r[:, 1], "u0": np.zeros(n), "u1": np.zeros(n)}
+    m = rawlog.raw_metrics(Path("x.log.csv"), log)
+    corners = m["contour_error"]["corners"]
+    np.testing.assert_allclose([c["point"] for c in corners], W[1:-1], atol=1e-12)
+    np.testing.assert_allclose([c["turn"] for c in corners], [90.0, 90.0], atol=1e-9)

@@ -198,6 +198,31 @@ def test_a_log_without_its_job_gives_what_needs_no_job(gantry, tmp_path) -> None
     assert (tmp_path / "rep" / "report.html").is_file()
 
 
+def test_a_non_finite_value_in_a_log_cuts_the_metrics_there(gantry, tmp_path) -> None:
+    # a diverged plant's truth: the rows before it are measured, metrics.json stays strict JSON
+    out, _, _ = gantry
+    lines = (out / "gantry-p.log.csv").read_text().splitlines()
+    head = next(i for i, ln in enumerate(lines) if ln.startswith("tick,"))
+    col = lines[head].split(",").index("ytrue1")
+    cut = 150
+    cells = lines[head + 1 + cut].split(",")
+    cells[col] = "nan"
+    lines[head + 1 + cut] = ",".join(cells)
+    raw = tmp_path / "board.log.csv"
+    raw.write_text("\n".join(lines) + "\n")
+    code, text = cli("report", str(raw), "-o", str(tmp_path / "rep"), "--no-html")
+    assert code == 0
+    doc = json.loads((tmp_path / "rep" / "metrics.json").read_text(),
+                     parse_constant=lambda c: pytest.fail(f"metrics.json holds {c}"))
+    m = doc["runs"]["board"]
+    assert m["samples"] == cut
+    assert f"line {head + 2 + cut}: column ytrue1 is 'nan'" in m["non_finite"]
+    log = read_log_columns(out / "gantry-p.log.csv")
+    e = np.hypot(log["r0"][:cut] - log["ytrue0"][:cut], log["r1"][:cut] - log["ytrue1"][:cut])
+    assert m["max_error"] == pytest.approx(e.max(), rel=1e-12)
+    assert "board: the log has a non-finite value" in text
+
+
 def _chromium() -> str:
     """Debian's chromium, installed here where missing (as .ci/run does)."""
     for name in ("chromium", "chromium-browser"):

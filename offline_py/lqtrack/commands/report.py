@@ -28,6 +28,9 @@ def run(args: argparse.Namespace) -> int:
         if m.get("truncated"):
             print(f"{key}: the run was truncated ({m['truncated']}): the metrics cover only the "
                   f"{m['samples']} ticks before it")
+        if m.get("non_finite"):
+            print(f"{key}: the log has a non-finite value ({m['non_finite']}): the metrics "
+                  f"cover the {m['samples']} rows before it")
         if m.get("missing"):
             print(missing_line(key, m))
         line = corner_line(key, m)

@@ -2,11 +2,14 @@
 Euclidean over the task-space axes, and the deviation at each corner of the path.
 
 Pure functions of the geometry and the output samples (no time): a path is built once
-(:func:`path_of`, :func:`polyline_path`, :func:`pieces_path`) and measured against any output
-(:func:`contour_error`). docs/method.md ("Contour error") states the definitions:
+(:func:`path_of`, :func:`polyline_path`, :func:`sampled_path`, :func:`pieces_path`) and
+measured against any output (:func:`contour_error`). docs/method.md ("Contour error") states
+the definitions:
 
 * the path is the un-blended geometry: the lines and arcs of a polyline or line-arc reference,
-  the points of a CSV (or sampled) reference joined by straight lines;
+  the points of a CSV reference joined by straight lines; the samples of a reference known
+  only by its samples (a log read alone) joined the same way, with each corner that falls
+  between two samples put back at the meeting point of the lines before and after it;
 * the contour error of an output sample y_k is min over the path of |y_k - p| (the dwells add
   nothing: their point is on the path already);
 * a corner is a junction where the direction of travel turns by more than a threshold (for a
@@ -157,6 +160,13 @@ def pieces_path(pieces: Sequence[Piece], threshold_deg: float = _STRAIGHT_DEG) -
     return GeometricPath(pieces, s0, tuple(corners), float(threshold_deg))
 
 
+def _distinct(P: np.ndarray) -> np.ndarray:
+    """The points with repeats (a dwell) dropped."""
+    scale = max(1.0, float(np.abs(P).max()))
+    return P[np.concatenate([[True], np.linalg.norm(np.diff(P, axis=0), axis=1)
+                             > 1e-12 * scale])]
+
+
 def polyline_path(points: Any, threshold_deg: float = CSV_CORNER_DEG) -> GeometricPath:
     """The points (W, J) joined by straight lines, repeated points (a dwell) dropped; a vertex
     is a corner where the direction turns by more than `threshold_deg` degrees."""
@@ -168,11 +178,60 @@ def polyline_path(points: Any, threshold_deg: float = CSV_CORNER_DEG) -> Geometr
     if not 0.0 <= threshold_deg < 180.0:
         raise InputError(f"contour: corner threshold must be in [0, 180) degrees, got "
                          f"{threshold_deg!r}")
-    scale = max(1.0, float(np.abs(P).max()))
-    keep = np.concatenate([[True], np.linalg.norm(np.diff(P, axis=0), axis=1) > 1e-12 * scale])
-    P = P[keep]
+    P = _distinct(P)
     return pieces_path([Piece("line", P[i], P[i + 1]) for i in range(len(P) - 1)],
                        threshold_deg)
+
+
+def _line_meet(p1: np.ndarray, d1: np.ndarray, p2: np.ndarray, d2: np.ndarray,
+               tol: float) -> np.ndarray | None:
+    """The point where the lines p1 + a d1 and p2 + b d2 (unit d) meet, or None where they are
+    parallel or pass more than `tol` apart (the closest points of the two lines)."""
+    c = float(d1 @ d2)
+    if 1.0 - c * c < 1e-12:
+        return None
+    w = p1 - p2
+    a = (c * float(d2 @ w) - float(d1 @ w)) / (1.0 - c * c)
+    b = (float(d2 @ w) - c * float(d1 @ w)) / (1.0 - c * c)
+    x1, x2 = p1 + a * d1, p2 + b * d2
+    return 0.5 * (x1 + x2) if np.linalg.norm(x1 - x2) <= tol else None
+
+
+def sampled_path(points: Any, threshold_deg: float = CSV_CORNER_DEG) -> GeometricPath:
+    """The path of a sampled reference (a log's r, a table's samples): the polyline through the
+    samples, with every corner that falls between two samples restored.
+
+    Such a corner shows as two junctions, each turning by part of the corner, joined by one
+    chord shorter than the sample steps beside it; the lines through those steps meet at the
+    real corner, which replaces the chord, so the corner is one corner at its true point."""
+    P = np.asarray(points, dtype=np.float64)
+    if P.ndim == 1:
+        P = P[:, None]
+    if P.ndim != 2 or P.shape[0] < 4 or not np.all(np.isfinite(P)):
+        return polyline_path(P, threshold_deg)
+    scale = max(1.0, float(np.abs(P).max()))
+    P = _distinct(P)
+    steps = np.diff(P, axis=0)
+    lengths = np.linalg.norm(steps, axis=1)
+    dirs = steps / lengths[:, None]
+    out, i = [P[0]], 1
+    while i < len(P) - 1:
+        # step i, from sample i to i + 1, is a chord when it is shorter than both steps beside
+        # it (a cut corner's chord is shorter than a sample step, a sampled arc's are not) and
+        # the direction turns across it by more than the threshold
+        if (i + 1 < len(P) - 1
+                and lengths[i] < (1.0 - 1e-9) * min(lengths[i - 1], lengths[i + 1])
+                and _turn_deg(dirs[i - 1], dirs[i + 1]) > threshold_deg):
+            x = _line_meet(P[i], dirs[i - 1], P[i + 1], dirs[i + 1], 1e-9 * scale)
+            if (x is not None and float((x - P[i]) @ dirs[i - 1]) >= 0.0
+                    and float((P[i + 1] - x) @ dirs[i + 1]) >= 0.0):
+                out.extend([P[i], x, P[i + 1]])
+                i += 2
+                continue
+        out.append(P[i])
+        i += 1
+    out.extend(P[i:])
+    return polyline_path(np.array(out), threshold_deg)
 
 
 def _segment_piece(seg: Any) -> Piece:
@@ -194,7 +253,8 @@ def path_of(reference: Any, *, points: Any = None,
         return pieces_path([_segment_piece(s) for s in geo])
     if points is None:
         J = reference.J
-        points = np.asarray(reference.r, float).reshape(reference.N, J)
+        return sampled_path(np.asarray(reference.r, float).reshape(reference.N, J),
+                            threshold_deg)
     return polyline_path(points, threshold_deg)
 
 

@@ -320,7 +320,7 @@ def raw_figures(base: str, log: Any, m: dict[str, Any], out: Path,
     names = axis_names(J)
     figs = []
     if "contour_error" in m:
-        path = contour.polyline_path(r, threshold_deg)
+        path = contour.sampled_path(r, threshold_deg)
         k = _worst_path_corner([m])
         corner = None if k is None else path.corners[k].point[:2]
         dev = 0.0 if k is None else m["contour_error"]["corners"][k]["deviation"]

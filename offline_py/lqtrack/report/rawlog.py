@@ -86,6 +86,7 @@ def raw_metrics(path: Path, log: Any, *,
         "faulted": bool(np.any(np.asarray(log["fault_code"]) != 0)),
         "fault_log": fault_of(log), "fault": None,
         "truncated": getattr(log, "truncated", None), "log": path.name,
+        "non_finite": getattr(log, "non_finite", None),
         "reference": "the log's own r (the table's reference)",
         **metrics.error_stats(t, r, y, u),
     }
@@ -93,7 +94,7 @@ def raw_metrics(path: Path, log: Any, *,
     if J >= 2:
         moving = np.linalg.norm(np.diff(r, axis=0), axis=1) > 0
         if moving.any():
-            path_r = contour.polyline_path(r, threshold_deg)
+            path_r = contour.sampled_path(r, threshold_deg)
             res = contour.contour_error(path_r, y)
             for c in res["corners"]:
                 c["t"] = None if c["k"] is None else float(t[c["k"]])

@@ -88,6 +88,7 @@ def run_metrics(job: Job, spec: RunSpec, reference: Any, log: Log, *,
         "title": spec.title, "unit": job.unit, "u_unit": job.u_unit, "samples": int(N),
         "T": job.T, "faulted": bool(np.any(status != 0)),
         "truncated": getattr(log, "truncated", None),  # a signal ended the run early: why
+        "non_finite": getattr(log, "non_finite", None),
         **metrics.error_stats(t, r, y, u),
     }
     moving = [m for m in ramps if np.linalg.norm(m["slope"]) > 0]

@@ -186,6 +186,7 @@ class RunLog(dict[str, np.ndarray]):
 
     preamble: tuple[str, ...] = ()
     truncated: str | None = None
+    non_finite: str | None = None  # where a value first stopped being finite (rows cut there)
 
 
 LOG_HEADER = "tick,t,fault_code,reaction"
@@ -195,7 +196,8 @@ _OLD_HEADER = "tick,t,status,fault"
 
 def read_log(path: str | os.PathLike[str]) -> RunLog:
     """Columns of a per-tick log by name: float64 arrays, int64 for tick, fault_code and
-    reaction; ``.truncated`` says whether (and why) the run was cut short.
+    reaction; ``.truncated`` says whether (and why) the run was cut short. Rows from the first
+    non-finite value on are left out, and ``.non_finite`` says where that was.
 
     Raises InputError naming the file, the line (1-based, as in the file) and what was
     expected for an unreadable, empty, non-ASCII or malformed log.
@@ -235,6 +237,13 @@ def read_log(path: str | os.PathLike[str]) -> RunLog:
     except ValueError:
         rows = _parse_rows(p, names, body, lead + 2)
     out.truncated = truncated
+    bad = ~np.isfinite(rows)
+    bad[:, [j for j, name in enumerate(names) if name in INTEGER_COLUMNS]] = False
+    if bad.any():  # a diverged plant's truth: what can be measured is the rows before it
+        i, j = np.argwhere(bad)[0]
+        out.non_finite = (f"line {i + lead + 2}: column {names[j]} is "
+                          f"{body[i].split(',')[j][:40]!r}; the rows from there on are left out")
+        rows = rows[:i]
     for j, name in enumerate(names):
         col = np.ascontiguousarray(rows[:, j])
         if name in INTEGER_COLUMNS:
