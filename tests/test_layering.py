@@ -4,13 +4,11 @@ includes point downward only (host -> emu -> core)."""
 from __future__ import annotations
 
 import re
-import subprocess
-import sys
 from pathlib import Path
 
 import pytest
 
-from conftest import ROOT, _tool
+from conftest import ROOT
 
 CPP = ROOT / "cpp"
 LAYERS = ("core", "emu", "host")
@@ -56,21 +54,13 @@ def test_core_has_no_host_facilities():
     assert not found, "\n".join(found)
 
 
-def test_core_builds_alone_without_exceptions_or_rtti(tmp_path: Path):
-    build = tmp_path / "core"
-    flags = "-fno-exceptions -fno-rtti"
-    configure = [
-        _tool("cmake"), "-S", str(ROOT), "-B", str(build), "-G", "Ninja",
-        f"-DCMAKE_MAKE_PROGRAM={_tool('ninja')}", f"-DPython_EXECUTABLE={sys.executable}",
-        "-DLQTRACK_CORE_ONLY=ON", "-DLQTRACK_WERROR=ON", f"-DCMAKE_CXX_FLAGS={flags}",
-    ]
-    for cmd in (configure, [_tool("cmake"), "--build", str(build), "-j", "2"]):
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        assert proc.returncode == 0, proc.stdout[-4000:] + proc.stderr[-4000:]
-    libs = list(build.rglob("liblqtrack_core.a"))
+def test_core_builds_alone_without_exceptions_or_rtti(core_only_build: Path):
+    # conftest.BUILDS configures it: LQTRACK_CORE_ONLY, -fno-exceptions -fno-rtti, -Werror
+    libs = list(core_only_build.rglob("liblqtrack_core.a"))
     assert libs, "the core library was not built"
     # Only the core was built: nothing from emu or host.
-    assert not list(build.rglob("liblqtrack_emu.a")) and not list(build.rglob("liblqtrack_host.a"))
+    assert not list(core_only_build.rglob("liblqtrack_emu.a"))
+    assert not list(core_only_build.rglob("liblqtrack_host.a"))
 
 
 @pytest.mark.parametrize("layer", LAYERS)
