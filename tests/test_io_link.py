@@ -12,12 +12,13 @@ import random
 import socket
 import struct
 import subprocess
+import sys
 import threading
 
 import numpy as np
 import pytest
 
-from conftest import SANITIZER_ENV
+from conftest import ROOT, SANITIZER_ENV
 from io_link_support import (
     END,
     FRESH,
@@ -98,6 +99,36 @@ def test_lockstep_log_is_the_in_process_log_bit_for_bit(tmp_path, kind):
     assert rc == 0, err
     p = counters(err, "plant")
     assert (p["accepted"], p["sent"], p["malformed"], p["foreign"]) == (2 * (N + 1), 2 * N, 0, 0)
+
+
+def test_a_card_faster_than_the_control_rate_exchanges_a_frame_per_card_sample(tmp_path):
+    # the 1 kHz card of the estimator laws (law 9: P law at 100 Hz, the filter at 1 kHz)
+    text = (ROOT / "examples" / "tr400_estimator.toml").read_text()
+    for a, b in (("t_end = 10.0", "t_end = 3.0"), ("periods = 2", "periods = 1"),
+                 ("amplitude = 0.5", "amplitude = 0.2")):
+        assert a in text
+        text = text.replace(a, b)
+    job = tmp_path / "est.toml"
+    job.write_text(text)
+    made = subprocess.run([sys.executable, "-m", "lqtrack.cli", "run", str(job), "-o",
+                           str(tmp_path / "out"), "--run", "lq_full"],
+                          capture_output=True, text=True, timeout=300)
+    assert made.returncode == 0, made.stderr
+    tables = tmp_path / "out" / "tr400_estimator-lq_full.lqt"
+    plant = tmp_path / "out" / "tr400_estimator-lq_full.plant.toml"
+    steps = 10  # card.rate_hz / controller.rate_hz in that PLANT.toml
+    assert "rate_hz = 1000.0" in plant.read_text()
+    here = _controller(CONTROLLER, tables, plant, tmp_path / "here.csv")
+    assert here.returncode == 0, here.stderr
+    server = PlantProcess(PLANT, plant, "--sessions", "1")
+    there = _controller(CONTROLLER, tables, plant, tmp_path / "there.csv", "--io", server.url)
+    assert there.returncode == 0, there.stderr
+    assert (tmp_path / "there.csv").read_bytes() == (tmp_path / "here.csv").read_bytes()
+    ticks = len(read_log(tmp_path / "here.csv")["tick"])
+    c = counters(there.stderr, "controller")
+    assert (c["sent"], c["accepted"], c["timeouts"]) == (steps * ticks + 1, steps * ticks, 0)
+    rc, err = server.finish()
+    assert rc == 0, err
 
 
 class LossyProxy:
@@ -242,12 +273,13 @@ def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sani
         session = f["session"]
         y = 1e-3 * k + 1e-6 * rng.random()
         seq += 1
-        good = frame(INPUTS, session, seq, k, [y], [y], flags=FRESH)  # the answer, if any
-        burst = _mutants(rng, good, session, seq, k, INPUTS, 1, 1)
+        # the answer, if any: the truth of a hydraulic joint is its output and its 3 states
+        good = frame(INPUTS, session, seq, k, [y], [y, y, 0.0, 0.0], flags=FRESH)
+        burst = _mutants(rng, good, session, seq, k, INPUTS, 1, 4)
         if history:  # a replay of an accepted frame
             burst.append((rng.choice(history), "duplicate"))
         seq += 1  # a frame of another tick, its sequence number above the answer's
-        burst.append((frame(INPUTS, session, seq, k - 1, [9.0], [9.0], flags=FRESH),
+        burst.append((frame(INPUTS, session, seq, k - 1, [9.0], [9.0] * 4, flags=FRESH),
                       "out_of_order"))
         rng.shuffle(burst)
         # The answer first (so the controller never waits on the burst), the burst after it

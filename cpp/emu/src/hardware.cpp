@@ -1,5 +1,7 @@
 #include "lqtrack/hardware.hpp"
 
+#include <cstring>
+
 namespace lqtrack {
 
 Status EmulatedHardware::configure(const HardwareParams& p, Error& err) {
@@ -35,6 +37,31 @@ void EmulatedHardware::reset() {
     case PlantKind::kArm: arm_.reset(); break;
   }
   io_.reset();
+}
+
+int EmulatedHardware::true_states() const {
+  if (kind_ == PlantKind::kArm) return 0;
+  return (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).states();
+}
+
+const double* EmulatedHardware::true_state(int axis) const {
+  return (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).state(axis);
+}
+
+int EmulatedHardware::truth_count() const {
+  const int nout = plant_->outputs();
+  const int axes = kind_ == PlantKind::kArm ? 0 : (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).axes();
+  const int all = nout + axes * true_states();
+  return all <= kMaxChannels ? all : nout;
+}
+
+int EmulatedHardware::truth(double* v) const {
+  plant_->true_outputs(v);
+  const int nout = plant_->outputs(), n = truth_count(), ns = true_states();
+  for (int j = 0; nout + j * ns < n; ++j) {
+    std::memcpy(v + nout + j * ns, true_state(j), sizeof(double) * static_cast<std::size_t>(ns));
+  }
+  return n;
 }
 
 }  // namespace lqtrack

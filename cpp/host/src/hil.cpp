@@ -213,12 +213,8 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err, c
     std::memcpy(inner, err.message, sizeof inner);
     return err.set(err.status, "%s: %s", cfg_.source.c_str(), inner);
   }
-  if (remote_ && cfg_.card_steps > 1) {
-    return err.set(Status::kUsage, "%s: card.rate_hz above controller.rate_hz: the I/O link "
-                   "carries one sample per control tick (docs/io-protocol.md)", cfg_.source.c_str());
-  }
   if (remote_ && udp_.open(remote->plant, hw_.io().input_channels(), hw_.io().output_channels(),
-                           hw_.plant().outputs(), remote->timeout, err) != Status::kOk) {
+                           hw_.truth_count(), remote->timeout, err) != Status::kOk) {
     return err.status;
   }
   if (!reference_path_.empty() && open_reference(err) != Status::kOk) return err.status;
@@ -229,7 +225,14 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err, c
     return err.set(err.status, "%s with %s: %s", table_path, cfg_.source.c_str(), inner);
   }
   layout_.init(ctl_.axes(), ctl_.outputs_per_axis(), ctl_.inputs_per_axis(), ctl_.computed_torque());
-  if (ctl_.has_estimator()) layout_.add_estimate(ctl_.estimator().states());
+  if (ctl_.has_estimator()) {
+    if (remote_ && hw_.truth_count() < hw_.plant().outputs() + ctl_.axes() * hw_.true_states()) {
+      return err.set(Status::kUsage, "%s: the true states of %d axes do not fit in an I/O link frame "
+                     "beside the outputs (%d values at most, docs/io-protocol.md)",
+                     cfg_.source.c_str(), ctl_.axes(), kMaxChannels);
+    }
+    layout_.add_estimate(ctl_.estimator().states());
+  }
   jitter_hist_.assign(static_cast<std::size_t>(kJitterBins), 0);
   return Status::kOk;
 }
@@ -279,17 +282,23 @@ std::int64_t HilRun::post_fault_ticks() const {
 }
 
 void HilRun::step() {
+  const int steps = cfg_.card_steps;
   if (remote_) {  // the sample (and the true outputs for the log) of tick k from the plant
-    udp_.exchange(k_, table_.period(), table_.t0());
+    // One frame per card sample, on the card's grid: the plant steps at T / steps as here.
+    const double Tc = table_.period() / steps;
+    udp_.exchange(k_ * steps, Tc, table_.t0());
     std::memcpy(ytrue_, udp_.truth(), sizeof(double) * static_cast<std::size_t>(hw_.plant().outputs()));
     if (reader_.is_open()) feed_reference();
     ctl_.tick();
     fill_row();
+    for (int s = 1; s < steps; ++s) {
+      udp_.exchange(k_ * steps + s, Tc, table_.t0());
+      ctl_.sub_sample();
+    }
     ++k_;
     return;
   }
   EmulatedIo& io = hw_.io();
-  const int steps = cfg_.card_steps;
   io.sample(k_ * steps);
   hw_.plant().true_outputs(ytrue_);  // before the plant moves on: same instant as the sample
   if (reader_.is_open()) feed_reference();  // file or pipe I/O here, never inside the tick
@@ -342,8 +351,9 @@ void HilRun::fill_row() {
     const double* xh = ctl_.estimate();
     const int n = L.states();
     for (int j = 0; j < L.axes(); ++j) {
-      const double* xt = hw_.kind() == PlantKind::kHydraulic ? hw_.hydraulic().linear().state(j)
-                                                             : hw_.linear().state(j);
+      // the plant process's truth frame: its true outputs, then each axis's true state
+      const double* xt = remote_ ? udp_.truth() + hw_.plant().outputs() + j * hw_.true_states()
+                                 : hw_.true_state(j);
       for (int c = 0; c < n; ++c) {
         row_[L.xhat(j, c)] = xh[j * n + c];
         row_[L.xtrue(j, c)] = xt[c];

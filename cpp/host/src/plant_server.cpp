@@ -7,13 +7,10 @@ namespace lqtrack {
 
 Status PlantServer::setup(const RunConfig& cfg, const UdpEndpoint& listen, Error& err) {
   cfg_ = cfg;
-  if (cfg_.card_steps > 1) {
-    return err.set(Status::kUsage, "%s: card.rate_hz above controller.rate_hz: the I/O link "
-                   "carries one sample per control tick (docs/io-protocol.md)", cfg_.source.c_str());
-  }
-  // A correct controller skips at most faults.dropout_limit + 1 ticks before it faults: a
-  // larger jump is not from it, and stepping it would stall the server.
-  max_gap_ = static_cast<std::int64_t>(cfg_.controller.dropout_limit) + 2;
+  // Frames come per card sample (card_steps per control tick). A correct controller skips at
+  // most faults.dropout_limit + 1 ticks before it faults: a larger jump is not from it, and
+  // stepping it would stall the server.
+  max_gap_ = (static_cast<std::int64_t>(cfg_.controller.dropout_limit) + 2) * cfg_.card_steps;
   return sock_.bind(listen, err);
 }
 
@@ -52,7 +49,6 @@ void PlantServer::reply(std::int64_t tick) {
   bool finite = io.fresh();
   for (int i = 0; i < nin && finite; ++i) finite = std::isfinite(s[i]);
   if (finite) std::memcpy(y_, s, sizeof(double) * static_cast<std::size_t>(nin));
-  hw_.plant().true_outputs(truth_);
   Frame& f = out_;
   f.kind = FrameKind::kInputs;
   f.flags = finite ? kFrameFresh : 0;
@@ -62,7 +58,7 @@ void PlantServer::reply(std::int64_t tick) {
   f.period = period_;
   f.t0 = t0_;
   f.values = nin;
-  f.truth = hw_.plant().outputs();
+  f.truth = hw_.truth(truth_);  // the true outputs, then each axis's true state
   std::memcpy(f.value, y_, sizeof(double) * static_cast<std::size_t>(nin));
   for (int i = 0; i < f.truth; ++i) f.true_value[i] = std::isfinite(truth_[i]) ? truth_[i] : 0.0;
   const std::size_t n = encode_frame(f, buf_);

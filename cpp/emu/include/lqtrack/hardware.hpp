@@ -40,6 +40,14 @@ class EmulatedHardware {
   const LinearPlant& linear() const { return linear_; }
   const HydraulicPlant& hydraulic() const { return hydraulic_; }
   const ArmPlant& arm() const { return arm_; }
+  // The true state per axis of a linear or hydraulic plant (none for the arm): what a log
+  // with an estimate shows beside the estimate.
+  int true_states() const;
+  const double* true_state(int axis) const;
+  // The truth an emulator reports (the I/O link's truth values): the true outputs, then each
+  // axis's true state where all fit in kMaxChannels. Returns the count.
+  int truth_count() const;
+  int truth(double* v) const;
 
  private:
   PlantKind kind_ = PlantKind::kHydraulic;
