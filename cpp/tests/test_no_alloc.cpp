@@ -24,6 +24,9 @@
 #include "lqtrack/config.hpp"
 #include "lqtrack/hil.hpp"
 #include "lqtrack/run_log.hpp"
+#include "lqtrack/urdf_law.hpp"
+#include "lqtrack/urdf_model.hpp"
+#include "lqtrack/urdf_plant.hpp"
 #include "check.hpp"
 
 #if defined(__SANITIZE_ADDRESS__)
@@ -169,6 +172,74 @@ void run_case(const Case& c, const std::string& dir, std::int64_t ticks, const s
   check(g_allocs.load() == b2, what);
 }
 
+// The URDF arm model's per-tick evaluation (pose, M, b, J, J'q', friction, and the solves a
+// computed-torque tick makes with them) on a 7-joint chain of mixed axes, one prismatic, and the
+// emulated URDF arm stepping under those torques.
+void urdf_model_case() {
+  lqtrack::UrdfModel m;
+  m.nv = 7;
+  m.frame_parent = 6;
+  m.frame_p = lqtrack::Vec3(0.0, 0.0, 0.1);
+  for (int i = 0; i < m.nv; ++i) {
+    lqtrack::UrdfJoint& j = m.joints[i];
+    j.parent = i - 1;
+    j.prismatic = i == 3;
+    j.axis = i % 3 == 0 ? lqtrack::Vec3::UnitZ() : (i % 3 == 1 ? lqtrack::Vec3::UnitY() : lqtrack::Vec3::UnitX());
+    j.p = lqtrack::Vec3(0.0, 0.05 * i, 0.3);
+    j.mass = 1.0 + i;
+    j.com = lqtrack::Vec3(0.0, 0.0, 0.15);
+    j.inertia = lqtrack::Mat3::Identity() * 0.01;
+    j.damping = 0.1;
+    j.friction = 0.2;
+    j.effort = 50.0;
+  }
+  lqtrack::UrdfPlantParams pp;
+  pp.model = m;
+  lqtrack::UrdfPlant plant;
+  lqtrack::Error err;
+  lqtrack::UrdfLaw task, joint;
+  task.task = true;
+  task.axes = 3;
+  task.null_kp = 4.0;
+  task.null_kd = 4.0;
+  joint.axes = 7;
+  check(lqtrack::urdf_law_check(m, task, err) == lqtrack::Status::kOk &&
+            lqtrack::urdf_law_check(m, joint, err) == lqtrack::Status::kOk,
+        "urdf model: the laws check");
+  check(plant.configure(pp, err) == lqtrack::Status::kOk, "urdf model: the emulated arm configures");
+  double q[7], qd[7];
+  lqtrack::UrdfPose pose;
+  lqtrack::UrdfMat M;
+  lqtrack::UrdfVec b, f;
+  lqtrack::UrdfJac J;
+  double sum = 0.0;
+  const long before = g_allocs.load();
+  for (int k = 0; k < 20000; ++k) {
+    for (int i = 0; i < 7; ++i) q[i] = 0.3 * std::sin(0.001 * k * (i + 1)), qd[i] = std::cos(0.002 * k * (i + 1));
+    lqtrack::urdf_pose(m, q, pose);
+    lqtrack::urdf_inertia(m, pose, M);
+    lqtrack::urdf_bias(m, pose, qd, b);
+    lqtrack::urdf_jacobian(m, pose, J);
+    lqtrack::urdf_friction(m, qd, 0.01, f);
+    const lqtrack::Vec3 jd = lqtrack::urdf_jdot_qdot(m, pose, qd);
+    sum += M(0, 0) + b(0) + J(0, 0) + f(0) + jd(0);
+    // the law itself: task space (3 axes, null-space term) and joint space
+    const double u[7] = {1.0, -0.5, 0.2, 0.1, 0.0, -0.1, 0.3};
+    double tau[7], tau_joint[7];
+    lqtrack::urdf_law_torque(m, task, pose, q, qd, u, tau);
+    lqtrack::urdf_law_torque(m, joint, pose, q, qd, u, tau_joint);
+    for (int i = 0; i < 7; ++i) sum += tau[i] + tau_joint[i];
+    if (k % 20 == 0) plant.step(tau);  // RK4, 10 substeps of M^-1 (tau - b - f)
+  }
+  sum += plant.energy();
+  const long after = g_allocs.load();
+  char what[160];
+  std::snprintf(what, sizeof what, "urdf model: %ld heap allocations or frees in 20000 evaluations", after - before);
+  if (check(after == before && std::isfinite(sum), what)) {
+    std::printf("%-28s %7d evaluations, 0 allocations\n", "urdf_model_7_joints", 20000);
+  }
+}
+
 }  // namespace
 
 int main() {
@@ -301,6 +372,7 @@ int main() {
   cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
                    "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                    "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+  urdf_model_case();
   for (const Case& c : cases) run_case(c, dir, ticks);
   for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);
   const std::string cmd = "rm -rf " + dir;
