@@ -379,3 +379,19 @@ def test_ur5_joint_space_tracks_each_joint_as_a_double_integrator() -> None:
     err = np.linalg.norm(out - y, axis=1).max()
     tol = 0.5 * OMEGA * T * np.linalg.norm(r - y, axis=1).max()
     assert err < tol, (err, tol)
+
+
+def test_ik_refuses_speed_and_torque_beyond_the_urdf_limits() -> None:
+    """A 0.1 m UR5 move in 1 s stays within the URDF's limits; 0.4 m in 0.1 s (4 m/s) needs
+    more speed or torque than a joint's URDF velocity (3.15 rad/s) or effort limit allows. The
+    torques come from pinocchio's rnea, the limits from the URDF."""
+    arm = _robot("ur5")
+    t = np.arange(0.0, 1.0, 0.01)
+    slow = np.stack([-0.1 * _ramp(t), 0.0 * t], -1)
+    path = solve_path(arm, t, plane_path(arm, UR5_Q0, slow, XZ), UR5_Q0)
+    assert np.abs(path.qd).max() < 3.15
+    fast = np.stack([-0.4 * np.clip((t - 0.2) / 0.1, 0.0, 1.0), 0.0 * t], -1)  # 4 m/s
+    with pytest.raises(InputError, match=r"at t = [0-9.]+ s \(sample \d+\) joint \w+ needs "
+                                         r"(speed|torque) [0-9.]+, beyond its URDF "
+                                         r"(velocity|effort) limit"):
+        solve_path(arm, t, plane_path(arm, UR5_Q0, fast, XZ), UR5_Q0)

@@ -96,7 +96,40 @@ def solve_path(arm: UrdfArm, t: np.ndarray, p: np.ndarray, q_start: np.ndarray, 
     T = float(t[1] - t[0]) if len(t) > 1 else 1.0
     qd = np.gradient(out, T, axis=0) if len(t) > 2 else np.zeros_like(out)
     qdd = np.gradient(qd, T, axis=0) if len(t) > 2 else np.zeros_like(out)
-    return JointPath(q=out, qd=qd, qdd=qdd, manipulability=w)
+    path = JointPath(q=out, qd=qd, qdd=qdd, manipulability=w)
+    _check_rates(arm, t, path, where)
+    return path
+
+
+def path_torques(arm: UrdfArm, path: JointPath) -> np.ndarray:
+    """The joint torques (N, nv) the path needs: pinocchio's inverse dynamics (rnea) plus the
+    URDF's joint damping."""
+    pin = _pinocchio()
+    m = arm.model
+    data = m.createData()
+    damping = np.asarray(m.damping)
+    return np.array([np.asarray(pin.rnea(m, data, q, qd, qdd)) + damping * qd
+                     for q, qd, qdd in zip(path.q, path.qd, path.qdd, strict=True)])
+
+
+def _check_rates(arm: UrdfArm, t: np.ndarray, path: JointPath, where: str) -> None:
+    """The URDF's velocity and effort limits along the path: the first sample beyond either is
+    refused with its time and joint."""
+    m = arm.model
+    tau = path_torques(arm, path)
+    checks = (("speed", np.abs(path.qd), np.asarray(m.velocityLimit), "velocity"),
+              ("torque", np.abs(tau), np.asarray(m.effortLimit), "effort"))
+    first = None
+    for what, value, limit, key in checks:
+        over = value > limit[None, :] * (1.0 + 1e-12)
+        if over.any():
+            k, i = np.argwhere(over)[0]
+            if first is None or k < first[0]:
+                first = (int(k), int(i), what, float(value[k, i]), float(limit[i]), key)
+    if first is not None:
+        k, i, what, value, limit, key = first
+        raise InputError(f"{where}: at t = {t[k]:.6g} s (sample {k}) joint {arm.joint_names[i]} "
+                         f"needs {what} {value:.6g}, beyond its URDF {key} limit {limit:.6g}")
 
 
 def plane_path(arm: UrdfArm, q_start: np.ndarray, xy: np.ndarray, axes: np.ndarray) -> np.ndarray:
