@@ -210,8 +210,8 @@ def test_ik_refuses_a_singularity_and_a_joint_limit(tmp_path: Path) -> None:
     target = np.array([reach, 0.0, 0.0])
     p = p0 + _ramp(t)[:, None] * (target - p0)
     with pytest.raises(InputError, match=r"at t = [0-9.]+ s \(sample \d+\) the path passes near "
-                                         r"a singularity: manipulability .* < plant.manipulabil"
-                                         r"ity_min = 0.01 \(the lost direction moves mostly "
+                                         r"a singularity: manipulability .* < manipulability_"
+                                         r"min = 0.01 \(the lost direction moves mostly "
                                          r"joint q\d\)"):
         solve_path(arm, t, p[:, [0, 2]], q0, rows=(0, 2), manipulability_min=0.01)
     # Bound the elbow to [0.5, 2] rad in a copy of the URDF: the same arm folding its tip in

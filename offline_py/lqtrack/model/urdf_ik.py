@@ -90,7 +90,7 @@ def solve_path(arm: UrdfArm, t: np.ndarray, p: np.ndarray, q_start: np.ndarray, 
         w[k] = float(np.sqrt(max(np.linalg.det(J @ J.T), 0.0)))
         if w[k] < manipulability_min:
             raise InputError(f"{here} the path passes near a singularity: manipulability "
-                             f"{w[k]:.3g} < plant.manipulability_min = {manipulability_min:g} "
+                             f"{w[k]:.3g} < manipulability_min = {manipulability_min:g} "
                              f"(the lost direction moves mostly joint {_lost_joint(arm, J)})")
         out[k] = q
     T = float(t[1] - t[0]) if len(t) > 1 else 1.0
