@@ -162,6 +162,14 @@ def test_urdf_errors_name_the_file_and_key(tmp_path: Path) -> None:
         urdf_mod.load_arm(urdf=TWO_LINK, frame="nope")
     with pytest.raises(InputError, match=r"plant.locked: no joint 'q9'"):
         urdf_mod.load_arm(urdf=TWO_LINK, frame="tip", locked=["q9"])
+    root = ET.fromstring(TWO_LINK.read_text(encoding="utf-8"))
+    next(j for j in root.iter("joint") if j.get("name") == "q1").set("type", "continuous")
+    endless = tmp_path / "endless.urdf"
+    endless.write_text(ET.tostring(root, encoding="unicode"), encoding="utf-8")
+    with pytest.raises(InputError, match=r"plant.urdf: joint 'q1' is .*nq = 2, nv = 1.*lock it"):
+        urdf_mod.load_arm(urdf=endless, frame="tip")
+    # locked, it is fixed at 0 and the arm keeps one joint
+    assert urdf_mod.load_arm(urdf=endless, frame="tip", locked=["q1"]).joint_names == ["q2"]
 
 
 # A UR5 start pose well inside its workspace (elbow bent, wrist down) and the plane x-z.
@@ -325,22 +333,28 @@ def _corner_path(t: np.ndarray) -> np.ndarray:
     return np.stack([np.minimum(s, 0.15), np.maximum(s - 0.15, 0.0)], -1)
 
 
-def test_ur5_task_space_lines_stay_within_the_optimum_bound() -> None:
-    """Closed loop through the compiled law and emulated UR5 at 100 Hz (torque held, RK4 at
+START = {"ur5": UR5_Q0, "panda": np.array([0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785])}
+
+
+@pytest.mark.parametrize("robot", ["ur5", "panda"])
+def test_task_space_lines_stay_within_the_optimum_bound(robot: str) -> None:
+    """Closed loop through the compiled law and emulated arm at 100 Hz (torque held, RK4 at
     1 kHz): the LQ command u = y*'' + g1 (p - y*) + g2 (p' - y*') per task axis, y* the optimum
     for the reference's own spectrum. With computed torque making each axis a double
     integrator the frame follows y* to the sampled implementation's O(omega T / 2) of the
     optimum's largest error, the bound of tests/test_paper_arm.py; the null-space term holds
-    the redundant joints: the UR5 ends at rest."""
-    arm = _robot("ur5")
+    the redundant joints (3 of the UR5's 6, 4 of the Panda's 7; its gains at the task's
+    10 rad/s): the arm ends at rest."""
+    arm = _robot(robot)
+    q0 = START[robot]
     model = _runtime.UrdfModel(arm.values())
     T = 0.01
     t = np.arange(0.0, 3.5, T)
-    r = plane_path(arm, UR5_Q0, _corner_path(t), np.array([[1.0, 0, 0], [0, 0, 1.0]]))
-    solve_path(arm, t, r, UR5_Q0)  # the path is feasible: in reach, in limits, not singular
+    r = plane_path(arm, q0, _corner_path(t), XZ)
+    solve_path(arm, t, r, q0)  # the path is feasible: in reach, in limits, not singular
     y, yd, ydd = _ideal(r, T), _ideal(r, T, 1), _ideal(r, T, 2)
     zero = np.zeros(arm.nv)
-    plant = _runtime.UrdfPlant(model, tau_max=zero, q0=UR5_Q0, qd0=zero)
+    plant = _runtime.UrdfPlant(model, tau_max=zero, q0=q0, qd0=zero)
     g1, g2 = -OMEGA**2, -np.sqrt(2.0) * OMEGA
     out = np.empty_like(r)
     for k in range(len(t)):
@@ -349,7 +363,7 @@ def test_ur5_task_space_lines_stay_within_the_optimum_bound() -> None:
         v = model.jacobian(q)[:3] @ qd
         out[k] = p
         u = ydd[k] + g1 * (p - y[k]) + g2 * (v - yd[k])
-        plant.step(model.law_torque(q, qd, u, [0, 1, 2], 4.0, 4.0, UR5_Q0))
+        plant.step(model.law_torque(q, qd, u, [0, 1, 2], -g1, -g2, q0))
     err = np.linalg.norm(out - y, axis=1).max()
     tol = 0.5 * OMEGA * T * np.linalg.norm(r - y, axis=1).max()
     assert err < tol, (err, tol)
