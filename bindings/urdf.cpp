@@ -1,5 +1,5 @@
 // The runtime's URDF arm model (cpp/core urdf_model.hpp) for Python: built from the values of a
-// table's urdf_model section, evaluated by the compiled code, so tests compare what the
+// exported values (docs/arms.md), evaluated by the compiled code, so tests compare what the
 // controller computes with pinocchio and MuJoCo.
 #include <pybind11/eigen.h>
 #include <pybind11/numpy.h>
@@ -172,8 +172,8 @@ class PyUrdfPlant {
 
 void bind_urdf(py::module_& m) {
   py::class_<PyUrdfModel>(m, "UrdfModel",
-                          "The runtime's URDF arm model from a urdf_model section's values "
-                          "(docs/table-format.md); tau = M(q) q'' + b(q, q').")
+                          "The runtime's URDF arm model from its exported values "
+                          "(docs/arms.md); tau = M(q) q'' + b(q, q').")
       .def(py::init<const Array&>(), py::arg("values"))
       .def_property_readonly("nv", &PyUrdfModel::nv)
       .def("inertia", &PyUrdfModel::inertia, py::arg("q"), "M(q), composite rigid bodies")
@@ -189,7 +189,7 @@ void bind_urdf(py::module_& m) {
            py::arg("rows"), py::arg("null_kp"), py::arg("null_kd"), py::arg("q_rest"),
            py::arg("coulomb_velocity") = 0.01,
            "computed torque: joint space (rows = []) a = u; task space a = J+(u - J'q') + N z")
-      .def("values", &PyUrdfModel::values, "the section's values, as read");
+      .def("values", &PyUrdfModel::values, "the exported values, as read");
   py::class_<PyUrdfPlant>(m, "UrdfPlant",
                           "The emulated URDF arm (cpp/emu urdf_plant.hpp): RK4 at the sub-rate, torques "
                           "clamped (tau_max 0: the URDF effort).")

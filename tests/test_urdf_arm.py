@@ -138,7 +138,7 @@ def test_two_link_urdf_matches_the_hand_written_arm() -> None:
         _close(rt.jacobian(q)[[0, 2]], _runtime.arm_jacobian(q, **params), f"#{k}: J")
 
 
-def test_bad_sections_are_refused_with_the_field() -> None:
+def test_bad_exported_models_are_refused_with_the_field() -> None:
     arm = urdf_mod.load_arm(urdf=TWO_LINK, frame="tip")
     v = arm.values()
     cases = {"version": (0, 2.0), "nv": (1, 9.0), "type": (20 + 1, 3.0), "parent": (20 + 0, 0.0)}

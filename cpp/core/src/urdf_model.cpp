@@ -11,7 +11,7 @@ namespace lqtrack {
 
 namespace {
 
-// Section offsets (docs/table-format.md, "urdf_model").
+// Offsets of the exported values (docs/arms.md, "The exported model").
 constexpr int kHdrVersion = 0, kHdrNv = 1, kHdrGravity = 2, kHdrFrameParent = 5, kHdrFrameR = 6,
               kHdrFrameP = 15;
 constexpr int kJParent = 0, kJType = 1, kJAxis = 2, kJR = 5, kJP = 14, kJMass = 17, kJCom = 18,

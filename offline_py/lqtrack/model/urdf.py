@@ -1,6 +1,6 @@
 """URDF arms off-line: the URDF read by pinocchio, reduced to its moving joints, and exported
-as the table's urdf_model section (docs/table-format.md), which the runtime evaluates with its
-own Newton-Euler and composite-body code (cpp/core urdf_model.hpp). pinocchio, and
+as the description of docs/arms.md ("The exported model"), which the runtime evaluates with
+its own Newton-Euler and composite-body code (cpp/core urdf_model.hpp). pinocchio, and
 example-robot-data for robots by name, come with the `arms` extra; without them this module
 refuses with one line saying what to install."""
 
@@ -9,6 +9,7 @@ from __future__ import annotations
 import hashlib
 import os
 import sys
+import xml.etree.ElementTree as ET
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -63,8 +64,6 @@ def robot_defaults(name: str) -> tuple[tuple[str, ...], str]:
 def strip_geometry(text: str) -> str:
     """The URDF without <visual> and <collision> elements: the dynamics need neither, and their
     meshes are files the runtime never reads."""
-    import xml.etree.ElementTree as ET
-
     root = ET.fromstring(text)
     for link in root.iter("link"):
         for tag in ("visual", "collision"):
@@ -91,7 +90,7 @@ class UrdfArm:
         return export_values(self)
 
     def model_hash(self) -> str:
-        """SHA-256 of the exported section's bytes: what plant_model and provenance name."""
+        """SHA-256 of the exported values' float64 bytes: one name for this model."""
         return hashlib.sha256(self.values().astype("<f8").tobytes()).hexdigest()
 
     def limits(self) -> dict[str, np.ndarray]:
@@ -126,7 +125,7 @@ def load_arm(*, urdf: str | os.PathLike[str] | None = None, robot: str | None = 
         raise InputError(f"{where}.urdf: {path}: cannot read ({exc})") from None
     try:
         text = strip_geometry(raw)
-    except Exception as exc:  # xml.etree.ElementTree.ParseError
+    except ET.ParseError as exc:
         raise InputError(f"{where}.urdf: {path}: not XML ({exc})") from None
     try:
         full = pin.buildModelFromXML(text)
@@ -143,6 +142,8 @@ def load_arm(*, urdf: str | os.PathLike[str] | None = None, robot: str | None = 
         ids.append(full.getJointId(name))
     q_lock = pin.neutral(full)
     for name, value in lock_values.items():
+        if name not in locked:
+            raise InputError(f"{where}.lock_values: {name!r} is not a locked joint")
         jid = full.getJointId(name)
         q_lock[full.joints[jid].idx_q] = value
     model = pin.buildReducedModel(full, ids, q_lock) if ids else full
@@ -174,7 +175,7 @@ def _joint_axis(pin: Any, model: Any, jid: int) -> tuple[bool, np.ndarray]:
 
 
 def export_values(arm: UrdfArm) -> np.ndarray:
-    """The urdf_model section: the header, then 33 values per joint (docs/table-format.md)."""
+    """The exported model: the header, then 33 values per joint (docs/arms.md)."""
     pin = _pinocchio()
     m = arm.model
     out = np.zeros(HEADER_VALUES + JOINT_VALUES * m.nv)
@@ -207,5 +208,5 @@ def export_values(arm: UrdfArm) -> np.ndarray:
     if not np.all(np.isfinite(out)):
         k = int(np.argmax(~np.isfinite(out)))
         raise InputError(f"plant.urdf: {arm.source}: a non-finite value in the model "
-                         f"(section value {k}; a joint without <limit>?)")
+                         f"(exported value {k}; a joint without <limit>?)")
     return out

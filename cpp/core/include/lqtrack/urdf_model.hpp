@@ -1,5 +1,5 @@
-// Rigid-body model of a serial (or tree) arm described by a URDF, as the table's `urdf_model`
-// section (id 22, docs/table-format.md) carries it: per joint its parent, type, axis, placement
+// Rigid-body model of a serial (or tree) arm described by a URDF, in the exported form of
+// docs/arms.md ("The exported model"): per joint its parent, type, axis, placement
 // at q = 0 and the inertia of the body it moves. The off-line side exports it from pinocchio's
 // model of the URDF (lqtrack.model.urdf), so the runtime needs no URDF file and no pinocchio.
 //
@@ -21,7 +21,7 @@ namespace lqtrack {
 
 constexpr int kMaxUrdfJoints = kMaxAxes;  // one table axis per joint in joint space
 constexpr int kUrdfHeaderValues = 20;     // version, nv, gravity, frame parent + placement, 2 spare
-constexpr int kUrdfJointValues = 33;      // per joint, the layout in docs/table-format.md
+constexpr int kUrdfJointValues = 33;      // per joint, the layout in docs/arms.md
 constexpr int kUrdfModelVersion = 1;
 
 using Vec3 = Eigen::Vector3d;
@@ -52,12 +52,12 @@ struct UrdfModel {
   UrdfJoint joints[kMaxUrdfJoints];
 };
 
-// Values in the section for a model of nv joints.
+// Exported values for a model of nv joints.
 constexpr std::int64_t urdf_model_values(int nv) {
   return kUrdfHeaderValues + static_cast<std::int64_t>(kUrdfJointValues) * nv;
 }
 
-// Reads and checks the section's values (count of them): version, 1 <= nv <= 8, the count,
+// Reads and checks the exported values (count of them): version, 1 <= nv <= 8, the count,
 // parents before children, types, unit axes, rotations orthonormal, mass > 0, inertia
 // symmetric positive semi-definite, limits ordered. Messages name `<prefix>[index]` and the
 // field. Returns kTableDimensions (layout) or kConfigRange (a value).

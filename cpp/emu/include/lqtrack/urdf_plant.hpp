@@ -1,5 +1,5 @@
 // Emulated URDF arm: M(q) q'' = tau - b(q, q') - f(q') with the arm's model (urdf_model.hpp; the
-// true arm, which may differ from the table's), |tau_i| clamped to the URDF effort limits (or
+// true arm, which may differ from the controller's model), |tau_i| clamped to the URDF effort limits (or
 // tau_max), integrated like the 2-link arm plant: classical RK4 at a sub-rate >= 1 kHz, the
 // torque held over the period. Sensors: q then q' (nv each). True outputs: the frame origin
 // (x, y, z in the base frame).
