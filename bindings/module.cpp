@@ -8,6 +8,7 @@ void bind_core(py::module_& m);
 void bind_table(py::module_& m);
 void bind_plants(py::module_& m);
 void bind_runtime(py::module_& m);
+void bind_io_frame(py::module_& m);
 }  // namespace lqtrack::bindings
 
 PYBIND11_MODULE(_runtime, m) {
@@ -16,4 +17,5 @@ PYBIND11_MODULE(_runtime, m) {
   lqtrack::bindings::bind_table(m);
   lqtrack::bindings::bind_plants(m);
   lqtrack::bindings::bind_runtime(m);
+  lqtrack::bindings::bind_io_frame(m);
 }

@@ -1,12 +1,16 @@
 """The I/O link's frame (docs/io-protocol.md), written here from the document for the tests:
-an independent encoder and decoder, and the two executables started as processes."""
+an independent encoder and decoder, the two executables started as processes, and a lossy
+proxy between them."""
 
 from __future__ import annotations
 
 import json
+import random
 import re
+import socket
 import struct
 import subprocess
+import threading
 import zlib
 from pathlib import Path
 
@@ -51,10 +55,12 @@ def counters(stderr: str, side: str) -> dict:
 
 
 class PlantProcess:
-    """lqtrack-plant on a free loopback port."""
+    """lqtrack-plant (or another plant process: a command as a list) on a free loopback port."""
 
-    def __init__(self, exe: Path | str, plant: Path, *extra: str, env: dict | None = None):
-        self.proc = subprocess.Popen([str(exe), "--plant", str(plant), "--listen",
+    def __init__(self, exe: Path | str | list[str], plant: Path, *extra: str,
+                 env: dict | None = None):
+        cmd = [str(a) for a in exe] if isinstance(exe, list) else [str(exe)]
+        self.proc = subprocess.Popen([*cmd, "--plant", str(plant), "--listen",
                                       "udp://127.0.0.1:0", *extra], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, env=env)
         line = self.proc.stdout.readline()
@@ -72,3 +78,49 @@ class PlantProcess:
         if self.proc.poll() is None:
             self.proc.terminate()
         return self.finish()
+
+
+class LossyProxy:
+    """Forwards datagrams between the controller and the plant, dropping each with probability
+    `loss` (seeded), and records what it delivered."""
+
+    def __init__(self, plant_port: int, loss: float, seed: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.plant = ("127.0.0.1", plant_port)
+        self.rng = random.Random(seed)
+        self.loss = loss
+        self.dropped = {"outputs": 0, "inputs": 0}
+        self.to_plant: list[dict] = []    # outputs frames delivered
+        self.to_ctl: list[dict] = []      # inputs frames delivered
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        """Until it has forwarded the controller's end frame."""
+        controller = None
+        while True:
+            try:
+                data, src = self.sock.recvfrom(2048)
+            except TimeoutError:
+                continue
+            f = parse(data)
+            if src == self.plant:
+                lost = self.rng.random() < self.loss
+                if lost:
+                    self.dropped["inputs"] += 1
+                else:
+                    self.to_ctl.append(f)
+                    self.sock.sendto(data, controller)
+            else:
+                controller = src
+                lost = f["kind"] == OUTPUTS and f["tick"] > 0 and self.rng.random() < self.loss
+                if lost:
+                    self.dropped["outputs"] += 1
+                else:
+                    self.to_plant.append(f)
+                    self.sock.sendto(data, self.plant)
+                if f["kind"] == END:
+                    return

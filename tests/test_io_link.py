@@ -12,7 +12,6 @@ import random
 import socket
 import struct
 import subprocess
-import threading
 
 import numpy as np
 import pytest
@@ -23,6 +22,7 @@ from io_link_support import (
     FRESH,
     INPUTS,
     OUTPUTS,
+    LossyProxy,
     PlantProcess,
     counters,
     frame,
@@ -98,52 +98,6 @@ def test_lockstep_log_is_the_in_process_log_bit_for_bit(tmp_path, kind):
     assert rc == 0, err
     p = counters(err, "plant")
     assert (p["accepted"], p["sent"], p["malformed"], p["foreign"]) == (2 * (N + 1), 2 * N, 0, 0)
-
-
-class LossyProxy:
-    """Forwards datagrams between the controller and the plant, dropping each with probability
-    `loss` (seeded), and records what it delivered."""
-
-    def __init__(self, plant_port: int, loss: float, seed: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
-        self.plant = ("127.0.0.1", plant_port)
-        self.rng = random.Random(seed)
-        self.loss = loss
-        self.dropped = {"outputs": 0, "inputs": 0}
-        self.to_plant: list[dict] = []    # outputs frames delivered
-        self.to_ctl: list[dict] = []      # inputs frames delivered
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        """Until it has forwarded the controller's end frame."""
-        controller = None
-        while True:
-            try:
-                data, src = self.sock.recvfrom(2048)
-            except TimeoutError:
-                continue
-            f = parse(data)
-            if src == self.plant:
-                lost = self.rng.random() < self.loss
-                if lost:
-                    self.dropped["inputs"] += 1
-                else:
-                    self.to_ctl.append(f)
-                    self.sock.sendto(data, controller)
-            else:
-                controller = src
-                lost = f["kind"] == OUTPUTS and f["tick"] > 0 and self.rng.random() < self.loss
-                if lost:
-                    self.dropped["outputs"] += 1
-                else:
-                    self.to_plant.append(f)
-                    self.sock.sendto(data, self.plant)
-                if f["kind"] == END:
-                    return
 
 
 def test_one_percent_frame_loss_is_one_stale_sample_per_lost_frame(tmp_path):

@@ -15,7 +15,7 @@ from lqtrack import __version__
 from lqtrack.errors import EXIT_IO, EXIT_SIGNAL, LqtrackError, OutputError, printable
 
 COMMANDS: tuple[str, ...] = ("inspect", "export", "check", "generate", "run", "report", "demo",
-                             "design", "sweep", "identify")
+                             "design", "sweep", "identify", "plant_mujoco")
 
 
 class _Parser(argparse.ArgumentParser):

@@ -30,6 +30,9 @@ const char kUsage[] =
     "                        is printed as the first line on stdout: `listening on udp://...`\n"
     "  --allow-remote        allow a HOST outside 127.0.0.0/8 (the link has no authentication)\n"
     "  --sessions N          exit after N controller runs have ended (default: until a signal)\n"
+    "  --realtime            pace at real time by the plant's own monotonic clock: the sample of\n"
+    "                        tick k goes out k periods after the session's tick 0, not before\n"
+    "                        (default: lockstep, as fast as the controller asks)\n"
     "  --help                show this help\n"
     "\n"
     "SIGINT, SIGTERM and SIGHUP end it. At exit it prints its link counters as one JSON line on\n"
@@ -49,6 +52,7 @@ int main(int argc, char** argv) {
   const char* plant = nullptr;
   const char* listen = nullptr;
   bool allow_remote = false;
+  bool realtime = false;
   long long sessions = 0;
   bool has_sessions = false;
   char msg[256];
@@ -63,6 +67,10 @@ int main(int argc, char** argv) {
     const char* f = argv[i];
     if (std::strcmp(f, "--allow-remote") == 0) {
       allow_remote = true;
+      continue;
+    }
+    if (std::strcmp(f, "--realtime") == 0) {
+      realtime = true;
       continue;
     }
     const char** slot = std::strcmp(f, "--plant") == 0 ? &plant : std::strcmp(f, "--listen") == 0 ? &listen : nullptr;
@@ -116,6 +124,7 @@ int main(int argc, char** argv) {
   lqtrack::PlantServerOptions o;
   o.sessions = sessions;
   o.stop = &g_signal;
+  o.realtime = realtime;
   server->serve(o);
   lqtrack::print_link_counters(stderr, "plant", server->counters());
   return lqtrack::kExitOk;

@@ -1,5 +1,8 @@
 #include "lqtrack/plant_server.hpp"
 
+#include <time.h>
+
+#include <cerrno>
 #include <cmath>
 #include <cstring>
 
@@ -40,6 +43,17 @@ bool PlantServer::start_session(const Frame& f, Error& err) {
   active_ = true;
   std::memset(y_, 0, sizeof y_);
   return true;
+}
+
+void PlantServer::pace(std::int64_t tick) const {
+  // An absolute deadline from the tick count: a late tick does not shift the later ones.
+  const std::int64_t due = start_ns_ + std::llround(static_cast<double>(tick) * period_ * 1e9);
+  timespec ts{};
+  ts.tv_sec = static_cast<time_t>(due / 1000000000);
+  ts.tv_nsec = static_cast<long>(due % 1000000000);
+  while (clock_nanosleep(CLOCK_MONOTONIC, TIMER_ABSTIME, &ts, nullptr) == EINTR) {
+    if (stop_ != nullptr && *stop_ != 0) return;
+  }
 }
 
 void PlantServer::reply(std::int64_t tick) {
@@ -90,6 +104,7 @@ void PlantServer::handle(const std::uint8_t* data, std::size_t size, const socka
     }
     peer_ = from;
     last_valid_ns_ = monotonic_ns();
+    start_ns_ = last_valid_ns_;
     ++c_.accepted;
     reply(0);
     return;
@@ -125,10 +140,13 @@ void PlantServer::handle(const std::uint8_t* data, std::size_t size, const socka
   io.write(f.value);
   io.advance();
   tick_ = f.tick;
+  if (realtime_) pace(tick_);
   reply(tick_);
 }
 
 void PlantServer::serve(const PlantServerOptions& o) {
+  realtime_ = o.realtime;
+  stop_ = o.stop;
   const auto stopped = [&o] { return o.stop != nullptr && *o.stop != 0; };
   while (!stopped() && (o.sessions == 0 || sessions_ < o.sessions)) {
     // A controller that vanished without its end frame frees the plant after kSessionIdleNs.

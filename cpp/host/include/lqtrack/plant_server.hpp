@@ -8,6 +8,9 @@
 // the controller's end frame, or after kSessionIdleNs without a valid frame; the next tick-0
 // frame, from any loopback sender, starts the next one with the plant restarted, so one server
 // runs a controller's consecutive runs bit for bit.
+// Paced (PlantServerOptions::realtime), the plant keeps its own clock: the sample of tick k is
+// sent no earlier than k periods after the session's tick 0 on CLOCK_MONOTONIC, so the plant
+// sets a lockstep controller's pace; the samples themselves are the lockstep ones.
 #pragma once
 
 #include <csignal>
@@ -27,6 +30,7 @@ constexpr std::int64_t kSessionIdleNs = 5000000000;  // 5 s
 struct PlantServerOptions {
   std::int64_t sessions = 0;  // end after this many sessions (0: until stopped)
   const volatile std::sig_atomic_t* stop = nullptr;  // non-zero: end at the next datagram or 0.1 s
+  bool realtime = false;  // pace the replies at real time by the plant's own clock
 };
 
 class PlantServer {
@@ -45,12 +49,16 @@ class PlantServer {
   void handle(const std::uint8_t* data, std::size_t size, const sockaddr_in& from);
   bool start_session(const Frame& f, Error& err);
   void reply(std::int64_t tick);
+  void pace(std::int64_t tick) const;  // sleeps until tick's instant on the plant's clock
 
   RunConfig cfg_;
   EmulatedHardware hw_;
   UdpSocket sock_;
   bool active_ = false;
   std::int64_t last_valid_ns_ = 0;
+  std::int64_t start_ns_ = 0;  // the monotonic instant of the session's tick 0
+  bool realtime_ = false;
+  const volatile std::sig_atomic_t* stop_ = nullptr;
   sockaddr_in peer_{};
   std::uint32_t session_ = 0;
   std::uint64_t last_seq_ = 0, seq_ = 0;

@@ -1,0 +1,98 @@
+"""`lqtrack plant-mujoco --plant PLANT.toml (--mjcf FILE | --urdf FILE) --listen URL`: an arm
+simulated by MuJoCo served over the I/O link to `lqtrack-controller --io`, as lqtrack-plant
+serves the built-in emulation (docs/arms.md, "MuJoCo plant"; docs/io-protocol.md)."""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+
+import numpy as np
+
+from lqtrack.plant.card import PlantFile, read_plant_file
+
+
+class _Arm:
+    """The MuJoCo arm with PLANT.toml's initial state and torque limits."""
+
+    def __init__(self, arm, pf: PlantFile):
+        self.arm, self.pf = arm, pf
+
+    def set_period(self, T: float) -> None:
+        self.arm.set_period(T)
+
+    def reset(self) -> None:
+        self.arm.reset(self.pf.q0, self.pf.qd0)
+
+    def step(self, u: np.ndarray) -> None:
+        self.arm.step(np.clip(u, -self.pf.tau_max, self.pf.tau_max))
+
+    def sense(self) -> np.ndarray:
+        return self.arm.sense()
+
+    def true_outputs(self) -> np.ndarray:
+        return self.arm.true_outputs()
+
+
+def serve(args: argparse.Namespace) -> int:
+    from lqtrack.plant.link import PlantLink, bind
+    from lqtrack.plant.mujoco_plant import MujocoArm, load_model
+
+    pf = read_plant_file(args.plant)
+    model = load_model(mjcf=args.mjcf, urdf=args.urdf)
+    arm = MujocoArm(model, args.frame, joints=pf.outputs, truth=2)
+    arm.set_period(1.0 / pf.rate_hz)  # refused here, before listening, if the steps misfit
+    sock = bind(args.listen, args.allow_remote)
+    link = PlantLink(sock, _Arm(arm, pf), pf.card, outputs=pf.outputs, inputs=pf.inputs,
+                     dropout_limit=pf.dropout_limit, realtime=args.realtime)
+    host, port = sock.getsockname()
+    print(f"listening on udp://{host}:{port}", flush=True)
+    stop: list[int] = []
+    old = {s: signal.signal(s, lambda n, _f: stop.append(n))
+           for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
+    try:
+        link.serve(args.sessions, stopped=lambda: bool(stop))
+    finally:
+        for s, h in old.items():
+            signal.signal(s, h)
+        sock.close()
+        print(link.counters_line(), file=sys.stderr, flush=True)
+    return 0
+
+
+def _count(text: str) -> int:
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r}: expected a count >= 1")
+    return n
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "plant-mujoco", help="serve an arm simulated by MuJoCo over the I/O link",
+        description="Serve the arm of an MJCF or URDF, simulated by MuJoCo, with the card of "
+        "PLANT.toml, to one lqtrack-controller --io over UDP (docs/io-protocol.md), in lockstep "
+        "or paced at real time. The address is printed as the first line on stdout: "
+        "`listening on udp://...`; the link counters as one JSON line on stderr at exit.")
+    p.add_argument("--plant", metavar="PLANT.toml", required=True,
+                   help="the card, the initial state and the torque limits (as the controller's)")
+    model = p.add_mutually_exclusive_group(required=True)
+    model.add_argument("--mjcf", metavar="FILE", help="the arm as a MuJoCo XML model")
+    model.add_argument("--urdf", metavar="FILE",
+                       help="the arm as a URDF (its meshes are not loaded)")
+    p.add_argument("--listen", metavar="URL", required=True,
+                   help="udp://HOST:PORT to listen on; PORT 0 picks a free port")
+    p.add_argument("--frame", default="tip", metavar="NAME",
+                   help="site or body whose x, y are the true outputs (default: tip)")
+    p.add_argument("--allow-remote", action="store_true",
+                   help="allow a HOST outside 127.0.0.0/8 (the link has no authentication)")
+    p.add_argument("--sessions", type=_count, default=0, metavar="N",
+                   help="exit after N controller runs have ended (default: until a signal)")
+    p.add_argument("--realtime", action="store_true",
+                   help="pace at real time by the plant's own monotonic clock (default: "
+                   "lockstep)")
+    p.set_defaults(func=serve)
