@@ -5,7 +5,8 @@ examples/arm2.xml over the I/O link (docs/io-protocol.md) to the compiled lqtrac
   tip Jacobian (mj_jacSite) equal the hand-written model's (the bindings) on random
   configurations to 1e-9 relative.
 - The §5 path (examples/arm.toml, run lq) against MuJoCo and against the built-in emulator:
-  both contour errors are reported, MuJoCo's lies within the bound docs/arms.md argues.
+  both contour errors are reported, MuJoCo's lies within the bound docs/arms.md argues; with
+  MuJoCo's semi-implicit Euler instead of RK4, within the first-order bound of that integrator.
 - 1 % frame loss: one stale sample per lost frame, never a wrong value, as with lqtrack-plant.
 - Paced (--realtime): 100 ticks at 100 Hz take at least 0.99 s, and give the lockstep log.
 """
@@ -89,45 +90,93 @@ def test_mjcf_is_the_hand_written_arm(arm):
         assert np.all(jac[2] == 0.0)  # the arm stays in its plane
 
 
+def _loop_l1(num: list[float]) -> float:
+    """||h||_1 of num(s) / (s^2 - g2 s - g1): the §4 loop of each task-space axis, its gains in
+    closed form from the weights (g1 = -sqrt(q/p), g2 = -sqrt(2 sqrt(q/p)))."""
+    from scipy import signal
+
+    w2 = np.sqrt(JOB.weights["Q"] / JOB.weights["P"])
+    g1, g2 = -w2, -np.sqrt(2 * w2)
+    tt = np.linspace(0.0, 5.0, 50001)  # the loop's 10 rad/s response has died out by 5 s
+    _, h = signal.impulse((num, [1.0, -g2, -g1]), T=tt)
+    return float(np.sum(np.abs(h)) * (tt[1] - tt[0]))
+
+
+def _path_terms(log, kw: dict) -> dict:
+    """From the emulator's log: q (every tick), q' and q'' by central differences, and along
+    the path max ||J||_2, max cond M, min eigenvalue of M and max |n(q, q')|."""
+    q = np.stack([log["q0"], log["q1"]], axis=1)
+    qd = (q[2:] - q[:-2]) / (2 * JOB.T)
+    qdd = np.diff(q, 2, axis=0) / JOB.T**2
+    Ms = [_runtime.arm_inertia(qk, **kw) for qk in q[1:-1]]
+    return {"qdd": float(np.linalg.norm(qdd, axis=1).max()),
+            "J": max(np.linalg.norm(_runtime.arm_jacobian(qk, **kw), 2) for qk in q),
+            "cond": max(np.linalg.cond(M) for M in Ms),
+            "lmin": min(np.linalg.eigvalsh(M)[0] for M in Ms),
+            "n": max(np.linalg.norm(_runtime.arm_bias(qk, vk, **kw))
+                     for qk, vk in zip(q[1:-1], qd, strict=True))}
+
+
+def _compare(arm, there: Path, tmp_path: Path, label: str) -> tuple[float, float]:
+    """Both runs measured by `lqtrack report`; returns (|contour max difference|, max tip
+    difference) and prints both contour errors."""
+    here = read_log(arm["here"])
+    other = read_log(there)
+    assert len(other["t"]) == len(here["t"]) and not np.any(other["fault_code"])
+    emu = report([arm["here"]], tmp_path / "emu", figures=False, html=False)["runs"]["arm/lq"]
+    mj = report([there], tmp_path / "mj", figures=False, html=False)["runs"]["arm/lq"]
+    ce, cm = emu["contour_error"], mj["contour_error"]
+    tip = np.hypot(other["ytrue0"] - here["ytrue0"], other["ytrue1"] - here["ytrue1"]).max()
+    print(f"\n§5 path, contour error max / rms: emulator {ce['max'] * 1e3:.6f} / "
+          f"{ce['rms'] * 1e3:.6f} mm, {label} {cm['max'] * 1e3:.6f} / {cm['rms'] * 1e3:.6f} mm; "
+          f"tip difference max {tip:.3e} m")
+    return abs(cm["max"] - ce["max"]), float(tip)
+
+
 def test_section5_path_on_mujoco_within_the_documented_bound(arm, tmp_path):
     c, p = arm["controller"], arm["plant_counters"]
-    here, there = read_log(arm["here"]), read_log(arm["there"])
-    N = len(here["t"])
-    assert len(there["t"]) == N
+    N = len(read_log(arm["here"])["t"])
     assert (c["accepted"], c["timeouts"], c["malformed"]) == (N, 0, 0)
     assert (p["accepted"], p["malformed"], p["foreign"], p["duplicate"]) == (N + 1, 0, 0, 0)
-    assert not np.any(there["fault_code"])
-    emu = report([arm["here"]], tmp_path / "emu", figures=False, html=False)["runs"]["arm/lq"]
-    mj = report([arm["there"]], tmp_path / "mj", figures=False, html=False)["runs"]["arm/lq"]
-    ce, cm = emu["contour_error"]["max"], mj["contour_error"]["max"]
-    re, rm = emu["contour_error"]["rms"], mj["contour_error"]["rms"]
-    print(f"\n§5 path, contour error max: emulator {ce * 1e3:.6f} mm, MuJoCo {cm * 1e3:.6f} mm; "
-          f"rms {re * 1e3:.6f} / {rm * 1e3:.6f} mm")
-    # The bound of docs/arms.md: the two plants integrate the same contact-free, undamped
-    # dynamics (1) with RK4 at the same step; their right-hand sides differ by the models'
-    # disagreement, at most eps = 1e-9 relative (test above). Under computed torque the joint
-    # error e obeys e'' = g2 e' + g1 e + da with |da| <= 2 eps cond(M) |q''| (+ the bias's
-    # share), so |e| <= ||H||_1 max|da|, H(s) = 1 / (s^2 - g2 s - g1); the tip moves by at most
-    # (l1 + l2) |e|, and a contour error (a distance to a set) by no more than the tip.
-    q = np.stack([here["q0"], here["q1"]], axis=1)  # the joint angles the log records
-    qdd = np.diff(q, 2, axis=0) / JOB.T**2
-    kw = _model_params(arm["params"])
-    cond = max(np.linalg.cond(_runtime.arm_inertia(qk, **kw)) for qk in q[::10])
-    tau_scale = max(np.linalg.norm(_runtime.arm_bias(qk, np.zeros(2), **kw)) for qk in q[::10])
-    M_min = min(np.linalg.eigvalsh(_runtime.arm_inertia(qk, **kw))[0] for qk in q[::10])
+    dc, tip = _compare(arm, arm["there"], tmp_path, "MuJoCo RK4")
+    # docs/arms.md: the same contact-free, undamped dynamics (1), RK4 at the same step; the
+    # right-hand sides differ by the models' disagreement, eps = 1e-9 relative at most (the test
+    # above): |da| <= eps cond(M) |q''| + eps |n| / lambda_min(M). The tip error of the task-space
+    # loop obeys e'' = g2 e' + g1 e + J da, so |e| <= ||1 / (s^2 - g2 s - g1)||_1 ||J|| max |da|;
+    # a contour error (a distance to a fixed path) moves by no more than the tip.
+    k = _path_terms(read_log(arm["here"]), _model_params(arm["params"]))
     eps = 1e-9
-    da = 2 * eps * cond * np.abs(qdd).max() + 2 * eps * tau_scale / M_min
-    g1, g2 = -np.sqrt(JOB.weights["Q"] / JOB.weights["P"]), -np.sqrt(2 * np.sqrt(
-        JOB.weights["Q"] / JOB.weights["P"]))
-    from scipy import signal as sig
-    tt = np.linspace(0.0, 5.0, 50001)
-    _, h = sig.impulse(([1.0], [1.0, -g2, -g1]), T=tt)
-    h1 = float(np.sum(np.abs(h)) * (tt[1] - tt[0]))
-    bound = (kw["l1"] + kw["l2"]) * h1 * da
-    tip = np.stack([there["ytrue0"] - here["ytrue0"], there["ytrue1"] - here["ytrue1"]], axis=1)
-    print(f"tip difference max {np.linalg.norm(tip, axis=1).max():.3e} m, bound {bound:.3e} m")
-    assert abs(cm - ce) <= bound
-    assert np.linalg.norm(tip, axis=1).max() <= bound
+    da = eps * k["cond"] * k["qdd"] + eps * k["n"] / k["lmin"]
+    bound = _loop_l1([1.0]) * k["J"] * da
+    print(f"bound {bound:.3e} m")
+    assert tip <= bound
+    assert dc <= bound
+
+
+def test_section5_path_on_mujoco_euler_within_the_first_order_bound(arm, tmp_path):
+    # MuJoCo's semi-implicit Euler instead (its default integrator): the position advances
+    # with the new velocity, as if the velocity were q' + h q'' / 2. A velocity error d on the
+    # loop's position gives the tip error (s - g2) / (s^2 - g2 s - g1) J d, so to first order in
+    # h: |e| <= ||(s - g2) / (s^2 - g2 s - g1)||_1 ||J|| h max |q''| / 2 (docs/arms.md).
+    text = MJCF.read_text()
+    assert 'integrator="RK4"' in text
+    xml = tmp_path / "arm2_euler.xml"
+    xml.write_text(text.replace('integrator="RK4"', 'integrator="Euler"'))
+    there = tmp_path / "mujoco" / "arm-lq.log.csv"
+    there.parent.mkdir()
+    shutil.copy(arm["here"].with_name("arm-lq.run.json"), there.parent / "arm-lq.run.json")
+    server = PlantProcess(LQTRACK, arm["plant"], "--mjcf", str(xml), "--sessions", "1")
+    run_controller(arm["tables"], arm["plant"], there, duration=JOB.duration,
+                   extra=["--io", server.url])
+    assert server.finish()[0] == 0
+    dc, tip = _compare(arm, there, tmp_path, "MuJoCo Euler")
+    h = float(mujoco.MjModel.from_xml_path(str(xml)).opt.timestep)
+    k = _path_terms(read_log(arm["here"]), _model_params(arm["params"]))
+    w2 = np.sqrt(JOB.weights["Q"] / JOB.weights["P"])
+    bound = _loop_l1([1.0, np.sqrt(2 * w2)]) * k["J"] * h * k["qdd"] / 2
+    print(f"first-order bound {bound:.3e} m")
+    assert tip <= bound
+    assert dc <= bound
 
 
 def test_one_percent_frame_loss_against_mujoco(arm, tmp_path):
