@@ -229,6 +229,72 @@ def test_paced_mujoco_plant_takes_real_time_and_gives_the_lockstep_log(arm, tmp_
         assert np.array_equal(paced[name], lockstep[name][:100]), name
 
 
+URDF = """<robot name="arm2">
+  <link name="base"/>
+  <link name="link1">
+    <inertial><origin xyz="{lc1} 0 0"/><mass value="{m1}"/>
+      <inertia ixx="1e-6" iyy="{I1}" izz="{I1}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <visual><geometry><mesh filename="package://absent/link1.stl"/></geometry></visual>
+  </link>
+  <link name="link2">
+    <inertial><origin xyz="{lc2} 0 0"/><mass value="{m2}"/>
+      <inertia ixx="1e-6" iyy="{I2}" izz="{I2}" ixy="0" ixz="0" iyz="0"/></inertial>
+    <collision><geometry><mesh filename="package://absent/link2.stl"/></geometry></collision>
+  </link>
+  <link name="tip"/>
+  <joint name="q1" type="continuous"><parent link="base"/><child link="link1"/>
+    <axis xyz="0 0 1"/></joint>
+  <joint name="q2" type="continuous"><parent link="link1"/><child link="link2"/>
+    <origin xyz="{l1} 0 0"/><axis xyz="0 0 1"/></joint>
+  <joint name="tip_fixed" type="fixed"><parent link="link2"/><child link="tip"/>
+    <origin xyz="{l2} 0 0"/></joint>
+</robot>
+"""
+
+
+def test_urdf_arm_loads_without_its_meshes_and_is_the_same_arm(arm, tmp_path):
+    from lqtrack.plant.mujoco_plant import MujocoArm, load_model, set_options
+
+    kw = _model_params(arm["params"])
+    path = tmp_path / "arm2.urdf"
+    path.write_text(URDF.format(**{k: repr(v) for k, v in kw.items()}))
+    m = load_model(urdf=path)  # the mesh files do not exist: they are never read
+    set_options(m, 0.001, "RK4")
+    plant = MujocoArm(m, "tip", joints=2, truth=2)  # a fixed joint's link stays a body
+    plant.set_period(JOB.T)
+    assert plant.substeps == 10
+    rng = np.random.default_rng(5)
+    for _ in range(50):
+        q, qd = rng.uniform(-np.pi, np.pi, 2), rng.uniform(-5.0, 5.0, 2)
+        plant.reset(q, qd)
+        M = np.zeros((2, 2))
+        mujoco.mj_fullM(m, plant.data, M)
+        # a URDF's gravity is MuJoCo's, along -z: normal to this arm's plane, no joint torque
+        flat = {**kw, "g": 0.0}
+        for mj, ours in ((M, _runtime.arm_inertia(q, **flat)),
+                         (-plant.data.qfrc_bias, _runtime.arm_bias(q, qd, **flat)),
+                         (plant.true_outputs(), _runtime.arm_tip(q, **flat))):
+            assert np.linalg.norm(mj - ours) <= 1e-9 * np.linalg.norm(ours)
+
+
+def test_ur5_of_example_robot_data_loads_in_mujoco():
+    import cmeel  # example-robot-data's URDFs are under the cmeel prefix (beside the package)
+
+    urdf = (Path(cmeel.__file__).resolve().parents[1] / "cmeel.prefix" / "share"
+            / "example-robot-data" / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf")
+    if not urdf.is_file():
+        pytest.skip("example-robot-data (the [arms] extra) is not installed")
+    from lqtrack.plant.mujoco_plant import MujocoArm, load_model
+
+    m = load_model(urdf=urdf)  # its meshes are not read
+    plant = MujocoArm(m, "tool0", joints=6, truth=3)
+    plant.reset(np.zeros(6), np.zeros(6))
+    # UR5 at zero angles, from the URDF's joint origins: the tool flange out along x by the
+    # upper arm and forearm (0.425 + 0.39225), aside by 0.13585 - 0.1197 + 0.093 + 0.0823, and
+    # the shoulder height less the wrist 2 offset (0.089159 - 0.09465)
+    np.testing.assert_allclose(plant.true_outputs(), [0.81725, 0.19145, -0.005491], atol=1e-9)
+
+
 @pytest.mark.parametrize("args, expected", [
     (["--mjcf", "missing.xml"], "missing.xml: --mjcf: no such file"),
     (["--mjcf", "bad.xml"], "bad.xml: --mjcf: MuJoCo refused the model"),

@@ -11,6 +11,7 @@ import sys
 import numpy as np
 
 from lqtrack.plant.card import PlantFile, read_plant_file
+from lqtrack.plant.mujoco_plant import INTEGRATORS
 
 
 class _Arm:
@@ -37,10 +38,11 @@ class _Arm:
 
 def serve(args: argparse.Namespace) -> int:
     from lqtrack.plant.link import PlantLink, bind
-    from lqtrack.plant.mujoco_plant import MujocoArm, load_model
+    from lqtrack.plant.mujoco_plant import MujocoArm, load_model, set_options
 
     pf = read_plant_file(args.plant)
     model = load_model(mjcf=args.mjcf, urdf=args.urdf)
+    set_options(model, args.timestep, args.integrator)
     arm = MujocoArm(model, args.frame, joints=pf.outputs, truth=2)
     arm.set_period(1.0 / pf.rate_hz)  # refused here, before listening, if the steps misfit
     sock = bind(args.listen, args.allow_remote)
@@ -88,6 +90,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="udp://HOST:PORT to listen on; PORT 0 picks a free port")
     p.add_argument("--frame", default="tip", metavar="NAME",
                    help="site or body whose x, y are the true outputs (default: tip)")
+    p.add_argument("--timestep", type=float, metavar="S",
+                   help="MuJoCo's step in s, instead of the model's (it must divide the control "
+                   "period; a URDF's default is MuJoCo's 0.002)")
+    p.add_argument("--integrator", choices=INTEGRATORS,
+                   help="MuJoCo's integrator, instead of the model's (a URDF's default: Euler)")
     p.add_argument("--allow-remote", action="store_true",
                    help="allow a HOST outside 127.0.0.0/8 (the link has no authentication)")
     p.add_argument("--sessions", type=_count, default=0, metavar="N",

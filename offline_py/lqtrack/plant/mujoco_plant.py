@@ -62,6 +62,20 @@ def load_model(mjcf: str | Path | None = None, urdf: str | Path | None = None):
         raise InputError(f"{path}: {flag}: MuJoCo refused the model: {reason}") from None
 
 
+INTEGRATORS = ("Euler", "RK4", "implicit", "implicitfast")
+
+
+def set_options(model, timestep: float | None = None, integrator: str | None = None) -> None:
+    """Overrides the model's timestep (s) and integrator: a URDF has no <option> of its own."""
+    mujoco = import_mujoco()
+    if timestep is not None:
+        if not (math.isfinite(timestep) and timestep > 0.0):
+            raise InputError(f"--timestep {timestep!r}: expected a step in seconds > 0")
+        model.opt.timestep = timestep
+    if integrator is not None:
+        model.opt.integrator = getattr(mujoco.mjtIntegrator, f"mjINT_{integrator.upper()}")
+
+
 class MujocoArm:
     """One arm in MuJoCo: reset to (q0, q'0), step a control period with torques held, sense."""
 
