@@ -124,3 +124,37 @@ class LossyProxy:
                     self.sock.sendto(data, self.plant)
                 if f["kind"] == END:
                     return
+
+
+def mutants(rng: random.Random, good: bytes, session: int, seq: int, tick: int, kind: int,
+             n: int, nt: int):
+    """(datagram, the counter it must land in) for one burst: every class of bad frame the
+    document lists. seq is above every sequence number the victim has accepted."""
+    def valid(**kw):
+        args = dict(kind=kind, session=session, seq=seq, tick=tick,
+                    values=[0.5] * n, truth=[0.25] * nt, flags=FRESH if kind == INPUTS else 0)
+        args.update(kw)
+        k, s, q, t = args.pop("kind"), args.pop("session"), args.pop("seq"), args.pop("tick")
+        return frame(k, s, q, t, **args)
+
+    out = []
+    for _ in range(rng.randrange(8, 24)):  # random bytes, any length (0 included)
+        out.append((rng.randbytes(rng.randrange(0, 1200)), "malformed"))
+    for _ in range(rng.randrange(8, 24)):  # one bit flipped anywhere: the CRC (or an earlier check)
+        b = bytearray(good)
+        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        out.append((bytes(b), "malformed"))
+    out.append((good[:-1], "malformed"))                            # truncated
+    out.append((good + b"\0", "malformed"))                         # trailing byte
+    out.append((reseal(good[:4] + b"\x02\x00" + good[6:]), "malformed"))  # version 2
+    out.append((valid(values=[float("nan")] * n), "malformed"))
+    out.append((valid(values=[float("inf")] + [0.0] * (n - 1)), "malformed"))
+    out.append((valid(period=float("nan")), "malformed"))
+    out.append((valid(values=[0.5] * (n + 1)), "malformed"))        # another channel count
+    out.append((valid(kind=INPUTS if kind == OUTPUTS else OUTPUTS,
+                      truth=[] if kind == INPUTS else [0.0] * nt), "malformed"))  # wrong direction
+    out.append((valid(flags=0x80), "malformed"))                    # an unknown flag bit
+    out.append((valid(session=0), "malformed"))
+    out.append((struct.pack("<I", 0) + good[4:], "malformed"))      # magic
+    out.append((valid(session=session ^ 0x5A5A5A5A), "foreign"))    # another session
+    return out

@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import random
 import socket
-import struct
 import subprocess
 
 import numpy as np
@@ -26,8 +25,8 @@ from io_link_support import (
     PlantProcess,
     counters,
     frame,
+    mutants,
     parse,
-    reseal,
 )
 from lqtrack.run.runner import find_controller, read_log
 from lqtrack.tables import Tables
@@ -138,40 +137,6 @@ def test_one_percent_frame_loss_is_one_stale_sample_per_lost_frame(tmp_path):
 
 # --- hostile peers -----------------------------------------------------------------------------
 
-def _mutants(rng: random.Random, good: bytes, session: int, seq: int, tick: int, kind: int,
-             n: int, nt: int):
-    """(datagram, the counter it must land in) for one burst: every class of bad frame the
-    document lists. seq is above every sequence number the victim has accepted."""
-    def valid(**kw):
-        args = dict(kind=kind, session=session, seq=seq, tick=tick,
-                    values=[0.5] * n, truth=[0.25] * nt, flags=FRESH if kind == INPUTS else 0)
-        args.update(kw)
-        k, s, q, t = args.pop("kind"), args.pop("session"), args.pop("seq"), args.pop("tick")
-        return frame(k, s, q, t, **args)
-
-    out = []
-    for _ in range(rng.randrange(8, 24)):  # random bytes, any length (0 included)
-        out.append((rng.randbytes(rng.randrange(0, 1200)), "malformed"))
-    for _ in range(rng.randrange(8, 24)):  # one bit flipped anywhere: the CRC (or an earlier check)
-        b = bytearray(good)
-        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
-        out.append((bytes(b), "malformed"))
-    out.append((good[:-1], "malformed"))                            # truncated
-    out.append((good + b"\0", "malformed"))                         # trailing byte
-    out.append((reseal(good[:4] + b"\x02\x00" + good[6:]), "malformed"))  # version 2
-    out.append((valid(values=[float("nan")] * n), "malformed"))
-    out.append((valid(values=[float("inf")] + [0.0] * (n - 1)), "malformed"))
-    out.append((valid(period=float("nan")), "malformed"))
-    out.append((valid(values=[0.5] * (n + 1)), "malformed"))        # another channel count
-    out.append((valid(kind=INPUTS if kind == OUTPUTS else OUTPUTS,
-                      truth=[] if kind == INPUTS else [0.0] * nt), "malformed"))  # wrong direction
-    out.append((valid(flags=0x80), "malformed"))                    # an unknown flag bit
-    out.append((valid(session=0), "malformed"))
-    out.append((struct.pack("<I", 0) + good[4:], "malformed"))      # magic
-    out.append((valid(session=session ^ 0x5A5A5A5A), "foreign"))    # another session
-    return out
-
-
 def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sanitizer_build):
     exe = sanitizer_build / "lqtrack-controller"
     ticks = 2400
@@ -197,7 +162,7 @@ def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sani
         y = 1e-3 * k + 1e-6 * rng.random()
         seq += 1
         good = frame(INPUTS, session, seq, k, [y], [y], flags=FRESH)  # the answer, if any
-        burst = _mutants(rng, good, session, seq, k, INPUTS, 1, 1)
+        burst = mutants(rng, good, session, seq, k, INPUTS, 1, 1)
         if history:  # a replay of an accepted frame
             burst.append((rng.choice(history), "duplicate"))
         seq += 1  # a frame of another tick, its sequence number above the answer's
@@ -255,7 +220,7 @@ def test_hostile_controller_never_gets_a_bad_frame_into_the_plant(tmp_path, sani
             seq += 1
             good = frame(OUTPUTS, sid, seq, k, u)
             if hostile and k > 0:
-                burst = _mutants(rng, good, sid, seq, k, OUTPUTS, 2, 0)
+                burst = mutants(rng, good, sid, seq, k, OUTPUTS, 2, 0)
                 burst.append((rng.choice(history), "duplicate"))
                 burst.append((frame(OUTPUTS, sid, seq, k - 1, u), "out_of_order"))
                 burst.append((frame(OUTPUTS, sid, seq, k + 10, u), "out_of_order"))  # a jump

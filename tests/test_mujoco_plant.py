@@ -8,12 +8,16 @@ examples/arm2.xml over the I/O link (docs/io-protocol.md) to the compiled lqtrac
   both contour errors are reported, MuJoCo's lies within the bound docs/arms.md argues; with
   MuJoCo's semi-implicit Euler instead of RK4, within the first-order bound of that integrator.
 - 1 % frame loss: one stale sample per lost frame, never a wrong value, as with lqtrack-plant.
+- A hostile controller's random and mutated datagrams (every class of bad frame) never move
+  the plant, and its counters equal the attacker's tally.
 - Paced (--realtime): 100 ticks at 100 Hz take at least 0.99 s, and give the lockstep log.
 """
 
 from __future__ import annotations
 
+import random
 import shutil
+import socket
 import subprocess
 import sys
 import time
@@ -23,7 +27,17 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from io_link_support import OUTPUTS, LossyProxy, PlantProcess, counters
+from io_link_support import (
+    END,
+    INPUTS,
+    OUTPUTS,
+    LossyProxy,
+    PlantProcess,
+    counters,
+    frame,
+    mutants,
+    parse,
+)
 from lqtrack import _runtime
 from lqtrack.demo import job_path
 from lqtrack.job.jobs import load_job
@@ -214,6 +228,57 @@ def test_one_percent_frame_loss_against_mujoco(arm, tmp_path):
             assert np.array_equal(f["values"], u[f["tick"] - 1])
 
 
+def test_hostile_controller_never_gets_a_bad_frame_into_the_mujoco_plant(arm):
+    ticks = 150
+
+    def session(hostile: bool):
+        """One session against a fresh plant process: its replies and its counters."""
+        server = PlantProcess(LQTRACK, arm["plant"], "--mjcf", str(MJCF), "--sessions", "1")
+        sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(30)
+        other = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)  # another sender
+        other.bind(("127.0.0.1", 0))
+        dest = ("127.0.0.1", server.port)
+        rng, urng = random.Random(31), random.Random(8)  # the attack's, the torques'
+        tally = dict.fromkeys(("malformed", "foreign", "duplicate", "out_of_order"), 0)
+        sid, seq, replies, history = 0x5EED1234, 0, [], []
+        for k in range(ticks):
+            u = [urng.uniform(-5, 5), urng.uniform(-5, 5)]
+            seq += 1
+            good = frame(OUTPUTS, sid, seq, k, u)
+            if hostile and k > 0:
+                burst = mutants(rng, good, sid, seq, k, OUTPUTS, 2, 0)
+                burst.append((rng.choice(history), "duplicate"))
+                burst.append((frame(OUTPUTS, sid, seq, k - 1, u), "out_of_order"))
+                burst.append((frame(OUTPUTS, sid, seq, k + 10, u), "out_of_order"))  # a jump
+                burst.append((good, "other sender"))
+                rng.shuffle(burst)
+                for dgram, where in burst:
+                    if where == "other sender":
+                        other.sendto(dgram, dest)
+                        tally["foreign"] += 1
+                    else:
+                        sock.sendto(dgram, dest)
+                        tally[where] += 1
+            sock.sendto(good, dest)
+            history.append(good)
+            f = parse(sock.recvfrom(2048)[0])
+            assert (f["kind"], f["tick"], f["session"]) == (INPUTS, k, sid)
+            replies.append(f["values"] + f["truth"])
+        sock.sendto(frame(END, sid, seq + 1, ticks - 1), dest)
+        rc, err = server.finish()
+        assert rc == 0, err[-3000:]
+        return np.array(replies), counters(err, "plant"), tally
+
+    clean, _, _ = session(hostile=False)
+    attacked, c, tally = session(hostile=True)
+    assert sum(tally.values()) > 5_000
+    assert {k: c[k] for k in tally} == tally
+    assert c["accepted"] == ticks + 1
+    assert np.array_equal(attacked, clean)  # no bad frame moved the plant
+
+
 def test_paced_mujoco_plant_takes_real_time_and_gives_the_lockstep_log(arm, tmp_path):
     server = PlantProcess(LQTRACK, arm["plant"], "--mjcf", str(MJCF), "--sessions", "1",
                           "--realtime")
@@ -297,13 +362,9 @@ def test_ur5_of_example_robot_data_loads_in_mujoco():
 
 @pytest.mark.parametrize("args, expected", [
     (["--mjcf", "missing.xml"], "missing.xml: --mjcf: no such file"),
-    (["--mjcf", "bad.xml"], "bad.xml: --mjcf: MuJoCo refused the model"),
-    (["--mjcf", str(MJCF), "--frame", "hand"], "--frame 'hand': the MuJoCo model has no site"),
     (["--mjcf", str(MJCF), "--listen", "udp://10.1.2.3:4000"], "not a loopback address"),
 ])
 def test_bad_input_is_one_line(arm, tmp_path, args, expected):
-    (tmp_path / "bad.xml").write_text("<mujoco><worldbody><body><joint type='hinge'/>"
-                                      "</body></worldbody></mujoco>\n")
     if "--listen" not in args:
         args = [*args, "--listen", "udp://127.0.0.1:0"]
     proc = subprocess.run([*LQTRACK, "--plant", str(arm["plant"]), *args], cwd=tmp_path,
@@ -313,3 +374,22 @@ def test_bad_input_is_one_line(arm, tmp_path, args, expected):
     assert len(lines) == 1 and lines[0].startswith("lqtrack plant-mujoco: error: "), lines
     assert expected in lines[0]
 
+
+def test_bad_models_are_refused_naming_the_file(tmp_path):
+    from lqtrack.errors import InputError
+    from lqtrack.plant.mujoco_plant import MujocoArm, load_model
+
+    bad = tmp_path / "bad.xml"
+    bad.write_text("<mujoco><worldbody><body><joint type='hinge'/></body></worldbody></mujoco>\n")
+    with pytest.raises(InputError, match=r"bad\.xml: --mjcf: MuJoCo refused the model: "):
+        load_model(mjcf=bad)
+    (tmp_path / "bad.urdf").write_text("<robot name='x'><link name='a'>")
+    with pytest.raises(InputError, match=r"bad\.urdf: not an XML file"):
+        load_model(urdf=tmp_path / "bad.urdf")
+    m = load_model(mjcf=MJCF)
+    with pytest.raises(InputError, match="--frame 'hand': the MuJoCo model has no site or body"):
+        MujocoArm(m, "hand", joints=2, truth=2)
+    with pytest.raises(InputError, match="2 positions and 2 velocities, expected 6 hinge"):
+        MujocoArm(m, "tip", joints=6, truth=3)
+    with pytest.raises(InputError, match=r"timestep 0\.001 s does not divide the control period"):
+        MujocoArm(m, "tip", joints=2, truth=2).set_period(0.0125)

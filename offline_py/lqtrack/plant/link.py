@@ -64,6 +64,7 @@ class PlantLink:
         self.realtime = realtime
         self.warn = warn or (lambda line: print(line, file=sys.stderr, flush=True))
         self.c = dict.fromkeys(COUNTERS, 0)
+        self.warned: set[str] = set()  # each reason a session was refused, said once
         self.active = False
         self.sessions = 0
         self.peer: tuple[str, int] | None = None
@@ -128,7 +129,9 @@ class PlantLink:
                 self._start(f)
             except InputError as exc:
                 c["malformed"] += 1
-                self.warn(f"lqtrack plant-mujoco: session refused: {exc}")
+                if str(exc) not in self.warned:
+                    self.warned.add(str(exc))
+                    self.warn(f"lqtrack plant-mujoco: session refused: {exc}")
                 return
             self.peer = src
             self.last_valid = self.start = time.monotonic()
