@@ -120,8 +120,7 @@ class MujocoArm:
     def step(self, tau: np.ndarray) -> None:
         """One control period: tau held (zero-order hold of the D/A) over the substeps."""
         self.data.qfrc_applied[:] = tau
-        for _ in range(self.substeps):
-            self._mj.mj_step(self.model, self.data)
+        self._mj.mj_step(self.model, self.data, self.substeps)
         # mj_step leaves the positions derived from the state before its last integration
         self._mj.mj_kinematics(self.model, self.data)
 
