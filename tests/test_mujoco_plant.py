@@ -360,6 +360,29 @@ def test_ur5_of_example_robot_data_loads_in_mujoco():
     np.testing.assert_allclose(plant.true_outputs(), [0.81725, 0.19145, -0.005491], atol=1e-9)
 
 
+def test_consecutive_runs_against_one_process_are_bit_for_bit(arm, tmp_path):
+    # each session restarts the model and the card (noise seeded): lockstep is deterministic,
+    # and the card's noise is drawn as lqtrack-plant's card draws it
+    plant = tmp_path / "noisy.plant.toml"
+    plant.write_text(arm["plant"].read_text().replace("noise_std = 0.0", "noise_std = 1e-6"))
+    assert "noise_std = 1e-6" in plant.read_text()
+    server = PlantProcess(LQTRACK, plant, "--mjcf", str(MJCF), "--sessions", "2")
+    for name in ("one.csv", "two.csv"):
+        run_controller(arm["tables"], plant, tmp_path / name, duration=1.0,
+                       extra=["--io", server.url])
+    assert server.finish()[0] == 0
+    one = read_log(tmp_path / "one.csv")
+    clean = read_log(arm["there"])
+    assert (tmp_path / "one.csv").read_bytes() == (tmp_path / "two.csv").read_bytes()
+    assert not np.array_equal(one["q0"], clean["q0"][:100])  # the noise is there
+    # and it is the emulated card's, draw for draw (the same generator and seed): against the
+    # in-process run the samples differ by far less than one standard deviation, not by ~1e-6
+    run_controller(arm["tables"], plant, tmp_path / "here.csv", duration=1.0)
+    here = read_log(tmp_path / "here.csv")
+    for name in ("q0", "q1"):
+        assert np.abs(one[name] - here[name]).max() < 1e-3 * 1e-6
+
+
 @pytest.mark.parametrize("args, expected", [
     (["--mjcf", "missing.xml"], "missing.xml: --mjcf: no such file"),
     (["--mjcf", str(MJCF), "--listen", "udp://10.1.2.3:4000"], "not a loopback address"),
