@@ -416,3 +416,24 @@ def test_bad_models_are_refused_naming_the_file(tmp_path):
         MujocoArm(m, "tip", joints=6, truth=3)
     with pytest.raises(InputError, match=r"timestep 0\.001 s does not divide the control period"):
         MujocoArm(m, "tip", joints=2, truth=2).set_period(0.0125)
+
+
+@pytest.mark.parametrize("extra, expected", [
+    ("[[card.fault]]\nkind = \"nan\"\ntick = 5\n", "card.fault: not emulated by the MuJoCo plant"),
+    ("disturbance_std = 0.1\n", "card.disturbance_std: not emulated by the MuJoCo plant"),
+])
+def test_card_features_it_does_not_emulate_are_refused(arm, tmp_path, extra, expected):
+    from lqtrack.errors import InputError
+    from lqtrack.plant.card import read_plant_file
+
+    text = arm["plant"].read_text().replace("[card]\n", "[card]\n" + (
+        extra if not extra.startswith("[[") else ""))
+    if extra.startswith("[["):
+        text += "\n" + extra
+    plant = tmp_path / "plant.toml"
+    plant.write_text(text)
+    with pytest.raises(InputError, match=expected):
+        read_plant_file(plant)
+    # a zero disturbance is no disturbance
+    plant.write_text(arm["plant"].read_text().replace("[card]\n", "[card]\ndisturbance_std = 0\n"))
+    assert read_plant_file(plant).inputs == 4

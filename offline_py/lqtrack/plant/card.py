@@ -18,7 +18,7 @@ from lqtrack import _runtime
 from lqtrack.errors import InputError
 
 # [card] keys the emulated card has and a Python plant does not: refused, not ignored.
-_NOT_EMULATED = ("fault", "stall", "disturbance_std")
+_NOT_EMULATED = ("fault", "stall")
 
 
 def _schema_default(section: str, name: str) -> Any:
@@ -73,6 +73,9 @@ def read_plant_file(path: str | Path) -> PlantFile:
         if key in card:
             raise InputError(f"{p}: card.{key}: not emulated by the MuJoCo plant (use "
                              "lqtrack-plant for injected faults, stalls and disturbances)")
+    if np.any(np.asarray(card.get("disturbance_std", 0.0), float) != 0.0):
+        raise InputError(f"{p}: card.disturbance_std: not emulated by the MuJoCo plant (use "
+                         "lqtrack-plant for injected faults, stalls and disturbances)")
     rate = float(controller["rate_hz"])
     if "rate_hz" in card and not math.isclose(float(card["rate_hz"]), rate, rel_tol=1e-12):
         raise InputError(f"{p}: card.rate_hz above controller.rate_hz: the I/O link carries one "
