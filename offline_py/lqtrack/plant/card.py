@@ -109,6 +109,11 @@ class Card:
             self.lsb = np.where(self.dac_bits > 0, (self.dac_max - self.dac_min)
                                 / np.where(self.codes > 0, self.codes, 1.0), 0.0)
         self.noisy = np.flatnonzero(self.noise_std > 0.0)
+        # an ideal converter (no range, resolution or noise) passes its values through
+        self.ideal_dac = bool(np.all(self.dac_bits == 0) and np.all(np.isinf(self.dac_min))
+                              and np.all(np.isinf(self.dac_max)))
+        self.ideal_adc = bool(self.noisy.size == 0 and np.all(self.quantum == 0.0)
+                              and np.all(np.isinf(self.adc_min)) and np.all(np.isinf(self.adc_max)))
         self.reset()
 
     def reset(self) -> None:
@@ -117,6 +122,8 @@ class Card:
         self.dac = self.convert_output(np.zeros(len(self.dac_min)))
 
     def convert_output(self, u: np.ndarray) -> np.ndarray:
+        if self.ideal_dac:
+            return np.array(u, float)
         v = np.clip(u, self.dac_min, self.dac_max)
         code = np.clip(np.round((v - self.dac_min) / np.where(self.lsb > 0, self.lsb, 1.0)),
                        0.0, self.codes - 1.0)
@@ -128,6 +135,8 @@ class Card:
     def sample(self, raw: np.ndarray) -> np.ndarray:
         """One A/D conversion of the plant's sensor values."""
         y = np.array(raw, float)
+        if self.ideal_adc:
+            return y
         for i in self.noisy:  # one draw per noisy channel per sample, in channel order
             y[i] += self.noise_std[i] * self.rng.normal()
         y = np.clip(y, self.adc_min, self.adc_max)
