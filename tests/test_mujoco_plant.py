@@ -343,8 +343,9 @@ def test_urdf_arm_loads_without_its_meshes_and_is_the_same_arm(arm, tmp_path):
 
 
 def test_ur5_of_example_robot_data_loads_in_mujoco():
-    import cmeel  # example-robot-data's URDFs are under the cmeel prefix (beside the package)
-
+    # example-robot-data's URDFs are under the cmeel prefix, beside the cmeel package
+    cmeel = pytest.importorskip("cmeel", reason="example-robot-data (the [arms] extra) is not "
+                                "installed")
     urdf = (Path(cmeel.__file__).resolve().parents[1] / "cmeel.prefix" / "share"
             / "example-robot-data" / "robots" / "ur_description" / "urdf" / "ur5_robot.urdf")
     if not urdf.is_file():
