@@ -1,12 +1,16 @@
 """The I/O link's frame (docs/io-protocol.md), written here from the document for the tests:
-an independent encoder and decoder, and the two executables started as processes."""
+an independent encoder and decoder, the two executables started as processes, and a lossy
+proxy between them."""
 
 from __future__ import annotations
 
 import json
+import random
 import re
+import socket
 import struct
 import subprocess
+import threading
 import zlib
 from pathlib import Path
 
@@ -51,10 +55,12 @@ def counters(stderr: str, side: str) -> dict:
 
 
 class PlantProcess:
-    """lqtrack-plant on a free loopback port."""
+    """lqtrack-plant (or another plant process: a command as a list) on a free loopback port."""
 
-    def __init__(self, exe: Path | str, plant: Path, *extra: str, env: dict | None = None):
-        self.proc = subprocess.Popen([str(exe), "--plant", str(plant), "--listen",
+    def __init__(self, exe: Path | str | list[str], plant: Path, *extra: str,
+                 env: dict | None = None):
+        cmd = [str(a) for a in exe] if isinstance(exe, list) else [str(exe)]
+        self.proc = subprocess.Popen([*cmd, "--plant", str(plant), "--listen",
                                       "udp://127.0.0.1:0", *extra], stdout=subprocess.PIPE,
                                      stderr=subprocess.PIPE, text=True, env=env)
         line = self.proc.stdout.readline()
@@ -72,3 +78,83 @@ class PlantProcess:
         if self.proc.poll() is None:
             self.proc.terminate()
         return self.finish()
+
+
+class LossyProxy:
+    """Forwards datagrams between the controller and the plant, dropping each with probability
+    `loss` (seeded), and records what it delivered."""
+
+    def __init__(self, plant_port: int, loss: float, seed: int):
+        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+        self.sock.bind(("127.0.0.1", 0))
+        self.sock.settimeout(0.2)
+        self.port = self.sock.getsockname()[1]
+        self.plant = ("127.0.0.1", plant_port)
+        self.rng = random.Random(seed)
+        self.loss = loss
+        self.dropped = {"outputs": 0, "inputs": 0}
+        self.to_plant: list[dict] = []    # outputs frames delivered
+        self.to_ctl: list[dict] = []      # inputs frames delivered
+        self.thread = threading.Thread(target=self._run, daemon=True)
+        self.thread.start()
+
+    def _run(self):
+        """Until it has forwarded the controller's end frame."""
+        controller = None
+        while True:
+            try:
+                data, src = self.sock.recvfrom(2048)
+            except TimeoutError:
+                continue
+            f = parse(data)
+            if src == self.plant:
+                lost = self.rng.random() < self.loss
+                if lost:
+                    self.dropped["inputs"] += 1
+                else:
+                    self.to_ctl.append(f)
+                    self.sock.sendto(data, controller)
+            else:
+                controller = src
+                lost = f["kind"] == OUTPUTS and f["tick"] > 0 and self.rng.random() < self.loss
+                if lost:
+                    self.dropped["outputs"] += 1
+                else:
+                    self.to_plant.append(f)
+                    self.sock.sendto(data, self.plant)
+                if f["kind"] == END:
+                    return
+
+
+def mutants(rng: random.Random, good: bytes, session: int, seq: int, tick: int, kind: int,
+             n: int, nt: int):
+    """(datagram, the counter it must land in) for one burst: every class of bad frame the
+    document lists. seq is above every sequence number the victim has accepted."""
+    def valid(**kw):
+        args = dict(kind=kind, session=session, seq=seq, tick=tick,
+                    values=[0.5] * n, truth=[0.25] * nt, flags=FRESH if kind == INPUTS else 0)
+        args.update(kw)
+        k, s, q, t = args.pop("kind"), args.pop("session"), args.pop("seq"), args.pop("tick")
+        return frame(k, s, q, t, **args)
+
+    out = []
+    for _ in range(rng.randrange(8, 24)):  # random bytes, any length (0 included)
+        out.append((rng.randbytes(rng.randrange(0, 1200)), "malformed"))
+    for _ in range(rng.randrange(8, 24)):  # one bit flipped anywhere: the CRC (or an earlier check)
+        b = bytearray(good)
+        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
+        out.append((bytes(b), "malformed"))
+    out.append((good[:-1], "malformed"))                            # truncated
+    out.append((good + b"\0", "malformed"))                         # trailing byte
+    out.append((reseal(good[:4] + b"\x02\x00" + good[6:]), "malformed"))  # version 2
+    out.append((valid(values=[float("nan")] * n), "malformed"))
+    out.append((valid(values=[float("inf")] + [0.0] * (n - 1)), "malformed"))
+    out.append((valid(period=float("nan")), "malformed"))
+    out.append((valid(values=[0.5] * (n + 1)), "malformed"))        # another channel count
+    out.append((valid(kind=INPUTS if kind == OUTPUTS else OUTPUTS,
+                      truth=[] if kind == INPUTS else [0.0] * nt), "malformed"))  # wrong direction
+    out.append((valid(flags=0x80), "malformed"))                    # an unknown flag bit
+    out.append((valid(session=0), "malformed"))
+    out.append((struct.pack("<I", 0) + good[4:], "malformed"))      # magic
+    out.append((valid(session=session ^ 0x5A5A5A5A), "foreign"))    # another session
+    return out

@@ -10,10 +10,8 @@ from __future__ import annotations
 
 import random
 import socket
-import struct
 import subprocess
 import sys
-import threading
 
 import numpy as np
 import pytest
@@ -24,11 +22,12 @@ from io_link_support import (
     FRESH,
     INPUTS,
     OUTPUTS,
+    LossyProxy,
     PlantProcess,
     counters,
     frame,
+    mutants,
     parse,
-    reseal,
 )
 from lqtrack.run.runner import find_controller, read_log
 from lqtrack.tables import Tables
@@ -131,52 +130,6 @@ def test_a_card_faster_than_the_control_rate_exchanges_a_frame_per_card_sample(t
     assert rc == 0, err
 
 
-class LossyProxy:
-    """Forwards datagrams between the controller and the plant, dropping each with probability
-    `loss` (seeded), and records what it delivered."""
-
-    def __init__(self, plant_port: int, loss: float, seed: int):
-        self.sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-        self.sock.bind(("127.0.0.1", 0))
-        self.sock.settimeout(0.2)
-        self.port = self.sock.getsockname()[1]
-        self.plant = ("127.0.0.1", plant_port)
-        self.rng = random.Random(seed)
-        self.loss = loss
-        self.dropped = {"outputs": 0, "inputs": 0}
-        self.to_plant: list[dict] = []    # outputs frames delivered
-        self.to_ctl: list[dict] = []      # inputs frames delivered
-        self.thread = threading.Thread(target=self._run, daemon=True)
-        self.thread.start()
-
-    def _run(self):
-        """Until it has forwarded the controller's end frame."""
-        controller = None
-        while True:
-            try:
-                data, src = self.sock.recvfrom(2048)
-            except TimeoutError:
-                continue
-            f = parse(data)
-            if src == self.plant:
-                lost = self.rng.random() < self.loss
-                if lost:
-                    self.dropped["inputs"] += 1
-                else:
-                    self.to_ctl.append(f)
-                    self.sock.sendto(data, controller)
-            else:
-                controller = src
-                lost = f["kind"] == OUTPUTS and f["tick"] > 0 and self.rng.random() < self.loss
-                if lost:
-                    self.dropped["outputs"] += 1
-                else:
-                    self.to_plant.append(f)
-                    self.sock.sendto(data, self.plant)
-                if f["kind"] == END:
-                    return
-
-
 def test_one_percent_frame_loss_is_one_stale_sample_per_lost_frame(tmp_path):
     tables = _tables(tmp_path, 2)
     plant = plant_file(tmp_path / "plant.toml", hydraulic_toml(
@@ -215,40 +168,6 @@ def test_one_percent_frame_loss_is_one_stale_sample_per_lost_frame(tmp_path):
 
 # --- hostile peers -----------------------------------------------------------------------------
 
-def _mutants(rng: random.Random, good: bytes, session: int, seq: int, tick: int, kind: int,
-             n: int, nt: int):
-    """(datagram, the counter it must land in) for one burst: every class of bad frame the
-    document lists. seq is above every sequence number the victim has accepted."""
-    def valid(**kw):
-        args = dict(kind=kind, session=session, seq=seq, tick=tick,
-                    values=[0.5] * n, truth=[0.25] * nt, flags=FRESH if kind == INPUTS else 0)
-        args.update(kw)
-        k, s, q, t = args.pop("kind"), args.pop("session"), args.pop("seq"), args.pop("tick")
-        return frame(k, s, q, t, **args)
-
-    out = []
-    for _ in range(rng.randrange(8, 24)):  # random bytes, any length (0 included)
-        out.append((rng.randbytes(rng.randrange(0, 1200)), "malformed"))
-    for _ in range(rng.randrange(8, 24)):  # one bit flipped anywhere: the CRC (or an earlier check)
-        b = bytearray(good)
-        b[rng.randrange(len(b))] ^= 1 << rng.randrange(8)
-        out.append((bytes(b), "malformed"))
-    out.append((good[:-1], "malformed"))                            # truncated
-    out.append((good + b"\0", "malformed"))                         # trailing byte
-    out.append((reseal(good[:4] + b"\x02\x00" + good[6:]), "malformed"))  # version 2
-    out.append((valid(values=[float("nan")] * n), "malformed"))
-    out.append((valid(values=[float("inf")] + [0.0] * (n - 1)), "malformed"))
-    out.append((valid(period=float("nan")), "malformed"))
-    out.append((valid(values=[0.5] * (n + 1)), "malformed"))        # another channel count
-    out.append((valid(kind=INPUTS if kind == OUTPUTS else OUTPUTS,
-                      truth=[] if kind == INPUTS else [0.0] * nt), "malformed"))  # wrong direction
-    out.append((valid(flags=0x80), "malformed"))                    # an unknown flag bit
-    out.append((valid(session=0), "malformed"))
-    out.append((struct.pack("<I", 0) + good[4:], "malformed"))      # magic
-    out.append((valid(session=session ^ 0x5A5A5A5A), "foreign"))    # another session
-    return out
-
-
 def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sanitizer_build):
     exe = sanitizer_build / "lqtrack-controller"
     ticks = 2400
@@ -275,7 +194,7 @@ def test_hostile_plant_never_gets_a_bad_frame_into_the_controller(tmp_path, sani
         seq += 1
         # the answer, if any: the truth of a hydraulic joint is its output and its 3 states
         good = frame(INPUTS, session, seq, k, [y], [y, y, 0.0, 0.0], flags=FRESH)
-        burst = _mutants(rng, good, session, seq, k, INPUTS, 1, 4)
+        burst = mutants(rng, good, session, seq, k, INPUTS, 1, 4)
         if history:  # a replay of an accepted frame
             burst.append((rng.choice(history), "duplicate"))
         seq += 1  # a frame of another tick, its sequence number above the answer's
@@ -333,7 +252,7 @@ def test_hostile_controller_never_gets_a_bad_frame_into_the_plant(tmp_path, sani
             seq += 1
             good = frame(OUTPUTS, sid, seq, k, u)
             if hostile and k > 0:
-                burst = _mutants(rng, good, sid, seq, k, OUTPUTS, 2, 0)
+                burst = mutants(rng, good, sid, seq, k, OUTPUTS, 2, 0)
                 burst.append((rng.choice(history), "duplicate"))
                 burst.append((frame(OUTPUTS, sid, seq, k - 1, u), "out_of_order"))
                 burst.append((frame(OUTPUTS, sid, seq, k + 10, u), "out_of_order"))  # a jump
