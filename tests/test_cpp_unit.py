@@ -109,6 +109,15 @@ def _no_alloc_tables() -> dict[str, Tables]:
             kernel=np.broadcast_to((0.01 * 0.9 ** np.arange(60.0))[:, None, None, None],
                                    (60, 3, 1, 1)).copy(),
             preview=(1e-3, 40, 0.9**60), states=3, provenance={"tool": "cpp test"}),
+        # constrained (law 7): per-sample G about x* = (the wave, 0, 0), u* = 0.01 clipped
+        # to the wave's sign, on 3 joints measuring the state; no h
+        "no_alloc_constrained.lqt": Tables(
+            law="constrained", T=T, t0=0.0,
+            G=np.broadcast_to([-8.0, -0.05, -1e-4], (N, 3, 1, 3)).copy(),
+            F=np.zeros((3, 1, 1)), Kv=np.zeros((3, 1, 1)), r=wave3,
+            u_ff=np.full((N, 3, 1), 0.01), h=None,
+            x_opt=np.concatenate([wave3, np.zeros((N, 3, 2))], axis=2), y_opt=wave3,
+            u_opt=0.01 * np.sign(wave3), states=3, provenance={"tool": "cpp test"}),
     }
 
 
@@ -165,6 +174,8 @@ def table_fixtures(tmp_path_factory: pytest.TempPathFactory) -> Path:
     write_tables(d / "no_alloc_preview32.lqt", _no_alloc_tables()["no_alloc_preview.lqt"],
                  dtype="float32")
     write_tables(d / "no_alloc_compact.lqt", _no_alloc_compact(), compact=True)
+    write_tables(d / "no_alloc_constrained32.lqt",
+                 _no_alloc_tables()["no_alloc_constrained.lqt"], dtype="float32")
     return d
 
 

@@ -4,7 +4,8 @@
 // realloc and free on glibc's), so Eigen's aligned_malloc and stdio buffers are caught too.
 // Across thousands of HIL ticks of every law (P feedback, state feedback with per-sample gains,
 // computed torque, preview with the table's or a streamed reference, compact tables with a gain
-// segment), with faults firing and both log sinks taking rows, the count must not move.
+// segment, the constrained law), with faults firing and both log sinks taking rows, the count
+// must not move.
 // Setup (configure, load, opening the log) may allocate. The tables are written at test time by
 // the Python writer (lqtrack.tables.write_tables) into $LQTRACK_TABLE_FIXTURES; their values are
 // given in tests/test_cpp_unit.py (N = 3000 samples at T = 0.01).
@@ -301,6 +302,14 @@ int main() {
   cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
                    "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                    "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+  // Constrained (law 7): u = u*_k + G_k (x - x*_k) with per-sample gains, float64 and float32,
+  // held past the end; a valve limit the law's outputs reach on the way.
+  for (const auto& [name, table] : {std::pair{"constrained_state_feedback", "no_alloc_constrained.lqt"},
+                                     std::pair{"constrained_float32", "no_alloc_constrained32.lqt"}}) {
+    cases.push_back({name, table,
+                     "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\nv_max = 1.0\n"
+                     "[controller]\nrate_hz = 100\nat_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+  }
   for (const Case& c : cases) run_case(c, dir, ticks);
   for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);
   const std::string cmd = "rm -rf " + dir;

@@ -54,6 +54,7 @@ LAWS: dict[str, int] = {
     "fixed_feedback": 4,
     "computed_torque": 5,
     "preview": 6,  # format 1.2: u_ff on line from the kernel (lqtrack.solution.preview)
+    "constrained": 7,  # u = u*_k + G_k (x - x*_k) about x_opt, u_opt (|u*| <= u_max), no h
     "lq_estimated": 8,  # u = G xhat + u_ff, the full state estimated from the outputs
     "p_estimated": 9,   # a P law on the outputs; the estimate feeds the watchdog and the log
 }
@@ -252,7 +253,7 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
                        f"N = {d['N']} samples cannot fit in a file of {file_size} bytes")
     if d["Ng"] not in (1, d["N"]):
         raise _Refused("kTableDimensions", f"Ng = {d['Ng']}, expected 1 or N = {d['N']}")
-    if law in ("lq_continuous", "lq_discrete", "lq_estimated") and d["nf"] != d["n"]:
+    if law in ("lq_continuous", "lq_discrete", "lq_estimated", "constrained") and d["nf"] != d["n"]:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the full state: "
                        f"expected n = {d['n']}")
@@ -418,6 +419,9 @@ def _compacted(tables: Tables) -> tuple[Tables, np.ndarray | None]:
     if tables.law == "preview":
         raise InputError("tables: a preview table is compact already (no u_ff, h or gains per "
                          "sample); write it without compact")
+    if tables.law == "constrained":
+        raise InputError("tables: law constrained runs about x_opt and u_opt, which a compact "
+                         "table drops; write it without compact")
     if np.ndim(tables.G) != 4 or np.ndim(tables.h) != 3:
         raise InputError(f"tables: G has shape {np.shape(tables.G)} and h {np.shape(tables.h)}, "
                          f"expected (Ng, J, m, nf) and (N, J, n)")
@@ -518,7 +522,8 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
         tables, seg = _compacted(tables)
     T, t0 = float(tables.T), float(tables.t0)
     preview = tables.law == "preview"
-    for name in ("G", "r") if preview or compact else ("G", "r", "h"):
+    no_h = preview or compact or tables.law == "constrained"
+    for name in ("G", "r") if no_h else ("G", "r", "h"):
         if np.ndim(getattr(tables, name)) != (4 if name == "G" else 3):
             raise InputError(f"tables: {name} has shape {np.shape(getattr(tables, name))}, "
                              f"expected {'(Ng, J, m, nf)' if name == 'G' else '(N, J, ...)'}")
@@ -529,12 +534,17 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
     traj = [getattr(tables, s) is not None for s in TRAJECTORY]
     if any(traj) and not all(traj) and not (compact and traj == [False, True, False]):
         raise InputError("tables: x_opt, y_opt and u_opt must be given together or not at all")
+    constrained = tables.law == "constrained"
+    if constrained and not all(traj):
+        raise InputError("tables: law constrained needs x_opt, y_opt and u_opt (it runs about "
+                         "them)")
     shapes = _shapes(dims)
     estimator = _estimator_sections(tables, shapes)
     payload: list[tuple[str, bytes]] = []
     for name in ARRAY_SECTIONS:
         value = model if name == "model" else getattr(tables, name)
-        if value is None and (name == "u_ff" or (name == "h" and not compact)) and not preview:
+        if value is None and (name == "u_ff" or (name == "h" and not compact and not constrained)
+                              ) and not preview:
             raise InputError(f"tables: {name} is required for law {tables.law}")
         if value is None or (name == "model" and model.size == 0) or (
                 preview and name in ("u_ff", "h")):

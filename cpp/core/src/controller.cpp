@@ -125,6 +125,10 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
 void Controller::choose_law_kernel(const Table& tb) {
   const bool f32 = tb.stored_as_float32();
   law_fn_ = f32 ? &Controller::law_as<float> : &Controller::law_as<double>;
+  if (tb.law() == Law::kConstrained) {
+    law_fn_ = f32 ? &Controller::law_constrained<float> : &Controller::law_constrained<double>;
+    return;
+  }
   // A preview table has no u_ff section (law_preview forms it), a compact one no h: law_as.
   if (preview_ || tb.compact()) return;
   const std::ptrdiff_t item = f32 ? 4 : 8;
@@ -393,6 +397,35 @@ void Controller::law_as(const Row& rw) {
       for (int i = 0; i < p_; ++i) s += Fj[a * p_ + i] * rj[i] + Kj[a * p_ + i] * ((rj[i] - rpj[i]) / T_);
       u_axis_[j * m_ + a] = s;
       uff_used_[j * m_ + a] = uff[j * m_ + a];
+    }
+  }
+  for (int i = 0; i < J_ * p_; ++i) r_used_[i] = r[i];
+  computed_ = closed_ = true;
+}
+
+// Law 7: u_k = u*_k + G_k (x_k - x*_k) about the constrained optimum (|u*| <= u_max), so the
+// output leaves u* only by the feedback on the deviation from x*; the log's u_ff is
+// u*_k - G_k x*_k, the same law in the affine form u = G_k x + u_ff.
+template <class Elem>
+void Controller::law_constrained(const Row& rw) {
+  const Table& tb = *table_;
+  const auto G = tb.G(rw.row).as<Elem>();
+  const auto xo = tb.x_opt(rw.row).as<Elem>();
+  const auto uo = tb.u_opt(rw.row).as<Elem>();
+  const auto r = tb.r(rw.row).as<Elem>();
+  for (int j = 0; j < J_; ++j) {
+    const auto Gj = G + j * m_ * nf_;
+    const auto xj = xo + j * nf_;
+    for (int a = 0; a < m_; ++a) {
+      double s = uo[j * m_ + a];
+      double ff = s;
+      for (int c = 0; c < nf_; ++c) {
+        const double g = Gj[a * nf_ + c];
+        s += g * (x_[j](c) - xj[c]);
+        ff -= g * xj[c];
+      }
+      u_axis_[j * m_ + a] = s;
+      uff_used_[j * m_ + a] = ff;
     }
   }
   for (int i = 0; i < J_ * p_; ++i) r_used_[i] = r[i];

@@ -51,7 +51,7 @@ bool estimated(Law law) { return law == Law::kLqEstimated || law == Law::kPEstim
 constexpr std::uint64_t kMaxPlantModel = 1024;
 // The preview section: tolerance, window needed, decay, always float64 (docs/table-format.md).
 constexpr std::uint64_t kPreviewInfoBytes = 3 * 8;
-constexpr std::uint8_t kLastLaw = 9;  // 7 (a constrained law) is not defined
+constexpr std::uint8_t kLastLaw = 9;
 
 std::uint16_t le16(const std::uint8_t* p) {
   return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
@@ -141,7 +141,8 @@ Status check_dims(Law law, const Dims& d, std::size_t file_size, Error& err) {
     return err.set(Status::kTableDimensions, "Ng = %llu, expected 1 or N = %llu",
                    static_cast<ull>(d.Ng), static_cast<ull>(d.N));
   }
-  if ((law == Law::kLqContinuous || law == Law::kLqDiscrete || law == Law::kLqEstimated) &&
+  if ((law == Law::kLqContinuous || law == Law::kLqDiscrete || law == Law::kLqEstimated ||
+       law == Law::kConstrained) &&
       d.nf != d.n) {
     return err.set(Status::kTableDimensions,
                    "nf = %u, law %s feeds back the full state: expected n = %u", d.nf,
@@ -188,6 +189,7 @@ const char* law_name(Law law) {
     case Law::kFixedFeedback: return "fixed_feedback";
     case Law::kComputedTorque: return "computed_torque";
     case Law::kPreview: return "preview";
+    case Law::kConstrained: return "constrained";
     case Law::kLqEstimated: return "lq_estimated";
     case Law::kPEstimated: return "p_estimated";
   }
@@ -355,8 +357,8 @@ Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h
     return err.set(Status::kTableBadDtype, "dtype = %u, expected 1 (float64) or 2 (float32)",
                    h.dtype);
   }
-  if (law_code < 1 || law_code > kLastLaw || law_code == 7) {
-    return err.set(Status::kTableBadLaw, "law = %u, expected 1..6, 8 or 9", law_code);
+  if (law_code < 1 || law_code > kLastLaw) {
+    return err.set(Status::kTableBadLaw, "law = %u, expected 1..%u", law_code, kLastLaw);
   }
   h.law = static_cast<Law>(law_code);
   h.T = load_le_f64(data + 64);
@@ -467,11 +469,14 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
                    static_cast<ull>(prev_end), size);
   }
   const bool preview = h.law == Law::kPreview;
-  for (int id : {kG, kF, kKv, kR, kUff, kH, kProvenance, kKernel, kPreviewInfo}) {
-    // a preview table computes u_ff on line: no u_ff or h, but its kernel and parameters
+  const bool constrained = h.law == Law::kConstrained;
+  for (int id : {kG, kF, kKv, kR, kUff, kH, kX, kU, kProvenance, kKernel, kPreviewInfo}) {
+    // a preview table computes u_ff on line: no u_ff or h, but its kernel and parameters;
+    // the constrained law runs about x_opt, u_opt and has no h
     const bool compact = (h.incompat & kFlagCompact) != 0;
-    const bool needed = id == kH ? !preview && !compact
+    const bool needed = id == kH ? !preview && !compact && !constrained
                         : id == kUff ? !preview
+                        : (id == kX || id == kU) ? constrained
                         : (id == kKernel || id == kPreviewInfo) ? preview : true;
     if (needed && !dir.present[id]) {
       return err.set(Status::kTableMissingSection, "section %s absent", kSecName[id]);

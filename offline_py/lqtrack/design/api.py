@@ -11,7 +11,7 @@ import numpy as np
 from lqtrack.design.search import Design
 from lqtrack.errors import InputError
 
-_KEYS = ("run", "tolerance", "u_max", "v_max", "a_max", "timing", "margin")
+_KEYS = ("run", "tolerance", "u_max", "v_max", "a_max", "timing", "margin", "limits")
 
 
 def design(job: Any, *, reference: Any = None, **requirements: Any) -> Design:

@@ -67,6 +67,8 @@ class Design:
     rows: list[dict[str, Any]] = field(default_factory=list)
     achieved: float | None = None    # worst deviation of the compiled run that confirmed it
     achieved_u: float | None = None  # its peak |u|
+    # limits = "constrained": the constrained optimum (lqtrack.solution.constrained.Constrained)
+    constrained: Any = None
 
     @property
     def bandwidth(self) -> float:
@@ -112,8 +114,10 @@ def _trim(job: Job, N: int) -> int:
     return max(1, min(N, math.floor(job.duration / job.T + 1e-9)))
 
 
-def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) -> Prediction:
-    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False)."""
+def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference,
+            tables: Any = None) -> Prediction:
+    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False);
+    `tables`: the run's tables at b, made by the caller (else as generate makes them)."""
     from lqtrack.run.pipeline import tables_for
 
     fam = spec.family
@@ -125,7 +129,8 @@ def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) 
         if rho >= fz._STABLE:
             return Prediction(b, False, rho, reference)
     try:
-        tables = tables_for(job, cand, reference)
+        if tables is None:
+            tables = tables_for(job, cand, reference)
     except (InputError, SolverError):
         return Prediction(b, False, math.inf, reference)
     if fam.kind != "servo":
@@ -328,6 +333,13 @@ def design(job: Job, reference: Reference | None = None, confirm: bool = True) -
     against the emulated plant: where that run deviates more than predicted (the arm under
     computed torque holds each torque for a sample, which the double integrator it is
     designed on does not), the search is repeated to a tolerance tightened by the ratio."""
+    if (job.design or {}).get("limits") == "constrained":
+        from lqtrack.design.constrained import design_constrained
+
+        d = design_constrained(job, reference)
+        if confirm and reference is None:
+            d.achieved, d.achieved_u = confirmed(d)
+        return d
     d = _design(job, reference)
     if not confirm or reference is not None:
         return d

@@ -26,8 +26,15 @@ def format_spec(d: Design) -> str:
     fam = d.spec.family
     lines.append(f"bandwidth: {_fmt_b(fam, d.prediction.b)} (stable up to "
                  f"{_fmt_b(fam, d.bound)}); timing = {d.spec.timing!r}")
+    c = d.constrained
+    if c is not None:
+        lines.append(f"limits = 'constrained': |u| <= {', '.join(f'{v:.4g}' for v in c.u_max)} "
+                     f"{d.job.u_unit} on every sample ({c.active} of {c.u.shape[0]} at the "
+                     f"limit), cost {c.cost.sum():.6g} against {c.cost_free.sum():.6g} "
+                     f"unconstrained; OSQP {c.solve_time:.3g} s in {c.windows} "
+                     f"window{'s' if c.windows != 1 else ''}")
     slow = (f", {len(d.windows)} slowed stretch{'es' if len(d.windows) != 1 else ''}"
-            if d.windows else ", not slowed")
+            if d.windows else ", not slowed" if c is None else ", timing kept")
     lines.append(f"cycle time: {d.cycle:.4g} s (as given {d.cycle0:.4g} s, "
                  f"+{100 * (d.cycle / d.cycle0 - 1) if d.cycle0 else 0.0:.1f} %){slow}")
     return "\n".join(lines)

@@ -68,14 +68,18 @@ def designed_toml(d: Design, text: str) -> str:
         raw["job"]["duration"] = d.job.duration
     if d.windows:
         raw["time_scaling"] = {"windows": [list(w) for w in d.windows]}
+    if d.job.constrained is not None:
+        raw["constrained"] = dict(d.job.constrained)
     head = [f"# Designed by `lqtrack design` from {d.original.path.name}: run {spec.run.name!r} "
             f"at {_fmt_b(spec.family, d.prediction.b)}",
             f"# (tolerance {spec.tolerance:g} {d.job.unit}, timing = {spec.timing!r}, margin "
             f"{100 * spec.margin:g} %); cycle time {d.cycle:.4g} s, as given {d.cycle0:.4g} s.",
-            "# [time_scaling] windows: [tau_a, tau_b, rate, ramp] in the reference's own time "
+            "# [time_scaling] windows: [tau_a, tau_b, rate, ramp] in the reference's own time; "
+            "[constrained]: the run's tables are the optimum with |u| <= u_max "
             "(docs/job-format.md).", ""]
     lines: list[str] = []
-    order = ["job", "plant", "hardware", "servo", "weights", "reference", "time_scaling"]
+    order = ["job", "plant", "hardware", "servo", "weights", "reference", "time_scaling",
+             "constrained"]
     for name in order + [k for k in raw if k not in order and k != "run"]:
         if name in raw:
             _table(lines, name, raw[name])

@@ -368,9 +368,15 @@ DESIGN_KEYS: Schema = {
     "a_max": (_axis_values, None),
     "timing": (_str(("slow_where_needed", "keep")), "slow_where_needed"),
     "margin": (_num(0.0, 0.5, hi_open=True), 0.05),  # on the limits
+    # the limit on u by time scaling (§3), or by the constrained optimum, the timing kept (§4)
+    "limits": (_str(("time_scaling", "constrained")), "time_scaling"),
 }
 # [time_scaling]: the path parameter of the reference slowed in windows (written by design)
 TIME_SCALING_KEYS: Schema = {"windows": (_windows, _REQUIRED)}
+# [constrained]: the run whose tables are the constrained optimum |u| <= u_max (law 7; written
+# by design with limits = "constrained")
+CONSTRAINED_KEYS: Schema = {"run": (_str(pattern=_NAME), _REQUIRED),
+                            "u_max": (_axis_values, _REQUIRED)}
 
 
 @dataclass(frozen=True)
@@ -416,6 +422,7 @@ class Job:
     run_hashes: dict[str, str] = field(repr=False, default_factory=dict)
     design: dict[str, Any] | None = None        # [design], when given
     time_scaling: dict[str, Any] | None = None  # [time_scaling], when given
+    constrained: dict[str, Any] | None = None   # [constrained], when given
     truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
     chunk_samples: int = 1 << 16
 
@@ -484,7 +491,7 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
-    top |= {"design", "time_scaling"}
+    top |= {"design", "time_scaling", "constrained"}
     for key in data:
         if key not in top:
             raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
@@ -542,6 +549,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     if design is not None and scaling is not None:
         raise InputError(f"{path}: [time_scaling]: a job with [design] has its timing chosen by "
                          "the design; remove one of the two sections")
+    constrained = (_constrained(path, data["constrained"], runs)
+                   if "constrained" in data else None)
+    if design is not None and constrained is not None:
+        raise InputError(f"{path}: [constrained]: a job with [design] has its limits chosen by "
+                         "the design; remove one of the two sections")
     csv_bytes = b""
     if reference["kind"] == "csv":
         p = Path(reference["path"])
@@ -554,7 +566,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
              "weights": weights, "servo": servo, "runs": [_hashed(r.__dict__) for r in runs]}
     # only when given: the hashes of jobs without them stay as they were
-    for key, value in (("design", design), ("time_scaling", scaling)):
+    for key, value in (("design", design), ("time_scaling", scaling),
+                       ("constrained", constrained)):
         if value is not None:
             whole[key] = value
     if truth:
@@ -571,7 +584,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                "plant": plant, "reference": reference, "weights": weights, "servo": servo,
                "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
                               if reference["kind"] == "csv" else None)}
-    for key, value in (("design", design), ("time_scaling", scaling)):
+    for key, value in (("design", design), ("time_scaling", scaling),
+                       ("constrained", constrained)):
         if value is not None:  # what the run's reference and weights are made from
             depends[key] = value
     if truth:  # what the run's log depends on, not its tables
@@ -582,7 +596,23 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
-               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"])
+               time_scaling=scaling, constrained=constrained, truth=truth,
+               chunk_samples=job["chunk_samples"])
+
+
+def _constrained(path: Path, raw: Any, runs: list[RunSpec]) -> dict[str, Any]:
+    """[constrained]: its run must be a discrete full-state LQ run (the QP is that law's)."""
+    sec = _section(path, "constrained", raw, CONSTRAINED_KEYS)
+    names = [r.name for r in runs]
+    if sec["run"] not in names:
+        raise InputError(f"{path}: constrained.run: no [[run]] named {sec['run']!r}"
+                         f"{did_you_mean(sec['run'], names)} (have {', '.join(names)})")
+    run = runs[names.index(sec["run"])]
+    if run.law != "lq" or run.method != "discrete" or run.estimator is not None:
+        raise InputError(f"{path}: constrained.run: run {run.name!r} has law {run.law!r}, method "
+                         f"{run.method!r}: the constrained optimum needs law 'lq' with method "
+                         "'discrete' (the ZOH plant's LQ tracker) and no [run.estimator]")
+    return sec
 
 
 def _hashed(run: dict[str, Any]) -> dict[str, Any]:

@@ -122,6 +122,10 @@ def source_for(job: Job, run: RunSpec, reference: references.Reference) -> Table
     from lqtrack.solution.laws import build_tables, stream_tables
 
     model = plant_model(job, run, axes=reference.J)
+    if job.constrained is not None and job.constrained["run"] == run.name:  # law 7, whole
+        from lqtrack.solution.constrained import constrained_tables
+
+        return replace_tables(constrained_tables(job, run, reference)[0], plant_model=model)
     if run.estimator is not None:  # laws 8, 9: made whole
         return replace_tables(build_tables(job, run, reference), plant_model=model)
     return stream_tables(job, run, reference).replace(plant_model=model)
@@ -132,6 +136,11 @@ def tables_for(job: Job, run: RunSpec, reference: references.Reference,
     """The run's tables, whole; preview (a kernel tolerance): its preview table instead."""
     if preview is not None:
         from lqtrack.job.plant_config import plant_model
+
+        if job.constrained is not None and job.constrained["run"] == run.name:
+            raise InputError(f"{job.path}: run {run.name!r}: its [constrained] tables run about "
+                             "x_opt and u_opt per sample, which a preview table has not; "
+                             "generate it without --preview")
         from lqtrack.solution.laws import build_preview_tables
 
         return replace_tables(build_preview_tables(job, run, reference, preview),
@@ -178,7 +187,7 @@ def generate(job: Job, out: Path, only: Sequence[str] | None = None,
             if compact and isinstance(given, TableSource):
                 given = materialise(given, job.chunk_samples)
             whole = isinstance(given, Tables) and (given.has_estimator or preview is not None
-                                                   or compact)
+                                                   or compact or given.law == "constrained")
             sources.append((run, given if isinstance(given, TableSource) or whole
                             else from_tables(given)))
         except (InputError, SolverError) as exc:

@@ -115,6 +115,8 @@ class Controller {
   void law(const Row& row);              // u = G x + F r + Kv dr/T + u_ff (per axis)
   template <class Elem>
   void law_as(const Row& row);           // law() over the table's stored element type
+  template <class Elem>
+  void law_constrained(const Row& row);  // law 7: u*_k + G_k (x_k - x*_k)
   // Preview mode (preview.cpp): the row of a streamed tick, the table sample of window index
   // s (held or wrapped at the end), and the law with the on-line feedforward.
   Row stream_row(std::int64_t k);

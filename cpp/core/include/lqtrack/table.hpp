@@ -29,6 +29,8 @@ enum class Law : std::uint8_t {
   kComputedTorque = 5,  // task-space computed torque (§5) with u from (34)
   kPreview = 6,         // constant G, F, Kv; u_ff computed on line from the preview kernel and
                         // the next L reference samples (lqtrack/preview.hpp); nf = n or p
+  kConstrained = 7,     // u_k = u*_k + G_k (x_k - x*_k) about the constrained optimum of the
+                        // x_opt, u_opt sections (|u*| <= u_max); nf = n
   // With the steady-state Kalman filter of the est_* sections (card sampled at 1 / est_period):
   kLqEstimated = 8,     // u_k = G_k xhat_k + u_ff_k, full-state LQ on the estimate (nf = n)
   kPEstimated = 9,      // a P law (nf = p) on the measured output; the estimate feeds the
