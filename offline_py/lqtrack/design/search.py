@@ -241,18 +241,23 @@ def _slow(windows: list[list[float]], tm: TimeMap, t: np.ndarray, ratio: np.ndar
     idx = np.flatnonzero(ratio > 1.0)
     tau = tm.tau_of(t[idx])
     breaks = np.flatnonzero(np.diff(tau) > ramp) + 1
+    # the windows the ratio was predicted with: only their slowing compounds with this one's
+    # (a window merged in this same call is already slowed for this prediction: min, not
+    # product, or neighbouring stretches would slow each other again)
+    prior = [tuple(w) for w in windows]
     for part in np.split(np.arange(idx.size), breaks):
         a, b = float(tau[part[0]]) - pad, float(tau[part[-1]]) + pad
         f = 0.98 / float(ratio[idx[part]].max()) ** (1.0 / power)
         near = [w for w in windows if w[0] - w[3] - ramp <= b and a <= w[1] + w[3] + ramp]
+        base = min([w[2] for w in prior
+                    if w[0] - w[3] - ramp <= b and a <= w[1] + w[3] + ramp], default=1.0)
+        rate = base * f
         if near:
             for w in near:
                 windows.remove(w)
             a, b = min([a, *(w[0] for w in near)]), max([b, *(w[1] for w in near)])
-            rate = min(w[2] for w in near) * f
+            rate = min([rate, *(w[2] for w in near)])
             ramp = max([ramp, *(w[3] for w in near)])
-        else:
-            rate = f
         if rate < MIN_RATE:
             raise _TooSlow(a, b)
         windows.append([a, b, rate, ramp])
