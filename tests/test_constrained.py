@@ -201,3 +201,24 @@ def test_law7_needs_x_opt_and_u_opt():
         decode_table_file(_law7_without_trajectory(), "t.lqt")
     assert exc.value.status == "kTableMissingSection"
     assert str(exc.value) == "t.lqt: section x_opt absent"
+
+
+def test_windows(free, monkeypatch):
+    """A table solved in overlapping windows: exactly the tracker where no limit binds; with
+    a binding limit one feasible trajectory of the plant whose cost is the one-QP optimum's
+    once the overlap (1 s) outlasts the active stretches (0.7 s on these ramps)."""
+    from lqtrack.solution import constrained as cs
+
+    whole = solve_constrained(free, _r(), np.array([1.0]), free.x_opt[0])
+    monkeypatch.setattr(cs, "WINDOW", 150)
+    monkeypatch.setattr(cs, "OVERLAP", 100)
+    free_w = solve_constrained(free, _r(), np.array([np.inf]), free.x_opt[0])
+    assert free_w.windows == 4  # 251 samples: windows at 0, 50, 100 and the last 101 from 150
+    assert np.abs(free_w.x - free.x_opt).max() <= 1e-9 * np.abs(free.x_opt).max()
+    assert np.abs(free_w.u - free.u_opt).max() <= 1e-9 * np.abs(free.u_opt).max()
+    bound = solve_constrained(free, _r(), np.array([1.0]), free.x_opt[0])
+    assert np.abs(bound.u).max() <= 1.0
+    Ad, Bd = _zoh()  # the pieces join into one trajectory of the plant
+    x, u = bound.x[:, 0], bound.u[:, 0, 0]
+    assert np.abs(x[1:] - (x[:-1] @ Ad.T + np.outer(u[:-1], Bd[:, 0]))).max() <= 1e-9
+    assert whole.cost[0] * (1 - 1e-12) <= bound.cost[0] <= whole.cost[0] * (1 + 1e-6)

@@ -99,7 +99,8 @@ def from_tables(tables: Tables) -> TableSource:
     varying = tables.Ng > 1
 
     def blocks(chunk: int) -> Iterator[tuple[int, Block]]:
-        names = [*PER_SAMPLE[:3], *(TRAJECTORY if traj else ())]
+        names = [s for s in (*PER_SAMPLE[:3], *(TRAJECTORY if traj else ()))
+                 if getattr(tables, s) is not None]  # law constrained has no h
         for k0 in range(0, tables.N, chunk):
             k1 = min(tables.N, k0 + chunk)
             b = {s: np.asarray(getattr(tables, s))[k0:k1] for s in names}

@@ -557,7 +557,7 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
         payload.append(("G_seg", encode_section("G_seg", seg, dtype)))  # id 15
     payload += [(name, encode_section(name, a, dtype)) for name, a in estimator]  # ids 19-21
     entries, file_size = section_layout([(name, len(blob)) for name, blob in payload])
-    minor = (PREVIEW_MINOR if estimator or preview or compact
+    minor = (PREVIEW_MINOR if estimator or preview or compact or constrained
              else VERSION_MINOR if tables.plant_model else 0)
     incompat = (INCOMPAT_ESTIMATOR if estimator else 0) | (FLAG_COMPACT if compact else 0)
     head = pack_head(tables.law, T, t0, dims, dtype, entries, file_size, minor, incompat)

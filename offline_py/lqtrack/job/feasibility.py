@@ -688,7 +688,7 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
         if not p_loop and (msg := check_gain_loop(rjob, run, src, rep)):
             lines.append(msg)
             continue
-        if run.estimator is not None:
+        if run.estimator is not None or isinstance(src, Tables):  # made whole (laws 7, 8, 9)
             sat = check_limits(rjob, run, src, rep)
         else:
             rep.watch = LimitWatch(job, run, src)
