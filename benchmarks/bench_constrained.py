@@ -9,7 +9,12 @@ constrained one also OSQP's own time), then one compiled run on the emulated pla
 the worst and rms |r - y| against the reference the run follows, the peak |u| and the cycle
 time (first to last corner). Ratios are against time scaling in the same run.
 
-    PYTHONPATH=offline_py python benchmarks/bench_constrained.py [--runs 3]
+--long N adds the QP alone on a long saw-tooth of N samples (the same plant and bandwidth,
+periods of 8 s): OSQP's time with a limit that never binds (2 V) and with the 0.95 V one,
+against the unconstrained discrete tracker's solve (lqtrack.solve with the predicted
+trajectory) on the same reference, in the same run.
+
+    PYTHONPATH=offline_py python benchmarks/bench_constrained.py [--runs 3] [--long 100000]
 """
 
 from __future__ import annotations
@@ -62,9 +67,36 @@ def compiled(d) -> dict[str, float]:
             "faults": int(np.count_nonzero(log["fault_code"]))}
 
 
+def long_horizon(N: int, omega: float) -> None:
+    """OSQP on N samples against the unconstrained tracker's solve."""
+    from lqtrack.model import plants, references
+    from lqtrack.solution import solver
+    from lqtrack.solution.constrained import solve_constrained
+
+    pl = plants.hydraulic(80.0, 0.3, 0.4)
+    T = 0.01
+    ref = references.sawtooth(0.5, 0.5, max(1, int(N * T / 8)), T, t_start=1.0,
+                              t_end=(N - 1) * T)
+    r = np.asarray(ref.r, dtype=np.float64).reshape(ref.N, 1, 1)
+    t = time.perf_counter()
+    sol = solver.solve(pl, ref, Q=(omega / 0.4) ** 2, P=1.0, S=0.0, method="discrete",
+                       horizon="infinite")
+    base = time.perf_counter() - t
+    print(f"long horizon: N = {ref.N} samples, omega = {omega:.4g} rad/s; unconstrained "
+          f"tracker {base:.3f} s")
+    for u_max in (2.0, 0.95):
+        t = time.perf_counter()
+        c = solve_constrained(sol, r, np.array([u_max]), sol.x_opt[0])
+        wall = time.perf_counter() - t
+        print(f"  u_max = {u_max:g} V: {c.active} samples at the limit, {c.windows} windows, "
+              f"OSQP {c.solve_time:.3f} s, total {wall:.3f} s ({wall / base:.1f} x the tracker)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=3)
+    ap.add_argument("--long", type=int, default=0, metavar="N",
+                    help="also the QP alone on N samples (0: skip)")
     args = ap.parse_args()
     load0 = os.getloadavg()[0]
     rows = {}
@@ -89,6 +121,8 @@ def main() -> None:
     print(f"constrained: {c.active} of {c.u.shape[0]} samples at the limit, cost "
           f"{c.cost.sum():.6g} (unconstrained {c.cost_free.sum():.6g}), {c.windows} QP "
           f"window(s); cycle time as given {base_d.cycle0:.4g} s")
+    if args.long:
+        long_horizon(args.long, rows["constrained"][0].bandwidth)
     print(f"load average {load0:.2f} at the start, {os.getloadavg()[0]:.2f} at the end "
           f"({os.cpu_count()} CPUs)")
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import re
 import subprocess
+from dataclasses import replace
 from pathlib import Path
 
 from conftest import SANITIZER_ENV
@@ -24,6 +25,8 @@ def _seeds(tmp_path: Path) -> list[Path]:
                           seed=2), "float64"),
         ("lq", make_tables("lq_discrete", N=3, J=2, n=2, m=2, p=2, seed=3), "float64"),
         ("ct", make_tables("computed_torque", N=4, per_sample=False, seed=4), "float32"),
+        ("constrained", replace(make_tables("lq_discrete", N=4, J=2, n=3, seed=5),
+                                law="constrained", h=None, states=3), "float64"),
     ]
     paths = []
     for name, t, dtype in tables:

@@ -12,7 +12,10 @@ with V_L(x) = 1/2 x^T R_L x + h_L^T x the unconstrained cost-to-go of the discre
 (R_N = D^T S D, h_N = -D^T S r_{N-1} at the end of the table; the steady R for horizon
 "infinite"). Without an active limit its solution is that tracker's x*, u*. OSQP solves it,
 warm-started from x*, u* and from the tracker's costate lambda_{k+1} = R_{k+1} x*_{k+1} +
-h_{k+1} (the dynamics' multipliers are -lambda), with tight tolerances and polishing.
+h_{k+1} (the dynamics' multipliers are -lambda). The iterations stop at 1e-6, when the
+active set is found; polishing then solves the KKT system of that active set exactly (OSQP
+accepts it only where it reduces the residuals: a wrong active set is rejected), and where it
+is rejected the iterations go on to 1e-10 before polishing again.
 
 A long table is solved in overlapping windows of WINDOW samples: each keeps its first
 WINDOW - OVERLAP samples and the next starts from the state reached there. The cost-to-go at a
@@ -34,7 +37,8 @@ from lqtrack.solution.continuous import mv, tr
 
 WINDOW = 20_000   # samples per QP; a longer table is solved in windows
 OVERLAP = 2_000   # samples shared by consecutive windows
-EPS = 1e-10       # OSQP's absolute and relative tolerances (before polishing)
+GUESS = 1e-6      # OSQP's tolerances for the active set that polishing then solves exactly
+EPS = 1e-10       # and where that polish fails, the tolerances it iterates on to
 
 
 @dataclass(frozen=True)
@@ -98,13 +102,16 @@ def _window(Ad, Bd, D, Q, P, T, r, x0, umax, R_end, h_end, xw, uw, lam):
     lo = np.concatenate([b, np.full(L * m, -umax)])
     hi = np.concatenate([b, np.full(L * m, umax)])
     solver = osqp.OSQP()
-    solver.setup(sp.triu(H, format="csc"), q, A, lo, hi, eps_abs=EPS, eps_rel=EPS,
+    solver.setup(sp.triu(H, format="csc"), q, A, lo, hi, eps_abs=GUESS, eps_rel=GUESS,
                  eps_prim_inf=1e-12, eps_dual_inf=1e-12, max_iter=200_000, polishing=True,
                  polish_refine_iter=10, warm_starting=True, verbose=False)
     solver.warm_start(x=np.concatenate([np.clip(uw, -umax, umax).ravel(), xw.ravel()]),
                       y=np.concatenate([-lam.ravel(), np.zeros(L * m)]))
     res = solver.solve(raise_error=False)
-    if res.info.status not in ("solved", "solved inaccurate") or res.x is None:
+    if res.info.status_polish != 1:  # the active set not yet right: iterate on, from here
+        solver.update_settings(eps_abs=EPS, eps_rel=EPS)
+        res = solver.solve(raise_error=False)
+    if res.info.status != "solved" or res.x is None:
         raise SolverError(f"constrained: OSQP: {res.info.status} after {res.info.iter} "
                           "iterations")
     z = np.asarray(res.x)
