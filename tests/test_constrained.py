@@ -62,8 +62,8 @@ def _r() -> np.ndarray:
 @pytest.mark.parametrize("u_max", [np.inf, 10.0])
 def test_no_binding_limit_is_the_riccati_solution(horizon, u_max):
     sol = solver.solve(PLANT, REF, Q=Q, P=1.0, S=0.0, method="discrete", horizon=horizon)
-    c = solve_constrained(sol, _r(), np.array([u_max]), sol.x_opt[0])
-    assert c.active == 0
+    c = solve_constrained(sol, _r(), np.array([u_max]), sol.x_opt[0], shortcut=False)
+    assert c.active == 0 and c.solve_time > 0.0  # OSQP solved it
     scale = np.abs(sol.x_opt).max(axis=(0, 1))  # per state: q, q', q''
     assert np.all(np.abs(c.x - sol.x_opt).max(axis=(0, 1)) <= 1e-9 * scale)
     assert np.abs(c.u - sol.u_opt).max() <= 1e-9 * np.abs(sol.u_opt).max()
@@ -212,7 +212,7 @@ def test_windows(free, monkeypatch):
     whole = solve_constrained(free, _r(), np.array([1.0]), free.x_opt[0])
     monkeypatch.setattr(cs, "WINDOW", 150)
     monkeypatch.setattr(cs, "OVERLAP", 100)
-    free_w = solve_constrained(free, _r(), np.array([np.inf]), free.x_opt[0])
+    free_w = solve_constrained(free, _r(), np.array([np.inf]), free.x_opt[0], shortcut=False)
     assert free_w.windows == 4  # 251 samples: windows at 0, 50, 100 and the last 101 from 150
     assert np.abs(free_w.x - free.x_opt).max() <= 1e-9 * np.abs(free.x_opt).max()
     assert np.abs(free_w.u - free.u_opt).max() <= 1e-9 * np.abs(free.u_opt).max()

@@ -120,11 +120,13 @@ def _window(Ad, Bd, D, Q, P, T, r, x0, umax, R_end, h_end, xw, uw, lam):
     return x, u, res.info
 
 
-def solve_constrained(sol, r: np.ndarray, u_max: np.ndarray, x0: np.ndarray
-                      ) -> Constrained:
+def solve_constrained(sol, r: np.ndarray, u_max: np.ndarray, x0: np.ndarray,
+                      shortcut: bool = True) -> Constrained:
     """The constrained optimum for the unconstrained discrete Solution `sol` (method
     "discrete", terminal "boundary") on the reference r (N, J, p), with |u| <= u_max (J,) on
-    every input of axis j, from x0 (J, n)."""
+    every input of axis j, from x0 (J, n). shortcut: a window that starts on the tracker's x*
+    and whose u* keeps the limit is the tracker's own (the unconstrained optimum is feasible,
+    hence optimal) without a QP; False solves every window by OSQP."""
     if sol.method != "discrete" or sol.feedback or sol.accel_ff:
         raise InputError("constrained: needs the discrete LQ tracker (method 'discrete', "
                          "no fixed feedback or acceleration feedforward)")
@@ -162,6 +164,12 @@ def solve_constrained(sol, r: np.ndarray, u_max: np.ndarray, x0: np.ndarray
         ks = np.arange(k0 + 1, k1 + 1)
         Rw = Rg[0][None] if Rg.shape[0] == 1 else None
         for j in range(J):
+            end = L if k1 == N else keep
+            if (shortcut and np.array_equal(x[k0, j], sol.x_opt[k0, j])
+                    and np.all(np.abs(sol.u_opt[k0:k1, j]) <= umax[j])):
+                u[k0:k0 + end, j] = sol.u_opt[k0:k0 + end, j]
+                x[k0 + 1:min(k0 + end + 1, N), j] = xs[k0 + 1:min(k0 + end + 1, N), j]
+                continue
             Rj = (np.broadcast_to(Rw[:, j], (L, n, n)) if Rw is not None else
                   np.stack([R_at(int(k))[j] for k in ks]))
             hj = np.stack([h_at(int(k))[j] for k in ks])
@@ -171,7 +179,6 @@ def solve_constrained(sol, r: np.ndarray, u_max: np.ndarray, x0: np.ndarray
                                 x[k0, j], float(umax[j]), R_at(k1)[j], h_at(k1)[j],
                                 xs[ks, j], sol.u_opt[k0:k1, j], lam)
             t_solve += time.perf_counter() - t
-            end = L if k1 == N else keep
             u[k0:k0 + end, j] = uw[:end]
             x[k0 + 1:min(k0 + end + 1, N), j] = xw[:min(end, N - 1 - k0)]
         windows += 1
