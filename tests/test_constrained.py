@@ -222,3 +222,22 @@ def test_windows(free, monkeypatch):
     x, u = bound.x[:, 0], bound.u[:, 0, 0]
     assert np.abs(x[1:] - (x[:-1] @ Ad.T + np.outer(u[:-1], Bd[:, 0]))).max() <= 1e-9
     assert whole.cost[0] * (1 - 1e-12) <= bound.cost[0] <= whole.cost[0] * (1 + 1e-6)
+
+
+@pytest.mark.parametrize("edit, expect", [
+    (('law = "lq"', 'law = "lq_full"\nKp = 40.0'),
+     "constrained.run: run 'lq' has law 'lq_full', method 'discrete': the constrained optimum "
+     "needs law 'lq'"),
+    (("u_max = [0.95]", "u_max = [0.95, 1.0]"),
+     "run 'lq': constrained.u_max: expected one value or 1 (one per axis), got 2"),
+])
+def test_bad_constrained_section_is_one_line(tmp_path: Path, edit, expect):
+    text = JOB.replace('[design]\ntolerance = 0.01\nlimits = "constrained"',
+                       '[constrained]\nrun = "lq"\nu_max = [0.95]')
+    text = text.replace('method = "discrete"', 'method = "discrete"\nQ = 1406.25').replace(*edit)
+    job = tmp_path / "bad.toml"
+    job.write_text(text)
+    p = _cli("check", str(job))
+    assert p.returncode == 2
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and expect in lines[0] and "Traceback" not in p.stderr

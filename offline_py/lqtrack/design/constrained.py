@@ -49,8 +49,9 @@ def design_constrained(job: Job, reference: Reference | None = None) -> Design:
                          "'discrete' and no [run.estimator]")
     other = [lim.key for lim in spec.limits if lim.signal != "u"]
     if other:
-        raise InputError(f"{where}: bounds the control u only; {', '.join(other)} need "
-                         "limits = 'time_scaling' (or remove them)")
+        raise InputError(f"{where}: bounds the control u only; {', '.join(other)} "
+                         f"{'needs' if len(other) == 1 else 'need'} limits = 'time_scaling' "
+                         "(or remove it)")
     u_lims = [lim for lim in spec.limits if lim.signal == "u"]
     if not u_lims:
         raise InputError(f"{where}: no limit on u (give design.u_max or a hardware "

@@ -218,7 +218,7 @@ def constrained_tables(job, run, reference, u_max: np.ndarray | None = None):
 
     N, J, T = reference.N, reference.J, reference.T
     if u_max is None:
-        u_max = axis_limits(job.constrained["u_max"], J, f"{job.path}: constrained.u_max")
+        u_max = axis_limits(job.constrained["u_max"], J, "constrained.u_max")
     Q, P, S = weights(job, run)
     model = model_plant(job)
     x0 = initial_state(job, reference)
