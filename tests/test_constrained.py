@@ -230,6 +230,9 @@ def test_windows(free, monkeypatch):
      "needs law 'lq'"),
     (("u_max = [0.95]", "u_max = [0.95, 1.0]"),
      "run 'lq': constrained.u_max: expected one value or 1 (one per axis), got 2"),
+    (("output_limit = 1.0", "output_limit = 1.0\ndelay = true"),
+     "run 'lq': hardware.delay = true: the constrained optimum is solved for the plant without "
+     "the one-sample output delay"),
 ])
 def test_bad_constrained_section_is_one_line(tmp_path: Path, edit, expect):
     text = JOB.replace('[design]\ntolerance = 0.01\nlimits = "constrained"',

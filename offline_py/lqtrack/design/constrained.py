@@ -36,7 +36,7 @@ def design_constrained(job: Job, reference: Reference | None = None) -> Design:
     `reference`; raises fz.Infeasible when no stable bandwidth meets the tolerance even
     without the limit, InputError when the run or the limits are not the QP's."""
     from lqtrack.run.pipeline import reference_as_given
-    from lqtrack.solution.constrained import constrained_tables
+    from lqtrack.solution.constrained import constrained_tables, refuse_delay
 
     base = replace(job, time_scaling=None)
     coarse = reference if reference is not None else reference_as_given(base)
@@ -47,6 +47,10 @@ def design_constrained(job: Job, reference: Reference | None = None) -> Design:
         raise InputError(f"{where}: run {run.name!r} has law {run.law!r}, method "
                          f"{run.method!r}: the constrained optimum needs law 'lq' with method "
                          "'discrete' and no [run.estimator]")
+    try:
+        refuse_delay(job, run)
+    except InputError as exc:
+        raise InputError(f"{where}: run {run.name!r}: {exc}") from None
     other = [lim.key for lim in spec.limits if lim.signal != "u"]
     if other:
         raise InputError(f"{where}: bounds the control u only; {', '.join(other)} "

@@ -209,6 +209,15 @@ def axis_limits(values: list[float], J: int, where: str) -> np.ndarray:
     return np.broadcast_to(np.asarray(values, dtype=np.float64), (J,)).copy()
 
 
+def refuse_delay(job, run) -> None:
+    """The QP's plant is the ZOH model without the runtime's one-sample delay: with the delay
+    the run would leave x*, u* from the first tick and reach the limit it was solved to keep."""
+    if job.run_hardware(run)["delay"]:
+        raise InputError("hardware.delay = true: the constrained optimum is solved for the "
+                         "plant without the one-sample output delay; run it with delay = false "
+                         "or use limits = 'time_scaling'")
+
+
 def constrained_tables(job, run, reference, u_max: np.ndarray | None = None):
     """(Tables of law "constrained", Constrained) for the job's run on `reference`, with
     |u| <= u_max (J,) (default: the job's [constrained] u_max)."""
@@ -217,6 +226,7 @@ def constrained_tables(job, run, reference, u_max: np.ndarray | None = None):
     from lqtrack.tables import Tables
 
     N, J, T = reference.N, reference.J, reference.T
+    refuse_delay(job, run)
     if u_max is None:
         u_max = axis_limits(job.constrained["u_max"], J, "constrained.u_max")
     Q, P, S = weights(job, run)
