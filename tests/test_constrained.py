@@ -244,3 +244,30 @@ def test_bad_constrained_section_is_one_line(tmp_path: Path, edit, expect):
     assert p.returncode == 2
     lines = p.stderr.strip().splitlines()
     assert len(lines) == 1 and expect in lines[0] and "Traceback" not in p.stderr
+
+
+def test_finite_horizon_table_in_memory(tmp_path: Path):
+    """A hand-written [constrained] with per-sample gains (horizon "finite"), run through the
+    bindings: the log follows x*, u* of the QP to 1e-9 and stays at or under u_max."""
+    from lqtrack.job.jobs import parse_job
+    from lqtrack.run.pipeline import build_reference, tables_for
+    from lqtrack.study.simulate import run_log
+    from lqtrack.tables import write_tables
+
+    text = JOB.replace('[design]\ntolerance = 0.01\nlimits = "constrained"',
+                       '[constrained]\nrun = "lq"\nu_max = 0.9')
+    text = text.replace('method = "discrete"', 'method = "discrete"\nhorizon = "finite"\n'
+                        'Q = 1406.25')
+    job = parse_job(tomllib.loads(text), tmp_path / "fin.toml")
+    run = job.runs[0]
+    tab = tables_for(job, run, build_reference(job))
+    assert tab.law == "constrained" and tab.Ng == tab.N
+    path = tmp_path / "fin.lqt"
+    write_tables(path, tab)
+    log = run_log(job, run, path)
+    n = tab.N
+    assert np.all(log["fault_code"] == 0)
+    assert np.abs(log["y0"][:n] - tab.y_opt[:, 0, 0]).max() <= 1e-9
+    assert np.abs(log["u0"][:n] - tab.u_opt[:, 0, 0]).max() <= 1e-9
+    assert np.abs(log["u0"]).max() <= 0.9 + 1e-9
+    assert int(np.sum(np.abs(tab.u_opt) >= 0.9 * (1 - 1e-9))) > 10  # the limit binds
