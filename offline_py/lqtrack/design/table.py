@@ -33,6 +33,11 @@ def format_spec(d: Design) -> str:
                      f"limit), cost {c.cost.sum():.6g} against {c.cost_free.sum():.6g} "
                      f"unconstrained; OSQP {c.solve_time:.3g} s in {c.windows} "
                      f"window{'s' if c.windows != 1 else ''}")
+        worst = float(d.prediction.dev.max())
+        if worst > d.spec.tolerance:
+            lines.append(f"the tolerance is not met where the limit binds (worst "
+                         f"{worst:.5g} {d.job.unit}): the timing is kept; limits = "
+                         "'time_scaling' slows the reference instead")
     slow = (f", {len(d.windows)} slowed stretch{'es' if len(d.windows) != 1 else ''}"
             if d.windows else ", not slowed" if c is None else ", timing kept")
     lines.append(f"cycle time: {d.cycle:.4g} s (as given {d.cycle0:.4g} s, "
