@@ -298,10 +298,6 @@ int main() {
                           path});
     }
   }
-  // Compact tables: constant G, then the gain segment from sample 2500; the watchdog on y_opt.
-  cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
-                   "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
-                   "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   // Constrained (law 7): u = u*_k + G_k (x - x*_k) with per-sample gains, float64 and float32,
   // held past the end; a valve limit the law's outputs reach on the way.
   for (const auto& [name, table] : {std::pair{"constrained_state_feedback", "no_alloc_constrained.lqt"},
@@ -310,6 +306,10 @@ int main() {
                      "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\nv_max = 1.0\n"
                      "[controller]\nrate_hz = 100\nat_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   }
+  // Compact tables: constant G, then the gain segment from sample 2500; the watchdog on y_opt.
+  cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
+                   "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
+                   "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   for (const Case& c : cases) run_case(c, dir, ticks);
   for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);
   const std::string cmd = "rm -rf " + dir;
