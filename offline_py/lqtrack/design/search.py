@@ -67,6 +67,8 @@ class Design:
     rows: list[dict[str, Any]] = field(default_factory=list)
     achieved: float | None = None    # worst deviation of the compiled run that confirmed it
     achieved_u: float | None = None  # its peak |u|
+    # limits = "constrained": the constrained optimum (lqtrack.solution.constrained.Constrained)
+    constrained: Any = None
 
     @property
     def bandwidth(self) -> float:
@@ -112,8 +114,10 @@ def _trim(job: Job, N: int) -> int:
     return max(1, min(N, math.floor(job.duration / job.T + 1e-9)))
 
 
-def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) -> Prediction:
-    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False)."""
+def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference,
+            tables: Any = None) -> Prediction:
+    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False);
+    `tables`: the run's tables at b, made by the caller (else as generate makes them)."""
     from lqtrack.run.pipeline import tables_for
 
     fam = spec.family
@@ -125,7 +129,8 @@ def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) 
         if rho >= fz._STABLE:
             return Prediction(b, False, rho, reference)
     try:
-        tables = tables_for(job, cand, reference)
+        if tables is None:
+            tables = tables_for(job, cand, reference)
     except (InputError, SolverError):
         return Prediction(b, False, math.inf, reference)
     if fam.kind != "servo":
@@ -236,18 +241,23 @@ def _slow(windows: list[list[float]], tm: TimeMap, t: np.ndarray, ratio: np.ndar
     idx = np.flatnonzero(ratio > 1.0)
     tau = tm.tau_of(t[idx])
     breaks = np.flatnonzero(np.diff(tau) > ramp) + 1
+    # the windows the ratio was predicted with: only their slowing compounds with this one's
+    # (a window merged in this same call is already slowed for this prediction: min, not
+    # product, or neighbouring stretches would slow each other again)
+    prior = [tuple(w) for w in windows]
     for part in np.split(np.arange(idx.size), breaks):
         a, b = float(tau[part[0]]) - pad, float(tau[part[-1]]) + pad
         f = 0.98 / float(ratio[idx[part]].max()) ** (1.0 / power)
         near = [w for w in windows if w[0] - w[3] - ramp <= b and a <= w[1] + w[3] + ramp]
+        base = min([w[2] for w in prior
+                    if w[0] - w[3] - ramp <= b and a <= w[1] + w[3] + ramp], default=1.0)
+        rate = base * f
         if near:
             for w in near:
                 windows.remove(w)
             a, b = min([a, *(w[0] for w in near)]), max([b, *(w[1] for w in near)])
-            rate = min(w[2] for w in near) * f
+            rate = min([rate, *(w[2] for w in near)])
             ramp = max([ramp, *(w[3] for w in near)])
-        else:
-            rate = f
         if rate < MIN_RATE:
             raise _TooSlow(a, b)
         windows.append([a, b, rate, ramp])
@@ -328,6 +338,13 @@ def design(job: Job, reference: Reference | None = None, confirm: bool = True) -
     against the emulated plant: where that run deviates more than predicted (the arm under
     computed torque holds each torque for a sample, which the double integrator it is
     designed on does not), the search is repeated to a tolerance tightened by the ratio."""
+    if (job.design or {}).get("limits") == "constrained":
+        from lqtrack.design.constrained import design_constrained
+
+        d = design_constrained(job, reference)
+        if confirm and reference is None:
+            d.achieved, d.achieved_u = confirmed(d)
+        return d
     d = _design(job, reference)
     if not confirm or reference is not None:
         return d
