@@ -317,6 +317,7 @@ RUN_KEYS: Schema = {
     "horizon": (_str(("finite", "infinite")), "infinite"),
     "blend": (_POS, None),
     "feedforward": (_str(("velocity", "velocity_accel")), "velocity_accel"),
+    "Q_windows": (lambda v: _q_windows(v), None),  # Q(t): the per-corner windows of a design
 }
 
 # [run.estimator]: the card rate and the noise model the steady-state Kalman filter is designed
@@ -359,10 +360,52 @@ def _windows(v: Any) -> list[list[float]]:
     return out
 
 
+def _q_windows(v: Any) -> list[list[float]]:
+    """Q(t) windows [[t_a, t_b, factor, ramp], ...] in controller time (docs/job-format.md)."""
+    if not isinstance(v, list):
+        raise _Bad(f"an array of windows [[t_a, t_b, factor, ramp], ...], got {v!r}")
+    out = []
+    for i, w in enumerate(v):
+        if not isinstance(w, list) or len(w) != 4:
+            raise _Bad(f"window {i} to be [t_a, t_b, factor, ramp], got {w!r}")
+        try:
+            a, b, f, ramp = _ANY(w[0]), _ANY(w[1]), _POS(w[2]), _NONNEG(w[3])
+        except _Bad as exc:
+            raise _Bad(f"window {i}: {exc}") from None
+        if b < a:
+            raise _Bad(f"window {i}: t_b >= t_a, got [{a:g}, {b:g}]")
+        out.append([a, b, f, ramp])
+    return out
+
+
+def _corner_tolerance(v: Any) -> dict[int, float]:
+    """Per-corner tolerances: an array with one per corner of the reference, or a table keyed
+    by corner index ({ 2 = 0.005 }); corners not named keep `tolerance`."""
+    if isinstance(v, list):
+        items = list(enumerate(v))
+    elif isinstance(v, dict):
+        items = []
+        for k, x in v.items():
+            if not k.isdigit():
+                raise _Bad(f"corner indices 0, 1, ... as keys, got {k!r}")
+            items.append((int(k), x))
+    else:
+        raise _Bad(f"an array of one tolerance per corner, or a table {{ index = tolerance }}, "
+                   f"got {v!r}")
+    out = {}
+    for i, x in items:
+        try:
+            out[i] = _POS(x)
+        except _Bad as exc:
+            raise _Bad(f"corner {i}: {exc}") from None
+    return dict(sorted(out.items()))
+
+
 # [design]: the job is designed to these requirements whenever it is generated (lqtrack.design)
 DESIGN_KEYS: Schema = {
     "run": (_str(pattern=_NAME), None),   # the run designed (default: the first designable)
     "tolerance": (_POS, _REQUIRED),       # largest deviation from the path, output units
+    "corner_tolerance": (_corner_tolerance, None),  # per corner, where tighter or looser
     "u_max": (_axis_values, None),        # default: the tightest configured hardware limit
     "v_max": (_axis_values, None),        # of the output, per axis
     "a_max": (_axis_values, None),
@@ -392,6 +435,7 @@ class RunSpec:
     hardware: dict[str, Any]
     # [run.estimator] with defaults filled in; None without one (law lq_estimated: always set)
     estimator: dict[str, Any] | None = None
+    Q_windows: list[list[float]] | None = None  # Q(t) = Q prod factor^bump (lqtrack.design)
 
 
 @dataclass(frozen=True)
@@ -519,6 +563,9 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         if "estimator" in rr or body["law"] == "lq_estimated":
             est = _section(path, f"{where}.estimator", rr.get("estimator", {}), ESTIMATOR_KEYS)
         spec = RunSpec(hardware=hw, estimator=est, **body)
+        if spec.Q_windows is not None and spec.law not in ("lq", "computed_torque"):
+            raise InputError(f"{path}: {where}.Q_windows: a time-varying Q needs law 'lq' or "
+                             f"'computed_torque' (a full-state LQ gain), got {spec.law!r}")
         # with [design] the design chooses Kp: neither Kp nor [servo] is needed
         _check_run(path, where, spec, plant, servo if "design" not in data else (servo or {}))
         if est is not None and spec.law != "lq_estimated":
@@ -588,7 +635,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
 def _hashed(run: dict[str, Any]) -> dict[str, Any]:
     """A run's keys as the hashes see them: a run without [run.estimator] hashes as it did
     before that key existed."""
-    return {k: v for k, v in run.items() if not (k == "estimator" and v is None)}
+    return {k: v for k, v in run.items()
+            if not (k in ("estimator", "Q_windows") and v is None)}
 
 
 def run_hash(depends: dict[str, Any], run: RunSpec, hardware: dict[str, Any]) -> str:

@@ -201,8 +201,17 @@ def stream_tables(job: Job, run: RunSpec, reference: Any) -> TableSource:
     if law in ("lq", "computed_torque"):
         Q, P, S = weights(job, run)
         model = model_plant(job)
-        sol = solve_stream(model, reference, Q=Q, P=P, S=S, method=run.method,
-                           horizon=run.horizon, x0=initial_state(job, reference))
+        extra: dict[str, Any] = {}
+        if run.Q_windows:  # Q(t) of a per-corner design: a gain per sample
+            from lqtrack.solution import time_varying as tv
+
+            Qk = tv.scaled_weights(Q, tv.window_scale(reference.t, run.Q_windows), J, model.p)
+            sol = tv.stream(model, reference, Qk, P=P, S=S, method=run.method,
+                            horizon=run.horizon, x0=initial_state(job, reference))
+            extra = {"Q_windows": [list(w) for w in run.Q_windows]}
+        else:
+            sol = solve_stream(model, reference, Q=Q, P=P, S=S, method=run.method,
+                               horizon=run.horizon, x0=initial_state(job, reference))
         if law == "lq":
             tab_law = "lq_continuous" if run.method == "continuous" else "lq_discrete"
             model_params = np.zeros(0)
@@ -214,7 +223,7 @@ def stream_tables(job: Job, run: RunSpec, reference: Any) -> TableSource:
                            Kv=np.zeros((J, model.m, p)), trajectory=True,
                            blocks=_with_r(sol, r, gain=True), model=model_params,
                            provenance=provenance(job, run, Q=Q, P=P, S=S, method=run.method,
-                                                 horizon=run.horizon))
+                                                 horizon=run.horizon, **extra))
     if law == "two_step":
         return from_tables(baseline.two_step_tables(job, run, reference))
     raise InputError(f"{job.path}: run {run.name!r}: unknown law {law!r}")
@@ -249,6 +258,8 @@ def build_preview_tables(job: Job, run: RunSpec, reference: Any,
         raise InputError(f"{where}: law {run.law!r} has no preview mode (it has "
                          f"{'no feedforward' if run.law in ('p', 'p_velff') else 'no kernel'}); "
                          f"preview needs one of {', '.join(PREVIEW_LAWS)}")
+    if run.Q_windows:
+        raise InputError(f"{where}: preview needs constant gains, and Q_windows makes them vary")
     if run.law == "lq" and run.horizon != "infinite":
         raise InputError(f"{where}: preview needs constant gains: horizon = \"infinite\", "
                          f"got {run.horizon!r}")

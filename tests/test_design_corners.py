@@ -1,0 +1,125 @@
+"""Per-corner tolerances (issue 12): the time-varying Q(t) solver against independent
+references written here, and designs whose compiled runs are measured from their logs."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.linalg import expm, solve_discrete_are
+
+import lqtrack
+from lqtrack.model import plants, references
+from lqtrack.solution import time_varying as tv
+
+
+def _problem(N: int = 80, T: float = 0.02):
+    plant = plants.double_integrator()
+    t = np.arange(N) * T
+    r = np.stack([np.sin(3.0 * t) + 0.3 * t, np.cos(2.0 * t)], 1)  # two axes
+    ref = references.samples(r, T)
+    scale = np.ones(N)
+    scale[20:35] = 40.0  # a window of raised weight ...
+    scale[35:40] = 5.0   # ... and its step down
+    Qk = tv.scaled_weights(100.0, scale, 2, 1)
+    return plant, ref, Qk
+
+
+def _zoh(A, B, T):
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * T)
+    return E[:n, :n], E[:n, n:]
+
+
+@pytest.mark.parametrize("horizon", ["finite", "infinite"])
+def test_discrete_matches_a_plain_per_step_loop(horizon):
+    plant, ref, Qk = _problem()
+    P, S, T = 0.5, 3.0, ref.T
+    sol = tv.solve(plant, ref, Qk, P=P, S=S, method="discrete", horizon=horizon)
+    A, B, D = plant.A, plant.B, plant.D
+    Ad, Bd = _zoh(A, B, T)
+    r = np.asarray(ref.r)
+    N = ref.N
+    for j in range(2):
+        Q = Qk[:, j]
+        R = (solve_discrete_are(Ad, Bd, T * D.T @ Q[-1] @ D, T * P * np.eye(1))
+             if horizon == "infinite" else D.T * S @ D)
+        h = -D.T * S @ r[-1, j:j + 1]
+        G = np.zeros((N, 1, 2))
+        uff = np.zeros((N, 1))
+        for k in range(N - 1, -1, -1):  # the Riccati difference equation, one step at a time
+            W = T * P + Bd.T @ R @ Bd
+            G[k] = -np.linalg.solve(W, Bd.T @ R @ Ad)
+            uff[k] = -np.linalg.solve(W, Bd.T @ h)
+            Ac = Ad + Bd @ G[k]
+            R = T * D.T @ Q[k] @ D + Ac.T @ R @ Ac + G[k].T * (T * P) @ G[k]
+            h = Ac.T @ h - T * D.T @ Q[k] @ r[k, j:j + 1]
+        x = np.zeros((N, 2))
+        x[0] = [r[0, j], 0.0]
+        for k in range(N - 1):
+            x[k + 1] = Ad @ x[k] + Bd @ (G[k] @ x[k] + uff[k])
+        scale = np.abs(G).max()
+        np.testing.assert_allclose(sol.G[:, j], G, rtol=0, atol=1e-10 * scale)
+        np.testing.assert_allclose(sol.u_ff[:, j], uff, rtol=0, atol=1e-10 * np.abs(uff).max())
+        np.testing.assert_allclose(sol.x_opt[:, j], x, rtol=0, atol=1e-10 * np.abs(x).max())
+    # the raised weight raises the gain inside the window
+    assert np.abs(sol.G[27, 0, 0, 0]) > np.abs(sol.G[5, 0, 0, 0])
+
+
+def test_continuous_matches_an_ode_integration():
+    # the Riccati (15) and adjoint (17) ODEs integrated backwards interval by interval (Q
+    # constant on each, r affine) by scipy's adaptive Runge-Kutta, at 1e-12
+    plant, ref, Qk = _problem(N=40, T=0.05)
+    P, S = 0.5, 3.0
+    sol = tv.solve(plant, ref, Qk, P=P, S=S, method="continuous", horizon="finite")
+    A, B, D = plant.A, plant.B, plant.D
+    Sig = B @ B.T / P
+    r = np.asarray(ref.r)
+    T, N = ref.T, ref.N
+    for j in range(2):
+        R = D.T * S @ D
+        h = -D.T[:, 0] * S * r[-1, j]
+        for k in range(N - 2, -1, -1):
+            Qd = float(Qk[k, j, 0, 0])
+            rk, rk1 = r[k, j], r[k + 1, j]
+
+            def f(t, z, Qd=Qd, rk=rk, rk1=rk1, tk=k * T):
+                Rm, hv = z[:4].reshape(2, 2), z[4:]
+                rt = rk + (rk1 - rk) * (t - tk) / T
+                dR = -A.T @ Rm - Rm @ A + Rm @ Sig @ Rm - D.T @ D * Qd
+                dh = -(A - Sig @ Rm).T @ hv + D.T[:, 0] * Qd * rt
+                return np.concatenate([dR.ravel(), dh])
+
+            z = solve_ivp(f, ((k + 1) * T, k * T), np.concatenate([R.ravel(), h]),
+                          rtol=1e-12, atol=1e-12, method="DOP853").y[:, -1]
+            R, h = z[:4].reshape(2, 2), z[4:]
+            np.testing.assert_allclose(sol.G[k, j, 0], -(B.T @ R)[0] / P, rtol=1e-8, atol=1e-8)
+            np.testing.assert_allclose(sol.h[k, j], h, rtol=1e-8, atol=1e-8)
+
+
+@pytest.mark.parametrize("method", ["discrete", "continuous"])
+@pytest.mark.parametrize("horizon", ["finite", "infinite"])
+def test_constant_q_is_the_existing_solver(method, horizon):
+    plant = plants.hydraulic(80.0, 0.3, 0.4)
+    ref = references.sawtooth(0.5, 0.5, 1, 0.01, t_start=0.2, t_end=5.0)
+    Q = 400.0
+    Qk = tv.scaled_weights(Q, np.ones(ref.N), 1, 1)
+    a = tv.solve(plant, ref, Qk, P=1.0, method=method, horizon=horizon)
+    b = lqtrack.solve(plant, ref, Q=Q, P=1.0, method=method, horizon=horizon)
+    Gb = np.broadcast_to(b.G, a.G.shape)
+    for x, y in ((a.G, Gb), (a.u_ff, b.u_ff), (a.x_opt, b.x_opt), (a.y_opt, b.y_opt)):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-10 * max(1.0, np.abs(y).max()))
+
+
+@pytest.mark.parametrize("method", ["discrete", "continuous"])
+def test_constant_q_fixed_feedback_is_the_existing_solver(method):
+    plant = plants.hydraulic(80.0, 0.3, 0.4)
+    ref = references.sawtooth(0.5, 0.5, 1, 0.01, t_start=0.2, t_end=5.0)
+    fb = np.array([[-20.0, 0.0, 0.0]])
+    Qk = tv.scaled_weights(400.0, np.ones(ref.N), 1, 1)
+    a = tv.solve(plant, ref, Qk, method=method, horizon="infinite", feedback=fb)
+    b = lqtrack.solve(plant, ref, Q=400.0, method=method, horizon="infinite", feedback=fb)
+    for x, y in ((a.u_ff, b.u_ff), (a.x_opt, b.x_opt)):
+        np.testing.assert_allclose(x, y, rtol=0, atol=1e-10 * np.abs(y).max())
