@@ -17,6 +17,7 @@ from typing import Any
 
 import numpy as np
 
+from lqtrack.design import corners as cn
 from lqtrack.design.contour import deviation
 from lqtrack.design.reference import fine_reference, scaled_reference
 from lqtrack.design.spec import Family, Limit, Spec, read_spec
@@ -65,6 +66,8 @@ class Design:
     cycle0: float               # motion time as given, s
     cycle: float                # motion time designed, s
     rows: list[dict[str, Any]] = field(default_factory=list)
+    q_windows: list[list[float]] = field(default_factory=list)  # Q(t) [t_a, t_b, factor, ramp]
+    corner: dict[int, float] = field(default_factory=dict)      # corner index -> own tolerance
     achieved: float | None = None    # worst deviation of the compiled run that confirmed it
     achieved_u: float | None = None  # its peak |u|
 
@@ -112,12 +115,14 @@ def _trim(job: Job, N: int) -> int:
     return max(1, min(N, math.floor(job.duration / job.T + 1e-9)))
 
 
-def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) -> Prediction:
-    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False)."""
+def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference,
+            windows: list[list[float]] | None = None) -> Prediction:
+    """The predicted run of `run` with bandwidth b on `reference` (unstable: stable=False);
+    `windows`: its Q(t) windows (lqtrack.design.corners)."""
     from lqtrack.run.pipeline import tables_for
 
     fam = spec.family
-    cand = fam.run(run, b)
+    cand = replace(fam.run(run, b), Q_windows=windows or None)
     hw = job.run_hardware(cand)
     Ad, Bd, D = fz._zoh(job)
     if fam.kind == "servo":
@@ -129,8 +134,11 @@ def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference) 
     except (InputError, SolverError):
         return Prediction(b, False, math.inf, reference)
     if fam.kind != "servo":
-        rho = max(fz.spectral_radius(fz.closed_loop(Ad, Bd, tables.G[0, j], hw["delay"]))
-                  for j in range(tables.J))
+        # the gain at the start, and inside each Q(t) window at its centre
+        ks = [0] + [min(tables.Ng - 1, max(0, round((0.5 * (w[0] + w[1]) - reference.t0)
+                                                     / reference.T))) for w in windows or ()]
+        rho = max(fz.spectral_radius(fz.closed_loop(Ad, Bd, tables.G[k, j], hw["delay"]))
+                  for j in range(tables.J) for k in (ks if tables.Ng > 1 else [0]))
         if rho >= fz._STABLE:
             return Prediction(b, False, rho, reference)
     x, u = fz.predicted_control(job, cand, tables)
@@ -177,22 +185,30 @@ def _meets(p: Prediction, tol: float) -> bool:
     return p.stable and float(p.dev.max()) <= tol
 
 
-def search(job: Job, spec: Spec, reference: Reference, lo: float, hi: float
+def search(job: Job, spec: Spec, reference: Reference, lo: float, hi: float,
+           meets: Any = None, make: Any = None, rel: float = 1e-7, grid: int = GRID
            ) -> tuple[Prediction | None, Prediction | None]:
     """(the smallest bandwidth meeting the tolerance, or None; the stable candidate with the
     least deviation, for a refusal). A 25-point logarithmic scan from below finds the first
     feasible point (so a deviation that is not monotone in the bandwidth, as near the P loop's
     stability bound, cannot mislead a bisection), then bisection between it and the point
-    before it."""
+    before it. meets(p), make(b): what is met and how a candidate is predicted (default: the
+    tolerance everywhere, the run at bandwidth b); rel: the bisection's relative width; grid:
+    the scan's points."""
     run, tol = spec.run, spec.held
-    grid = np.geomspace(lo, hi, GRID)
+    if meets is None:
+        def meets(p: Prediction) -> bool:
+            return _meets(p, tol)
+    if make is None:
+        def make(b: float) -> Prediction:
+            return predict(job, spec, run, b, reference)
     best: Prediction | None = None
     prev, first = None, None
-    for b in grid:
-        p = predict(job, spec, run, float(b), reference)
+    for b in np.geomspace(lo, hi, grid):
+        p = make(float(b))
         if p.stable and (best is None or p.dev.max() < best.dev.max()):
             best = p
-        if _meets(p, tol):
+        if meets(p):
             first = p
             break
         prev = p
@@ -201,8 +217,8 @@ def search(job: Job, spec: Spec, reference: Reference, lo: float, hi: float
     a = prev.b if prev is not None else None
     while a is None:  # feasible at the bottom of the range: go lower until it is not
         b = first.b / 10.0
-        p = predict(job, spec, run, b, reference)
-        if not _meets(p, tol):
+        p = make(b)
+        if not meets(p):
             a = b
         elif b < lo * 1e-6:
             return p, p
@@ -211,12 +227,12 @@ def search(job: Job, spec: Spec, reference: Reference, lo: float, hi: float
     ok = first
     for _ in range(BISECT):
         mid = math.sqrt(a * ok.b)
-        p = predict(job, spec, run, mid, reference)
-        if _meets(p, tol):
+        p = make(mid)
+        if meets(p):
             ok = p
         else:
             a = mid
-        if ok.b / a < 1.0 + 1e-7:
+        if ok.b / a < 1.0 + rel:
             break
     return ok, best
 
@@ -334,9 +350,12 @@ def design(job: Job, reference: Reference | None = None, confirm: bool = True) -
     quantum = float(job.run_hardware(d.spec.run).get("quantization") or 0.0)
     for _ in range(CONFIRM):
         d.achieved, d.achieved_u = confirmed(d)
-        if d.achieved <= d.spec.tolerance + quantum:
+        # per corner with its own tolerance: the worst ratio of achieved to tolerance
+        worst = [(d.achieved, d.spec.tolerance)] if not d.corner else [
+            (row["achieved"], row["limit"]) for row in d.rows if "achieved" in row]
+        if all(a <= tol + quantum for a, tol in worst):
             return d
-        target = d.spec.held * d.spec.tolerance / d.achieved * (1.0 - 1e-3)
+        target = d.spec.held * min(tol / a for a, tol in worst) * (1.0 - 1e-3)
         d = _design(job, None, target)
     d.achieved, d.achieved_u = confirmed(d)
     return d
@@ -356,6 +375,11 @@ def confirmed(d: Design) -> tuple[float, float]:
         log = read_log(run(d.job, Path(tmp), only=[name])[name])
     _, dev = logged_deviation(d.job, log)
     J = sum(1 for k in log if k[0] == "u" and k[1:].isdigit())
+    if d.corner:  # each corner's achieved deviation beside its predicted one
+        own = cn.owner(d.prediction.reference, dev.size)
+        for row in d.rows:
+            if "corner" in row:
+                row["achieved"] = float(dev[own == row["corner"]].max(initial=0.0))
     return float(dev.max()), float(max(np.abs(log[f"u{j}"]).max() for j in range(J)))
 
 
@@ -374,27 +398,42 @@ def _design(job: Job, reference: Reference | None = None, target: float | None =
 
             raise with_context(exc, str(job.path), "[reference]") from None
     spec = replace(read_spec(job, coarse.J), target=target)
+    corner = cn.corner_tolerances(job, spec, coarse)
     lo, hi = bandwidth_range(job, spec)
     windows: list[list[float]] = []
+    qwin: list[list[float]] = []
     keep = spec.timing == "keep"
     for _ in range(ROUNDS):
         if windows and fine is None:
             fine = fine_reference(base, coarse)
         ref, tm = scaled_reference(base, coarse, windows, fine)
         t = ref.t
-        ok, best = search(job, spec, ref, lo, hi)
+        meets, ratio = _base_criterion(spec, ref, corner)
+        ok, best = search(job, spec, ref, lo, hi, meets)
         try:
             if ok is None:
                 if keep or best is None:
                     raise fz.Infeasible([_tolerance_refusal(job, spec, best, hi)])
                 w = spec.family.rate(best.b)
-                _slow(windows, tm, t[: best.dev.size], best.dev / spec.held, 1.0,
+                _slow(windows, tm, t[: best.dev.size], ratio(best), 1.0,
                       2.0 / w, max(3.0 / w, 4.0 * job.T))
                 continue
+            if corner:
+                ok, qwin, bad, cbest = _corner_windows(job, spec, ref, ok.b, corner, lo, hi)
+                if bad is not None:
+                    if keep or cbest is None:
+                        raise fz.Infeasible([_corner_refusal(job, spec, ref, bad, corner[bad],
+                                                             cbest, hi)])
+                    w = spec.family.rate(cbest.b)
+                    own = cn.owner(ref, cbest.dev.size) == bad
+                    _slow(windows, tm, t[: cbest.dev.size],
+                          np.where(own, cbest.dev / (corner[bad] * spec.held / spec.tolerance),
+                                   0.0), 1.0, 2.0 / w, max(3.0 / w, 4.0 * job.T))
+                    continue
             over = [(lim, _over(ok, lim, spec.margin)) for lim in spec.limits]
             over = [(lim, r) for lim, r in over if r.max() > 1.0]
             if not over:
-                return _finish(job, spec, ok, windows, tm, coarse, hi)
+                return _finish(job, spec, ok, windows, tm, coarse, hi, qwin, corner)
             if keep:
                 raise fz.Infeasible(_limit_refusals(job, spec, ok))
             w = spec.family.rate(ok.b)
@@ -408,6 +447,54 @@ def _design(job: Job, reference: Reference | None = None, target: float | None =
                                  + "; ".join(_binding(job, spec, ok or best))]) from None
     raise fz.Infeasible([f"{job.path}: [design]: no time scaling found in {ROUNDS} rounds: "
                          + "; ".join(_binding(job, spec, ok or best))])
+
+
+def _base_criterion(spec: Spec, ref: Reference, corner: dict[int, float]):
+    """(meets(p), ratio(p)) of the global search: the tolerance on every sample, or with
+    per-corner tolerances on the samples the global bandwidth is chosen on (corners.base_mask);
+    ratio: deviation / tolerance held there, (N,)."""
+    if not corner:
+        return (lambda p: _meets(p, spec.held)), (lambda p: p.dev / spec.held)
+
+    def parts(p: Prediction) -> tuple[np.ndarray, float]:
+        own = cn.owner(ref, p.dev.size)
+        mask, loose = cn.base_mask(corner, own, len(ref.corners))
+        return mask, (spec.tolerance if loose is None else loose) * spec.held / spec.tolerance
+
+    def meets(p: Prediction) -> bool:
+        if not p.stable:
+            return False
+        mask, held = parts(p)
+        return float(p.dev[mask].max(initial=0.0)) <= held
+
+    def ratio(p: Prediction) -> np.ndarray:
+        mask, held = parts(p)
+        return np.where(mask, p.dev / held, 0.0)
+
+    return meets, ratio
+
+
+def _corner_windows(job: Job, spec: Spec, ref: Reference, b: float, corner: dict[int, float],
+                    lo: float, hi: float):
+    """corners.design_windows on this job: its search and prediction."""
+    run = spec.run
+    return cn.design_windows(
+        spec, ref, b, corner, held=lambda tol: tol * spec.held / spec.tolerance,
+        search=lambda meets, make, lo_, hi_: search(job, spec, ref, lo_, hi_, meets, make,
+                                                    cn.REL, cn.GRID),
+        predict=lambda w: predict(job, spec, run, b, ref, w), lo=lo, hi=hi)
+
+
+def _corner_refusal(job: Job, spec: Spec, ref: Reference, i: int, tol: float,
+                    best: Prediction | None, hi: float) -> str:
+    where = f"{job.path}: design.corner_tolerance: corner {i} (t = {ref.corners[i]:.3f} s)"
+    if best is None:
+        return f"{where}: no stable weight in its window up to {_fmt_b(spec.family, hi)}"
+    dev = float(best.dev[cn.owner(ref, best.dev.size) == i].max())
+    return (f"{where} = {tol:g} {job.unit} cannot be met with timing = 'keep': the best "
+            f"window weight (as {_fmt_b(spec.family, best.b)}) deviates {dev:.4g} {job.unit}, "
+            f"{100.0 * (dev / tol - 1.0):.1f} % over: slow the reference (timing = "
+            "'slow_where_needed') or loosen the corner's tolerance")
 
 
 def _binding(job: Job, spec: Spec, p: Prediction | None) -> list[str]:
@@ -427,8 +514,10 @@ def _binding(job: Job, spec: Spec, p: Prediction | None) -> list[str]:
 
 
 def _finish(job: Job, spec: Spec, p: Prediction, windows: list[list[float]], tm: TimeMap,
-            coarse: Reference, hi: float) -> Design:
-    runs = tuple(spec.family.run(r, p.b) if r.name == spec.run.name else r for r in job.runs)
+            coarse: Reference, hi: float, qwin: list[list[float]] | None = None,
+            corner: dict[int, float] | None = None) -> Design:
+    runs = tuple(replace(spec.family.run(r, p.b), Q_windows=qwin or None)
+                 if r.name == spec.run.name else r for r in job.runs)
     duration = job.duration
     if duration is not None and windows:
         duration = float(tm.t_of(coarse.t0 + duration) - coarse.t0)
@@ -436,7 +525,7 @@ def _finish(job: Job, spec: Spec, p: Prediction, windows: list[list[float]], tm:
                        time_scaling={"windows": [list(w) for w in windows]} if windows else None)
     d = Design(job=designed, original=job, spec=spec, prediction=p, windows=windows, timemap=tm,
                reference0=coarse, bound=hi, cycle0=cycle_time(coarse),
-               cycle=cycle_time(coarse, tm))
+               cycle=cycle_time(coarse, tm), q_windows=list(qwin or []), corner=corner or {})
     d.rows = spec_rows(d)
     return d
 
@@ -448,7 +537,9 @@ def spec_rows(d: Design) -> list[dict[str, Any]]:
     t = p.reference.t[: p.dev.size]
     rows: list[dict[str, Any]] = []
     cs = np.asarray(p.reference.corners)
-    if cs.size:
+    if d.corner:
+        rows = cn.corner_rows(p, p.reference, spec.tolerance, d.corner, d.job.unit)
+    elif cs.size:
         near = np.argmin(np.abs(t[:, None] - cs[None, :]), axis=1)
         for i, c in enumerate(cs):
             sel = near == i

@@ -8,14 +8,17 @@ from lqtrack.design.search import Design, _fmt_b
 
 
 def format_spec(d: Design) -> str:
-    head = f"{'requirement':<28} {'t [s]':>9} {'predicted':>12} {'limit':>12} {'use':>7}  unit"
+    run = any("achieved" in r for r in d.rows)
+    head = (f"{'requirement':<28} {'t [s]':>9} {'predicted':>12} {'limit':>12} {'use':>7}"
+            + (f" {'compiled':>12}" if run else "") + "  unit")
     lines = [f"{d.job.name}/{d.spec.run.name}: design to specification", head, "-" * len(head)]
     for row in d.rows:
         lim = row.get("held", row["limit"])
         use = 100.0 * row["predicted"] / lim if lim else float("nan")
         shown = f"{row['limit']:.4g}" + ("*" if "held" in row else "")
+        got = (f" {row['achieved']:>12.5g}" if "achieved" in row else " " * 13) if run else ""
         lines.append(f"{row['what']:<28} {row['t']:>9.3f} {row['predicted']:>12.5g} "
-                     f"{shown:>12} {use:>6.1f}%  {row['unit']}")
+                     f"{shown:>12} {use:>6.1f}%{got}  {row['unit']}")
     if any("held" in r for r in d.rows):
         lines.append(f"* held to {100 * (1 - d.spec.margin):g} % of the limit (margin "
                      f"{100 * d.spec.margin:g} %); use is against the held value")
@@ -24,6 +27,9 @@ def format_spec(d: Design) -> str:
                      f"({100 * d.achieved / d.spec.tolerance:.1f} % of the tolerance), peak |u| "
                      f"{d.achieved_u:.4g} {d.job.u_unit}")
     fam = d.spec.family
+    for w in d.q_windows:
+        lines.append(f"Q(t) window: Q x {w[2]:.4g} on [{w[0]:.3f}, {w[1]:.3f}] s, ramps "
+                     f"{w[3]:.3g} s")
     lines.append(f"bandwidth: {_fmt_b(fam, d.prediction.b)} (stable up to "
                  f"{_fmt_b(fam, d.bound)}); timing = {d.spec.timing!r}")
     slow = (f", {len(d.windows)} slowed stretch{'es' if len(d.windows) != 1 else ''}"

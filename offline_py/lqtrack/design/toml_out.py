@@ -61,6 +61,8 @@ def designed_toml(d: Design, text: str) -> str:
     for rr in raw["run"]:
         if rr.get("name") == spec.run.name:
             rr.update(spec.family.keys(d.prediction.b))
+            if d.q_windows:  # Q(t): the weight times factor in each window
+                rr["Q_windows"] = [list(w) for w in d.q_windows]
     ref = raw["reference"]
     if ref.get("kind") == "csv":  # the designed file lives elsewhere: the CSV by its full path
         ref["path"] = str(d.original.csv_path().resolve())
@@ -73,7 +75,7 @@ def designed_toml(d: Design, text: str) -> str:
             f"# (tolerance {spec.tolerance:g} {d.job.unit}, timing = {spec.timing!r}, margin "
             f"{100 * spec.margin:g} %); cycle time {d.cycle:.4g} s, as given {d.cycle0:.4g} s.",
             "# [time_scaling] windows: [tau_a, tau_b, rate, ramp] in the reference's own time "
-            "(docs/job-format.md).", ""]
+            "(docs/job-format.md).", *_corner_head(d), ""]
     lines: list[str] = []
     order = ["job", "plant", "hardware", "servo", "weights", "reference", "time_scaling"]
     for name in order + [k for k in raw if k not in order and k != "run"]:
@@ -82,3 +84,18 @@ def designed_toml(d: Design, text: str) -> str:
     for rr in raw["run"]:
         _table(lines, "run", rr, array=True)
     return "\n".join(head + lines)
+
+
+def _corner_head(d: Design) -> list[str]:
+    """The per-corner lines of the header: each Q(t) window and the corner it serves."""
+    if not d.q_windows:
+        return []
+    out = ["# Q_windows: [t_a, t_b, factor, ramp] in controller time: Q times factor on [t_a, "
+           "t_b], a raised-cosine ramp over `ramp` s each side (docs/job-format.md)."]
+    rows = {r["corner"]: r for r in d.rows if "corner" in r}
+    for i in sorted(d.corner):
+        r = rows.get(i)
+        if r is not None:
+            out.append(f"#   corner {i} at {r['t']:.3f} s: tolerance {r['limit']:g} {d.job.unit}, "
+                       f"predicted {r['predicted']:.4g}")
+    return out

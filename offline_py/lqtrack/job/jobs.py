@@ -378,7 +378,7 @@ def _q_windows(v: Any) -> list[list[float]]:
     return out
 
 
-def _corner_tolerance(v: Any) -> dict[int, float]:
+def _corner_tolerance(v: Any) -> list[float] | dict[int, float]:
     """Per-corner tolerances: an array with one per corner of the reference, or a table keyed
     by corner index ({ 2 = 0.005 }); corners not named keep `tolerance`."""
     if isinstance(v, list):
@@ -398,7 +398,7 @@ def _corner_tolerance(v: Any) -> dict[int, float]:
             out[i] = _POS(x)
         except _Bad as exc:
             raise _Bad(f"corner {i}: {exc}") from None
-    return dict(sorted(out.items()))
+    return list(out.values()) if isinstance(v, list) else dict(sorted(out.items()))
 
 
 # [design]: the job is designed to these requirements whenever it is generated (lqtrack.design)

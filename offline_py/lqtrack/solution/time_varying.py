@@ -160,7 +160,7 @@ def hamiltonian_step(pb: Any, Q: np.ndarray) -> np.ndarray:
 
 
 def _continuous(pb, Qk, uniq, idx, horizon, G_fixed, terminal, x0):
-    N, J, n, m, p = pb.shape
+    N, J, n, _, p = pb.shape
     T = pb.T
     for q in uniq:
         if ct.substeps(replace(pb, Q=q)) > 1:
