@@ -3,6 +3,8 @@ references written here, and designs whose compiled runs are measured from their
 
 from __future__ import annotations
 
+import itertools
+
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -123,3 +125,151 @@ def test_constant_q_fixed_feedback_is_the_existing_solver(method):
     b = lqtrack.solve(plant, ref, Q=400.0, method=method, horizon="infinite", feedback=fb)
     for x, y in ((a.u_ff, b.u_ff), (a.x_opt, b.x_opt)):
         np.testing.assert_allclose(x, y, rtol=0, atol=1e-10 * np.abs(y).max())
+
+
+# ---- designs: the compiled run's log measured here ----------------------------------------
+QUANTUM = 9.587379924285257e-05  # rad: the 16-bit encoder of the TR400 job
+
+TR400_LQ = """
+[job]
+name = "{name}"
+T = 0.01
+unit = "rad"
+u_unit = "V"
+[plant]
+kind = "hydraulic"
+omega_h = 80.0
+zeta = 0.3
+K = 0.4
+[hardware]
+valve_limit = 10.0
+dac_limit = 10.0
+dac_bits = 12
+quantization = 9.587379924285257e-05
+[reference]
+kind = "sawtooth"
+amplitude = 0.5
+velocity = 0.5
+periods = 2
+t_start = 1.0
+t_end = 10.0
+[design]
+tolerance = 0.02
+corner_tolerance = {corners}
+[[run]]
+name = "lq"
+law = "lq"
+Q = 1.0
+method = "discrete"
+"""
+# the saw-tooth's corners: from t_start = 1 s every amplitude / velocity = 1 s quarter period,
+# legs of 1, 2, 2, 2, 1 quarters
+SAW_CORNERS = np.array([1.0, 2.0, 4.0, 6.0, 8.0, 9.0])
+SAW_TOL = [0.02, 0.02, 0.012, 0.02, 0.02, 0.02]  # corner 2 tight, the others loose
+
+
+def _cli(*args: str):
+    import subprocess
+    import sys
+
+    return subprocess.run([sys.executable, "-m", "lqtrack.cli", *args], capture_output=True,
+                          text=True, timeout=600)
+
+
+def _per_corner(t: np.ndarray, dev: np.ndarray, corners: np.ndarray) -> np.ndarray:
+    """The worst deviation of the samples nearest to each corner."""
+    own = np.argmin(np.abs(t[:, None] - corners[None, :]), axis=1)
+    return np.array([dev[own == i].max() for i in range(corners.size)])
+
+
+def test_tr400_one_tight_corner_in_the_compiled_run(tmp_path):
+    # `lqtrack design` prints each corner against its own tolerance and writes the Q(t)
+    # windows; the designed job's compiled run keeps every corner in [90 %, 100 %] of its own
+    # tolerance plus one encoder step: the tight one is met, the loose ones are not over-met
+    from lqtrack.job.jobs import load_job
+    from lqtrack.run.pipeline import run
+    from lqtrack.run.runner import read_log
+    from lqtrack.tables import read_tables
+
+    job_file = tmp_path / "trc.toml"
+    job_file.write_text(TR400_LQ.format(name="trc", corners=SAW_TOL))
+    out = tmp_path / "out"
+    res = _cli("design", str(job_file), "-o", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "corner 2 (own)" in res.stdout and "Q(t) window" in res.stdout
+    designed = load_job(out / "trc.designed.toml")
+    wins = designed.runs[0].Q_windows
+    assert designed.design is None and wins
+    # the tight corner's window raises the weight, the start's and the end's lower it
+    factor = {int(np.argmin(np.abs(SAW_CORNERS - 0.5 * (w[0] + w[1])))): w[2] for w in wins}
+    assert factor[2] > 1.0 and factor[0] < 1.0 and factor[5] < 1.0
+    logs = run(designed, tmp_path / "run")
+    log = read_log(logs["lq"])
+    assert log["fault_code"].max() == 0
+    worst = _per_corner(log["t"], np.abs(log["r0"] - log["y0"]), SAW_CORNERS)
+    tol = np.array(SAW_TOL)
+    assert np.all(worst >= 0.9 * tol) and np.all(worst <= tol + QUANTUM), worst / tol
+    # the table carries a gain per sample, and its provenance the windows
+    tab = read_tables(next((tmp_path / "run").glob("*.lqt")))
+    assert tab.G.shape[0] == tab.N and tab.provenance["Q_windows"] == wins
+
+
+POLY = """
+[job]
+name = "polyc"
+T = 0.01
+duration = 7.5
+unit = "m"
+[plant]
+kind = "double_integrator"
+[hardware]
+quantization = 0.0
+[reference]
+kind = "polyline"
+waypoints = [[0.0, 0.0], [0.6, 0.0], [0.6, 0.5], [0.0, 0.9]]
+speed = 0.3
+t_start = 0.5
+t_end = 8.5
+[weights]
+P = 1.0
+[design]
+tolerance = 0.01
+corner_tolerance = { 1 = 0.01, 2 = 0.004 }
+[[run]]
+name = "lq"
+law = "lq"
+method = "discrete"
+"""
+
+
+def _polyline_distance(p: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Distance of each point to the polyline through v, segment by segment."""
+    out = np.full(len(p), np.inf)
+    for a, b in itertools.pairwise(v):
+        s = np.clip((p - a) @ (b - a) / ((b - a) @ (b - a)), 0.0, 1.0)
+        out = np.minimum(out, np.linalg.norm(p - (a + s[:, None] * (b - a)), axis=1))
+    return out
+
+
+def test_polyline_corner_zones_in_the_compiled_run(tmp_path):
+    # a 2-axis polyline with a 10 mm zone at its first bend and 4 mm at its second: the
+    # compiled run's contour error (the logged output's distance to the polyline, computed
+    # here) at each bend lies in [90 %, 100 %] of that bend's zone
+    from lqtrack.design.search import design
+    from lqtrack.job.jobs import load_job
+    from lqtrack.run.pipeline import run
+    from lqtrack.run.runner import read_log
+
+    job_file = tmp_path / "polyc.toml"
+    job_file.write_text(POLY)
+    d = design(load_job(job_file))
+    assert d.q_windows and not d.windows
+    log = read_log(run(d.job, tmp_path / "run")["lq"])
+    v = np.array([[0.0, 0.0], [0.6, 0.0], [0.6, 0.5], [0.0, 0.9]])
+    corners = 0.5 + np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(v, axis=0),
+                                                                      axis=1))]) / 0.3
+    dev = _polyline_distance(np.stack([log["y0"], log["y1"]], 1), v)
+    worst = _per_corner(log["t"], dev, corners)
+    for i, tol in ((1, 0.01), (2, 0.004)):
+        assert 0.9 * tol <= worst[i] <= tol, (i, worst[i])
+    assert worst.max() <= 0.01  # the start and the end keep the global tolerance

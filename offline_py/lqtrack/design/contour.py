@@ -31,14 +31,20 @@ def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
 
 def deviation(reference: Reference, y: np.ndarray) -> np.ndarray:
     """|r_k - y_k| (J = 1), else the distance of y_k (N, J) to the path: the reference's own
-    geometric path (polyline, line-arc), or the polyline through its samples."""
+    geometric path (polyline, line-arc), or the polyline through its samples; at the last
+    sample at least the distance to the reference's last point."""
     r = np.asarray(reference.r, dtype=np.float64).reshape(y.shape)
     if y.shape[1] == 1:
         return np.abs(r[:, 0] - y[:, 0])
     if reference.kind in ("polyline", "line_arc") and reference.segments:
-        return reference.path_distance(y)
-    keep = np.concatenate([[True], np.any(np.diff(r, axis=0) != 0.0, axis=1)])
-    return polyline_distance(y, r[keep])
+        dev = reference.path_distance(y)
+    else:
+        keep = np.concatenate([[True], np.any(np.diff(r, axis=0) != 0.0, axis=1)])
+        dev = polyline_distance(y, r[keep])
+    # the last sample also counts its distance to the reference's last point: an output that
+    # never leaves the start has no contour error, and the path must be followed to its end
+    dev[-1] = max(dev[-1], float(np.linalg.norm(r[-1] - y[-1])))
+    return dev
 
 
 def logged_deviation(job: Any, log: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:

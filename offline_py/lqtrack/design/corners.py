@@ -1,9 +1,9 @@
 """Per-corner tolerances: the weight raised (or lowered) in a window around each corner that has
 its own tolerance, a time-varying Q(t) (docs/method.md, "Per-corner tolerances").
 
-Every sample belongs to its nearest corner. The global search chooses the bandwidth b on the
-samples of the corners without their own tolerance (all corners named: on those with the
-loosest). Then, corner by corner in time order, the window's weight is chosen as the smallest
+Every sample belongs to its nearest corner. The global search chooses the bandwidth b as
+without corners, each sample held to the tolerance or to its corner's own where that is looser.
+Then, corner by corner in time order, the window's weight is chosen as the smallest
 that meets that corner's tolerance on the exact predicted trajectory (19) of the loop that
 really runs, by the global search's own scan-then-bisect over the bandwidth b_i the window's Q
 stands for: Q(t) = Q(b) * (Q(b_i) / Q(b))^bump(t). The window is flat over +-1/w around the
@@ -66,24 +66,13 @@ def owner(reference: Reference, n: int) -> np.ndarray:
     return np.argmin(np.abs(t[:, None] - cs[None, :]), axis=1)
 
 
-def per_sample(tol: float, corner: dict[int, float], own: np.ndarray) -> np.ndarray:
-    """(n,) the tolerance of each sample: its corner's own, else `tol`."""
+def base_tolerance(tol: float, corner: dict[int, float], own: np.ndarray) -> np.ndarray:
+    """(n,) what the global bandwidth holds each sample to: the tolerance, or its corner's own
+    where that is looser (a tighter corner is its window's to meet)."""
     out = np.full(own.size, float(tol))
     for i, v in corner.items():
-        out[own == i] = v
+        out[own == i] = max(v, tol)
     return out
-
-
-def base_mask(corner: dict[int, float], own: np.ndarray, ncorners: int
-              ) -> tuple[np.ndarray, float | None]:
-    """(the samples the global bandwidth is chosen on, the tolerance held there or None for
-    design.tolerance): the corners without their own tolerance; every corner named: those
-    with the loosest."""
-    free = [i for i in range(ncorners) if i not in corner]
-    if free:
-        return np.isin(own, free), None
-    loose = max(corner.values())
-    return np.isin(own, [i for i, v in corner.items() if v == loose]), loose
 
 
 def window(reference: Reference, i: int, w: float) -> tuple[float, float, float]:

@@ -450,28 +450,20 @@ def _design(job: Job, reference: Reference | None = None, target: float | None =
 
 
 def _base_criterion(spec: Spec, ref: Reference, corner: dict[int, float]):
-    """(meets(p), ratio(p)) of the global search: the tolerance on every sample, or with
-    per-corner tolerances on the samples the global bandwidth is chosen on (corners.base_mask);
-    ratio: deviation / tolerance held there, (N,)."""
+    """(meets(p), ratio(p)) of the global search: the tolerance on every sample, a corner with
+    a looser one of its own held to that (corners.base_tolerance); ratio: deviation / the
+    tolerance held, (N,)."""
     if not corner:
         return (lambda p: _meets(p, spec.held)), (lambda p: p.dev / spec.held)
 
-    def parts(p: Prediction) -> tuple[np.ndarray, float]:
+    def held(p: Prediction) -> np.ndarray:
         own = cn.owner(ref, p.dev.size)
-        mask, loose = cn.base_mask(corner, own, len(ref.corners))
-        return mask, (spec.tolerance if loose is None else loose) * spec.held / spec.tolerance
+        return cn.base_tolerance(spec.tolerance, corner, own) * spec.held / spec.tolerance
 
     def meets(p: Prediction) -> bool:
-        if not p.stable:
-            return False
-        mask, held = parts(p)
-        return float(p.dev[mask].max(initial=0.0)) <= held
+        return p.stable and bool(np.all(p.dev <= held(p)))
 
-    def ratio(p: Prediction) -> np.ndarray:
-        mask, held = parts(p)
-        return np.where(mask, p.dev / held, 0.0)
-
-    return meets, ratio
+    return meets, (lambda p: p.dev / held(p))
 
 
 def _corner_windows(job: Job, spec: Spec, ref: Reference, b: float, corner: dict[int, float],
