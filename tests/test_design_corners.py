@@ -273,3 +273,67 @@ def test_polyline_corner_zones_in_the_compiled_run(tmp_path):
     for i, tol in ((1, 0.01), (2, 0.004)):
         assert 0.9 * tol <= worst[i] <= tol, (i, worst[i])
     assert worst.max() <= 0.01  # the start and the end keep the global tolerance
+
+
+def test_every_run_of_a_two_run_job_is_designed(tmp_path):
+    # a job with the P-servo law lq_full and the full-state LQ law: each gets its own weights
+    # (Kp, Q), written into the designed job, and each compiled run's worst |r - y| lies in
+    # [90 %, 100 %] of the tolerance plus one encoder step
+    from lqtrack.job.jobs import load_job
+    from lqtrack.run.pipeline import run
+    from lqtrack.run.runner import read_log
+
+    text = TR400_LQ.format(name="two", corners="[]").replace("corner_tolerance = []\n", "")
+    text = text.replace("periods = 2", "periods = 1").replace("t_end = 10.0", "t_end = 5.5")
+    text += '[[run]]\nname = "lq_full"\nlaw = "lq_full"\nmethod = "discrete"\n'
+    job_file = tmp_path / "two.toml"
+    job_file.write_text(text)
+    out = tmp_path / "out"
+    res = _cli("design", str(job_file), "-o", str(out))
+    assert res.returncode == 0, res.stderr
+    assert "two/lq: design" in res.stdout and "two/lq_full: design" in res.stdout
+    designed = load_job(out / "two.designed.toml")
+    lq, full = designed.run("lq"), designed.run("lq_full")
+    assert lq.Q != 1.0 and full.Kp is not None
+    logs = run(designed, tmp_path / "run")
+    for name in ("lq", "lq_full"):
+        log = read_log(logs[name])
+        worst = float(np.abs(log["r0"] - log["y0"]).max())
+        assert 0.9 * 0.02 <= worst <= 0.02 + QUANTUM, (name, worst)
+
+
+@pytest.mark.parametrize("design, law, expect", [
+    ("corner_tolerance = [0.01, 0.01]", "lq", "expected one tolerance per corner of the "
+     "reference (6"),
+    ("corner_tolerance = { 7 = 0.01 }", "lq", "corner 7 does not exist"),
+    ("corner_tolerance = { a = 0.01 }", "lq", "design.corner_tolerance: expected corner "
+     "indices"),
+    ("corner_tolerance = { 2 = -1 }", "lq", "corner 2: a number > 0"),
+    ("corner_tolerance = { 2 = 0.01 }", "lq_full", "per-corner tolerances need a full-state"),
+])
+def test_bad_corner_tolerance_is_one_line(tmp_path, design, law, expect):
+    from lqtrack.errors import InputError
+
+    text = TR400_LQ.format(name="bad", corners="0").replace("corner_tolerance = 0", design)
+    job_file = tmp_path / "bad.toml"
+    job_file.write_text(text.replace('law = "lq"', f'law = "{law}"'))
+    with pytest.raises(InputError) as exc:
+        lqtrack.design(str(job_file))
+    msg = str(exc.value)
+    assert expect in msg and "design.corner_tolerance" in msg and "\n" not in msg
+
+
+def test_q_windows_need_a_full_state_law(tmp_path):
+    res = _cli("generate", str(_bad_windows(tmp_path)), "-o", str(tmp_path / "o"))
+    assert res.returncode == 2 and "Traceback" not in res.stderr
+    assert "run[0].Q_windows: a time-varying Q needs law 'lq'" in res.stderr
+    assert len(res.stderr.strip().splitlines()) == 1
+
+
+def _bad_windows(tmp_path):
+    p = tmp_path / "w.toml"
+    p.write_text('[job]\nname = "w"\n[plant]\nkind = "single_integrator"\n'
+                 '[reference]\nkind = "sawtooth"\namplitude = 0.1\nvelocity = 0.1\nperiods = 1\n'
+                 '[[run]]\nname = "p"\nlaw = "lq_simplified"\nKp = 5\n'
+                 'Q_windows = [[1.0, 2.0, 4.0, 0.1]]\n')
+    return p

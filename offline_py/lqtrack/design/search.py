@@ -68,6 +68,7 @@ class Design:
     rows: list[dict[str, Any]] = field(default_factory=list)
     q_windows: list[list[float]] = field(default_factory=list)  # Q(t) [t_a, t_b, factor, ramp]
     corner: dict[int, float] = field(default_factory=dict)      # corner index -> own tolerance
+    runs: list[Design] = field(default_factory=list)  # a multi-run job: every run's design
     achieved: float | None = None    # worst deviation of the compiled run that confirmed it
     achieved_u: float | None = None  # its peak |u|
 
@@ -335,16 +336,49 @@ def cycle_time(reference: Reference, tm: TimeMap | None = None) -> float:
 CONFIRM = 3  # compiled confirmations before the design settles
 
 
+PASSES_RUNS = 3  # rounds over the runs until they share one time scaling
+
+
 def design(job: Job, reference: Reference | None = None, confirm: bool = True) -> Design:
-    """Design `job` to its [design] section (on `reference` instead of the job's own, read
-    between its samples when slowed); raises fz.Infeasible naming the binding tolerance or
-    limit, where and by how much.
+    """Design every run of `job` (design.run: that one only; not 'two_step' runs), each to
+    its own weights, on one time scaling: each run is designed on the slowing of the ones
+    before it (slowing only adds), and the runs are designed again until none adds to it.
+    Returns the first run's Design; its `runs` holds every run's, and every Design's job is
+    the job with all of them."""
+    from lqtrack.design.spec import design_runs
+
+    names = design_runs(job)
+    if len(names) == 1:
+        return design_run(job, reference, confirm, names[0])
+    windows: list[list[float]] = []
+    for _ in range(PASSES_RUNS):
+        ds = []
+        for name in names:
+            d = design_run(job, reference, confirm, name, windows)
+            windows = d.windows
+            ds.append(d)
+        if all(d.windows == windows for d in ds):
+            break
+    chosen = {d.spec.run.name: d.job.run(d.spec.run.name) for d in ds}
+    whole = replace(ds[-1].job, runs=tuple(chosen.get(r.name, r) for r in job.runs))
+    for d in ds:
+        d.job = whole
+    ds[0].runs = ds
+    return ds[0]
+
+
+def design_run(job: Job, reference: Reference | None = None, confirm: bool = True,
+               name: str | None = None, windows0: list[list[float]] | None = None) -> Design:
+    """Design run `name` (default: design.run or the first designable) of `job` to its [design]
+    section, starting from the time-scaling windows `windows0` (on `reference` instead of the
+    job's own, read between its samples when slowed); raises fz.Infeasible naming the
+    binding tolerance or limit, where and by how much.
 
     With `confirm` (and the job's own reference) the design is run on the compiled controller
     against the emulated plant: where that run deviates more than predicted (the arm under
     computed torque holds each torque for a sample, which the double integrator it is
     designed on does not), the search is repeated to a tolerance tightened by the ratio."""
-    d = _design(job, reference)
+    d = _design(job, reference, None, name, windows0)
     if not confirm or reference is not None:
         return d
     quantum = float(job.run_hardware(d.spec.run).get("quantization") or 0.0)
@@ -356,7 +390,7 @@ def design(job: Job, reference: Reference | None = None, confirm: bool = True) -
         if all(a <= tol + quantum for a, tol in worst):
             return d
         target = d.spec.held * min(tol / a for a, tol in worst) * (1.0 - 1e-3)
-        d = _design(job, None, target)
+        d = _design(job, None, target, name, windows0)
     d.achieved, d.achieved_u = confirmed(d)
     return d
 
@@ -383,8 +417,8 @@ def confirmed(d: Design) -> tuple[float, float]:
     return float(dev.max()), float(max(np.abs(log[f"u{j}"]).max() for j in range(J)))
 
 
-def _design(job: Job, reference: Reference | None = None, target: float | None = None
-            ) -> Design:
+def _design(job: Job, reference: Reference | None = None, target: float | None = None,
+            name: str | None = None, windows0: list[list[float]] | None = None) -> Design:
     from lqtrack.run.pipeline import reference_as_given
 
     base = replace(job, time_scaling=None)
@@ -397,10 +431,10 @@ def _design(job: Job, reference: Reference | None = None, target: float | None =
             from lqtrack.errors import with_context
 
             raise with_context(exc, str(job.path), "[reference]") from None
-    spec = replace(read_spec(job, coarse.J), target=target)
+    spec = replace(read_spec(job, coarse.J, name), target=target)
     corner = cn.corner_tolerances(job, spec, coarse)
     lo, hi = bandwidth_range(job, spec)
-    windows: list[list[float]] = []
+    windows: list[list[float]] = [list(w) for w in windows0 or ()]
     qwin: list[list[float]] = []
     keep = spec.timing == "keep"
     for _ in range(ROUNDS):

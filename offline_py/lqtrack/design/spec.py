@@ -107,6 +107,15 @@ def _run(job: Job, name: str | None) -> RunSpec:
                      "'two_step'); add an LQ or P-servo run")
 
 
+def design_runs(job: Job) -> list[str]:
+    """The runs a job's [design] designs: design.run, else every run but 'two_step' ones."""
+    name = (job.design or {}).get("run")
+    if name is not None:
+        return [_run(job, name).name]
+    names = [r.name for r in job.runs if r.law != "two_step"]
+    return names or [_run(job, None).name]
+
+
 def family(job: Job, run: RunSpec) -> Family:
     pl = job.plant
     K = float(pl.get("K", 1.0))
@@ -130,10 +139,11 @@ def _per_axis(job: Job, key: str, values: list[float], J: int) -> tuple[float, .
     return tuple(values)
 
 
-def read_spec(job: Job, J: int) -> Spec:
-    """The job's [design] for a reference of J axes."""
+def read_spec(job: Job, J: int, name: str | None = None) -> Spec:
+    """The job's [design] for a reference of J axes, for run `name` (default: design.run, else
+    the first designable run)."""
     d: dict[str, Any] = job.design or {}
-    run = _run(job, d.get("run"))
+    run = _run(job, name or d.get("run"))
     hw = job.run_hardware(run)
     unit = job.unit
     limits: list[Limit] = []

@@ -8,6 +8,11 @@ from lqtrack.design.search import Design, _fmt_b
 
 
 def format_spec(d: Design) -> str:
+    """Every designed run's table (a multi-run job: one after the other)."""
+    return "\n\n".join(_one(x) for x in (d.runs or [d]))
+
+
+def _one(d: Design) -> str:
     run = any("achieved" in r for r in d.rows)
     head = (f"{'requirement':<28} {'t [s]':>9} {'predicted':>12} {'limit':>12} {'use':>7}"
             + (f" {'compiled':>12}" if run else "") + "  unit")

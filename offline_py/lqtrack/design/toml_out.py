@@ -58,11 +58,13 @@ def designed_toml(d: Design, text: str) -> str:
     raw = tomllib.loads(text)
     raw.pop("design", None)
     spec = d.spec
+    by_name = {x.spec.run.name: x for x in (d.runs or [d])}
     for rr in raw["run"]:
-        if rr.get("name") == spec.run.name:
-            rr.update(spec.family.keys(d.prediction.b))
-            if d.q_windows:  # Q(t): the weight times factor in each window
-                rr["Q_windows"] = [list(w) for w in d.q_windows]
+        x = by_name.get(rr.get("name"))
+        if x is not None:
+            rr.update(x.spec.family.keys(x.prediction.b))
+            if x.q_windows:  # Q(t): the weight times factor in each window
+                rr["Q_windows"] = [list(w) for w in x.q_windows]
     ref = raw["reference"]
     if ref.get("kind") == "csv":  # the designed file lives elsewhere: the CSV by its full path
         ref["path"] = str(d.original.csv_path().resolve())
@@ -70,8 +72,9 @@ def designed_toml(d: Design, text: str) -> str:
         raw["job"]["duration"] = d.job.duration
     if d.windows:
         raw["time_scaling"] = {"windows": [list(w) for w in d.windows]}
-    head = [f"# Designed by `lqtrack design` from {d.original.path.name}: run {spec.run.name!r} "
-            f"at {_fmt_b(spec.family, d.prediction.b)}",
+    runs = ", ".join(f"run {x.spec.run.name!r} at {_fmt_b(x.spec.family, x.prediction.b)}"
+                     for x in by_name.values())
+    head = [f"# Designed by `lqtrack design` from {d.original.path.name}: {runs}",
             f"# (tolerance {spec.tolerance:g} {d.job.unit}, timing = {spec.timing!r}, margin "
             f"{100 * spec.margin:g} %); cycle time {d.cycle:.4g} s, as given {d.cycle0:.4g} s.",
             "# [time_scaling] windows: [tau_a, tau_b, rate, ramp] in the reference's own time "
@@ -87,15 +90,16 @@ def designed_toml(d: Design, text: str) -> str:
 
 
 def _corner_head(d: Design) -> list[str]:
-    """The per-corner lines of the header: each Q(t) window and the corner it serves."""
-    if not d.q_windows:
+    """The per-corner lines of the header: each corner's own tolerance and its prediction."""
+    if not any(x.q_windows for x in (d.runs or [d])):
         return []
     out = ["# Q_windows: [t_a, t_b, factor, ramp] in controller time: Q times factor on [t_a, "
            "t_b], a raised-cosine ramp over `ramp` s each side (docs/job-format.md)."]
-    rows = {r["corner"]: r for r in d.rows if "corner" in r}
-    for i in sorted(d.corner):
-        r = rows.get(i)
-        if r is not None:
-            out.append(f"#   corner {i} at {r['t']:.3f} s: tolerance {r['limit']:g} {d.job.unit}, "
-                       f"predicted {r['predicted']:.4g}")
+    for x in d.runs or [d]:
+        rows = {r["corner"]: r for r in x.rows if "corner" in r}
+        for i in sorted(x.corner):
+            r = rows.get(i)
+            if r is not None:
+                out.append(f"#   run {x.spec.run.name!r} corner {i} at {r['t']:.3f} s: tolerance "
+                           f"{r['limit']:g} {d.job.unit}, predicted {r['predicted']:.4g}")
     return out
