@@ -117,6 +117,7 @@ if(LQTRACK_PYTHON)
     # the demo's jobs, kept once in examples/, read with importlib.resources (lqtrack/demo.py)
     install(FILES examples/tr400.toml examples/arm.toml examples/tr400_design.toml
                   examples/arm_design.toml examples/tr400_estimator.toml
+                  examples/tr400_corners.toml
             DESTINATION lqtrack/examples)
   endif()
 endif()
