@@ -11,13 +11,15 @@ import numpy as np
 from lqtrack.design.search import Design
 from lqtrack.errors import InputError
 
-_KEYS = ("run", "tolerance", "u_max", "v_max", "a_max", "timing", "margin")
+_KEYS = ("run", "tolerance", "corner_tolerance", "u_max", "v_max", "a_max", "timing",
+         "margin")
 
 
 def design(job: Any, *, reference: Any = None, **requirements: Any) -> Design:
     """Design a job to a specification; returns a Design (numpy arrays t, r, y, deviation, u,
-    rate; bandwidth; windows; cycle0, cycle; rows = the specification table; job = the
-    designed Job).
+    rate; bandwidth; windows; q_windows, the Q(t) windows of per-corner tolerances; cycle0,
+    cycle; rows = the specification table; runs = every designed run's Design in a multi-run
+    job; job = the designed Job).
 
     job: a job file path, or the job as a dict of TOML tables ({"job": ..., "plant": ...,
     "run": [...]}). requirements: the [design] keys (tolerance, u_max, v_max, a_max, timing,
@@ -55,4 +57,6 @@ def _plain(v: Any) -> Any:
         return v.tolist()
     if isinstance(v, np.generic):
         return v.item()
+    if isinstance(v, dict):  # corner_tolerance {index: tolerance}: TOML's keys are strings
+        return {str(k): _plain(x) for k, x in v.items()}
     return v
