@@ -129,9 +129,11 @@ def design_windows(spec: Any, reference: Reference, b: float, corner: dict[int, 
             f = fam.weight(ok.b) / qb
             wa, wb, ramp = window(reference, i, min(fam.rate(b), fam.rate(ok.b)))
             chosen[i] = [wa, wb, f, ramp]
-            if abs(math.log(f)) <= 10 * REL:  # the global weight itself: no window
-                del chosen[i]
-                ok = predict(list(_ordered(chosen)))
+            if abs(math.log(f)) <= 10 * REL:  # the global weight itself: no window, if
+                alt = predict(_ordered({k: w for k, w in chosen.items() if k != i}))
+                if meets(alt):  # the corner keeps its tolerance without one
+                    del chosen[i]
+                    ok = alt
             pred = replace(ok, b=b)
             moved = True
         if not moved:
