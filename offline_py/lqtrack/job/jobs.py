@@ -306,6 +306,25 @@ REFERENCE_KEYS: dict[str, Schema] = {
 WEIGHT_KEYS: Schema = {"Q": (_NONNEG, None), "P": (_POS, None), "S": (_NONNEG, None)}
 SERVO_KEYS: Schema = {"bandwidth": (_POS, _REQUIRED)}
 
+
+def _q_windows(v: Any) -> list[list[float]]:
+    """Q(t) windows [[t_a, t_b, factor, ramp], ...] in controller time (docs/job-format.md)."""
+    if not isinstance(v, list):
+        raise _Bad(f"an array of windows [[t_a, t_b, factor, ramp], ...], got {v!r}")
+    out = []
+    for i, w in enumerate(v):
+        if not isinstance(w, list) or len(w) != 4:
+            raise _Bad(f"window {i} to be [t_a, t_b, factor, ramp], got {w!r}")
+        try:
+            a, b, f, ramp = _ANY(w[0]), _ANY(w[1]), _POS(w[2]), _NONNEG(w[3])
+        except _Bad as exc:
+            raise _Bad(f"window {i}: {exc}") from None
+        if b < a:
+            raise _Bad(f"window {i}: t_b >= t_a, got [{a:g}, {b:g}]")
+        out.append([a, b, f, ramp])
+    return out
+
+
 RUN_KEYS: Schema = {
     "name": (_str(pattern=_NAME), _REQUIRED),
     "law": (_str(LAWS), _REQUIRED),
@@ -317,7 +336,7 @@ RUN_KEYS: Schema = {
     "horizon": (_str(("finite", "infinite")), "infinite"),
     "blend": (_POS, None),
     "feedforward": (_str(("velocity", "velocity_accel")), "velocity_accel"),
-    "Q_windows": (lambda v: _q_windows(v), None),  # Q(t): the per-corner windows of a design
+    "Q_windows": (_q_windows, None),  # Q(t): the per-corner windows of a design
 }
 
 # [run.estimator]: the card rate and the noise model the steady-state Kalman filter is designed
@@ -357,24 +376,6 @@ def _windows(v: Any) -> list[list[float]]:
         if b < a:
             raise _Bad(f"window {i}: tau_b >= tau_a, got [{a:g}, {b:g}]")
         out.append([a, b, rate, ramp])
-    return out
-
-
-def _q_windows(v: Any) -> list[list[float]]:
-    """Q(t) windows [[t_a, t_b, factor, ramp], ...] in controller time (docs/job-format.md)."""
-    if not isinstance(v, list):
-        raise _Bad(f"an array of windows [[t_a, t_b, factor, ramp], ...], got {v!r}")
-    out = []
-    for i, w in enumerate(v):
-        if not isinstance(w, list) or len(w) != 4:
-            raise _Bad(f"window {i} to be [t_a, t_b, factor, ramp], got {w!r}")
-        try:
-            a, b, f, ramp = _ANY(w[0]), _ANY(w[1]), _POS(w[2]), _NONNEG(w[3])
-        except _Bad as exc:
-            raise _Bad(f"window {i}: {exc}") from None
-        if b < a:
-            raise _Bad(f"window {i}: t_b >= t_a, got [{a:g}, {b:g}]")
-        out.append([a, b, f, ramp])
     return out
 
 
