@@ -26,13 +26,18 @@ def figure(path: Path, d: Any, t: np.ndarray, dev: np.ndarray) -> Path:
     ax.plot(d.t, d.deviation, lw=1.2, label="predicted (19)")
     ax.plot(t, dev, lw=0.8, ls="--", label="compiled run")
     ax.axhline(d.spec.tolerance, color="k", lw=1.0, ls=":", label="tolerance")
+    own = [r for r in d.rows if r.get("corner") in d.corner]
+    for i, r in enumerate(own):  # each corner's own tolerance, over its neighbourhood
+        ax.hlines(r["limit"], r["t"] - 0.25, r["t"] + 0.25, color="C3", lw=1.5,
+                  label="corner's own tolerance" if i == 0 else None)
     for c in d.prediction.reference.corners:
         ax.axvline(c, color="0.8", lw=0.6, zorder=0)
     ax.set_ylabel(f"deviation [{u}]")
+    ax.set_ylim(0.0, 1.35 * max(d.spec.tolerance, float(d.deviation.max())))  # room for the key
     ax.set_title(f"{d.job.name}: tolerance {d.spec.tolerance:g} {u}, "
                  f"{d.spec.family.label} = {d.bandwidth:.4g} {d.spec.family.unit}; cycle "
                  f"{d.cycle:.3g} s (given {d.cycle0:.3g} s)", fontsize=9)
-    ax.legend(fontsize=8, loc="upper right")
+    ax.legend(fontsize=8, loc="upper center", ncol=4)
     ax2.plot(d.t, d.rate, lw=1.0, color="C2")
     ax2.set_ylim(0.0, 1.05)
     ax2.set_ylabel("path speed\n/ as given")
