@@ -58,9 +58,13 @@ def designed_toml(d: Design, text: str) -> str:
     raw = tomllib.loads(text)
     raw.pop("design", None)
     spec = d.spec
+    by_name = {x.spec.run.name: x for x in (d.runs or [d])}
     for rr in raw["run"]:
-        if rr.get("name") == spec.run.name:
-            rr.update(spec.family.keys(d.prediction.b))
+        x = by_name.get(rr.get("name"))
+        if x is not None:
+            rr.update(x.spec.family.keys(x.prediction.b))
+            if x.q_windows:  # Q(t): the weight times factor in each window
+                rr["Q_windows"] = [list(w) for w in x.q_windows]
     ref = raw["reference"]
     if ref.get("kind") == "csv":  # the designed file lives elsewhere: the CSV by its full path
         ref["path"] = str(d.original.csv_path().resolve())
@@ -70,13 +74,14 @@ def designed_toml(d: Design, text: str) -> str:
         raw["time_scaling"] = {"windows": [list(w) for w in d.windows]}
     if d.job.constrained is not None:
         raw["constrained"] = dict(d.job.constrained)
-    head = [f"# Designed by `lqtrack design` from {d.original.path.name}: run {spec.run.name!r} "
-            f"at {_fmt_b(spec.family, d.prediction.b)}",
+    runs = ", ".join(f"run {x.spec.run.name!r} at {_fmt_b(x.spec.family, x.prediction.b)}"
+                     for x in by_name.values())
+    head = [f"# Designed by `lqtrack design` from {d.original.path.name}: {runs}",
             f"# (tolerance {spec.tolerance:g} {d.job.unit}, timing = {spec.timing!r}, margin "
             f"{100 * spec.margin:g} %); cycle time {d.cycle:.4g} s, as given {d.cycle0:.4g} s.",
             "# [time_scaling] windows: [tau_a, tau_b, rate, ramp] in the reference's own time; "
             "[constrained]: the run's tables are the optimum with |u| <= u_max "
-            "(docs/job-format.md).", ""]
+            "(docs/job-format.md).", *_corner_head(d), ""]
     lines: list[str] = []
     order = ["job", "plant", "hardware", "servo", "weights", "reference", "time_scaling",
              "constrained"]
@@ -86,3 +91,19 @@ def designed_toml(d: Design, text: str) -> str:
     for rr in raw["run"]:
         _table(lines, "run", rr, array=True)
     return "\n".join(head + lines)
+
+
+def _corner_head(d: Design) -> list[str]:
+    """The per-corner lines of the header: each corner's own tolerance and its prediction."""
+    if not any(x.q_windows for x in (d.runs or [d])):
+        return []
+    out = ["# Q_windows: [t_a, t_b, factor, ramp] in controller time: Q times factor on [t_a, "
+           "t_b], a raised-cosine ramp over `ramp` s each side (docs/job-format.md)."]
+    for x in d.runs or [d]:
+        rows = {r["corner"]: r for r in x.rows if "corner" in r}
+        for i in sorted(x.corner):
+            r = rows.get(i)
+            if r is not None:
+                out.append(f"#   run {x.spec.run.name!r} corner {i} at {r['t']:.3f} s: tolerance "
+                           f"{r['limit']:g} {d.job.unit}, predicted {r['predicted']:.4g}")
+    return out
