@@ -418,6 +418,7 @@ class Job:
     time_scaling: dict[str, Any] | None = None  # [time_scaling], when given
     truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
     chunk_samples: int = 1 << 16
+    sweep: dict[str, Any] | None = None  # [sweep], the keys given: `lqtrack sweep`'s defaults
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -484,7 +485,7 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
-    top |= {"design", "time_scaling"}
+    top |= {"design", "time_scaling", "sweep"}
     for key in data:
         if key not in top:
             raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
@@ -537,6 +538,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         runs.append(spec)
 
     design = _section(path, "design", data["design"], DESIGN_KEYS) if "design" in data else None
+    sweep = None
+    if "sweep" in data:  # `lqtrack sweep`'s defaults; no run depends on it
+        from lqtrack.job.sweep_section import parse_sweep
+
+        sweep = parse_sweep(path, data["sweep"], [r.name for r in runs])
     scaling = (_section(path, "time_scaling", data["time_scaling"], TIME_SCALING_KEYS)
                if "time_scaling" in data else None)
     if design is not None and scaling is not None:
@@ -554,7 +560,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
              "weights": weights, "servo": servo, "runs": [_hashed(r.__dict__) for r in runs]}
     # only when given: the hashes of jobs without them stay as they were
-    for key, value in (("design", design), ("time_scaling", scaling)):
+    for key, value in (("design", design), ("time_scaling", scaling), ("sweep", sweep)):
         if value is not None:
             whole[key] = value
     if truth:
@@ -582,7 +588,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
-               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"])
+               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"],
+               sweep=sweep)
 
 
 def _hashed(run: dict[str, Any]) -> dict[str, Any]:

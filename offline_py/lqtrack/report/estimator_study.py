@@ -1,8 +1,10 @@
 """What the 1 kHz estimator buys (`lqtrack demo estimator`): the rigorous LQ law on the
 full model with position-only measurement (lq_estimated, 1 kHz) against the 100 Hz P + h laws on
 the same noisy TR400 joint (examples/tr400_estimator.toml): corner deviation, ramp error, and
-the noise sensitivity over a sweep of the encoder noise sigma, every run through the compiled
-controller. Writes `<job>-estimator.json` and `<job>-estimator.png`."""
+the noise sensitivity over a sweep of the encoder noise sigma, and the robustness when the
+machine is not the model (each [truth] error of lqtrack.study.sweep alone, then a seeded Monte
+Carlo of them together), every run through the compiled controller. Writes
+`<job>-estimator.json`, `<job>-estimator.png` and `<job>-estimator-mismatch.png`."""
 
 from __future__ import annotations
 
@@ -19,9 +21,19 @@ from lqtrack.job.jobs import Job, RunSpec
 from lqtrack.job.plant_config import plant_toml
 from lqtrack.report.summary import run_metrics
 from lqtrack.run.pipeline import build_reference, tables_for
+from lqtrack.study import sweep as sweeps
+from lqtrack.study.sweep import Vary
 from lqtrack.tables import write_tables
 
 SIGMAS = (0.0, 1e-5, 3e-5, 1e-4, 3e-4, 1e-3)  # rad, encoder noise of the sweep
+# The machine's errors, each alone (issue #13 section 1): omega_h, zeta, K relative; the dead
+# time in card samples (1 ms at the 1 kHz card, 10 ms at the 100 Hz one); Coulomb friction [V];
+# an unmodelled second resonance omega_2 [rad/s] (zeta_2 = 0.05, the emulator's default).
+MISMATCH = (Vary("omega_h", -0.3, 0.3), Vary("zeta", -0.3, 0.3), Vary("K", -0.3, 0.3),
+            Vary("dead_time", 0, 2), Vary("friction", 0.0, 0.6), Vary("omega_2", 200.0, 800.0))
+# ... and together, uniformly: the Monte Carlo of the issue's errors
+TOGETHER = (Vary("omega_h", -0.3, 0.3), Vary("zeta", -0.3, 0.3), Vary("K", -0.3, 0.3),
+            Vary("dead_time", 0, 2))
 
 
 def _run_one(job: Job, run: RunSpec, work: Path) -> tuple[dict[str, Any], Any]:
@@ -42,8 +54,52 @@ def _with_noise(job: Job, sigma: float) -> Job:
     return replace(job, hardware={**job.hardware, "noise_std": sigma})
 
 
-def study(job: Job, out: Path) -> dict[str, Any]:
-    """Run every law of `job` at its noise and over SIGMAS; write the JSON and the figure."""
+def robustness(job: Job, tables: dict[str, Path], *, points: int = 7, samples: int = 200,
+               seed: int = 1, workers: int | None = None) -> dict[str, Any]:
+    """Every run of `job` (its tables in `tables`) on machines unlike the model, through
+    lqtrack.study.sweep: each MISMATCH error alone on `points` values ("single"), and `samples`
+    seeded draws of the TOGETHER errors at once. Rows as the sweep's; omega_2 = None where the
+    machine has no second resonance."""
+    single = sweeps.sweep(job, job.runs, tables, MISMATCH,
+                          sweeps.design(MISMATCH, "single", points=points), workers=workers)
+    for r in single:
+        if not np.isfinite(r["omega_2"]):
+            r["omega_2"] = None
+    mc = sweeps.sweep(job, job.runs, tables, TOGETHER,
+                      sweeps.design(TOGETHER, "monte_carlo", samples=samples, seed=seed),
+                      workers=workers)
+    summary = sweeps.summarize(mc, TOGETHER, job.runs, mode="monte_carlo", seed=seed)
+    return {"single": single, "monte_carlo": {"summary": summary["laws"],
+                                              "machines": summary["machines"], "seed": seed,
+                                              "rows": mc}}
+
+
+def at_model(v: Vary, row: dict[str, Any]) -> bool:
+    """Whether every error of MISMATCH but v is at the model in this row."""
+    return all((row[w.name] is None) if w.name == "omega_2" else row[w.name] == sweeps.base_value(w)
+               for w in MISMATCH if w.name != v.name)
+
+
+def mismatch_table(job: Job, single: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per error and value, each run's corner deviation, ramp error, overshoot, oscillations."""
+    out = []
+    for v in MISMATCH:
+        mine = [r for r in single if at_model(v, r)]
+        values = sorted({r[v.name] for r in mine if r[v.name] is not None}) or [None]
+        if v.name == "omega_2":
+            values = [None, *values]
+        for x in dict.fromkeys(values):
+            cell = {"error": v.name, "value": x, "runs": {}}
+            for r in mine:
+                if r[v.name] == x:
+                    cell["runs"][r["run"]] = {m: r[m] for m in (*sweeps.METRICS, "faulted")}
+            out.append(cell)
+    return out
+
+
+def study(job: Job, out: Path, *, workers: int | None = None) -> dict[str, Any]:
+    """Run every law of `job` at its noise, on mismatched machines and over SIGMAS; write the
+    JSON and the figures."""
     keys = ("max_corner_deviation", "ramp_error", "rms_error", "max_error", "peak_u")
     runs, logs, sweep = {}, {}, {}
     with tempfile.TemporaryDirectory(prefix="lqtrack-estimator-") as tmp:
@@ -53,18 +109,28 @@ def study(job: Job, out: Path) -> dict[str, Any]:
             runs[run.name] = {"label": run.label or run.name, "law": run.law,
                               "T": m["T"], **{k: m.get(k) for k in keys}}
             logs[run.name] = log
-        for run in job.runs:
+        tables = {run.name: work / f"{job.name}-{run.name}.lqt" for run in job.runs}
+        robust = robustness(job, tables, workers=workers)
+        for run in job.runs:  # (overwrites the tables: each sigma has its own filter)
             sweep[run.name] = [{"sigma": s, **{k: _run_one(_with_noise(job, s), run, work)[0]
                                                .get(k) for k in keys}} for s in SIGMAS]
     doc = {"job": job.name, "noise_std": job.hardware["noise_std"],
-           "disturbance_std": job.hardware["disturbance_std"], "runs": runs, "sweep": sweep}
+           "disturbance_std": job.hardware["disturbance_std"], "runs": runs, "sweep": sweep,
+           "mismatch": {"vary": [{"name": v.name, "lo": v.lo, "hi": v.hi,
+                                  "relative": v.relative} for v in MISMATCH],
+                        "table": mismatch_table(job, robust["single"]),
+                        "monte_carlo": {k: robust["monte_carlo"][k]
+                                        for k in ("machines", "seed", "summary")},
+                        "rows": robust["single"]}}
     outs = files.OutputSet([job.path])
     jpath = outs.add(out / f"{job.name}-estimator.json", "metrics")
     fpath = outs.add(out / f"{job.name}-estimator.png", "figure")
+    mpath = outs.add(out / f"{job.name}-estimator-mismatch.png", "figure")
     with outs:
         outs.mkdir(out)
         files.write_text(jpath, json.dumps(doc, indent=1) + "\n", "metrics")
         _figure(job, runs, logs, sweep, fpath)
+        _mismatch_figure(job, runs, robust["single"], mpath)
     return doc
 
 
@@ -93,6 +159,52 @@ def _figure(job: Job, runs: dict[str, Any], logs: dict[str, Any], sweep: dict[st
     ax2.legend(fontsize=8)
     fig.suptitle(f"{job.name}: 1 kHz estimator + rigorous LQ against the 100 Hz P + h laws")
     fig.tight_layout()
+    data = _png(fig)
+    plt.close(fig)
+    files.write_bytes(path, data, "figure")
+
+
+def _mismatch_figure(job: Job, runs: dict[str, Any], single: list[dict[str, Any]],
+                     path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    metrics = (("corner_deviation", "corner deviation [mrad]", 1e3),
+               ("ramp_error", "ramp error [mrad]", 1e3),
+               ("overshoot", "overshoot [mrad]", 1e3))
+    fig, axes = plt.subplots(len(metrics), len(MISMATCH), figsize=(16, 8), sharex="col",
+                             squeeze=False)
+    for j, v in enumerate(MISMATCH):
+        mine = [r for r in single if at_model(v, r)]
+        for n, name in enumerate(runs):
+            pts = sorted((np.inf if r[v.name] is None else r[v.name], r)
+                         for r in mine if r["run"] == name)
+            if v.name == "omega_2":  # no resonance drawn at the right edge, as 1.2 x the range
+                pts = [(v.hi * 1.2 if not np.isfinite(x) else x, r) for x, r in pts]
+                pts.sort(key=lambda p: p[0])
+            x = np.array([p[0] for p in pts]) * (100.0 if v.relative else 1.0)
+            for i, (key, label, scale) in enumerate(metrics):
+                y = np.array([np.nan if p[1][key] is None else p[1][key] * scale for p in pts])
+                bad = np.array([bool(p[1]["faulted"]) for p in pts])
+                ax = axes[i][j]
+                ax.plot(x, y, "o-", ms=3, color=f"C{n}",
+                        label=runs[name]["label"] if i == j == 0 else None)
+                if bad.any():
+                    ax.plot(x[bad], y[bad], "x", color="k", ms=7)
+                ax.set_yscale("log")
+                ax.grid(alpha=0.3, which="both")
+                if j == 0:
+                    ax.set_ylabel(label)
+        axes[-1][j].set_xlabel(
+            f"machine {v.name} error [%]" if v.relative else
+            {"dead_time": "dead time [card samples]", "friction": "Coulomb friction [V]",
+             "omega_2": "second resonance [rad/s] (right: none)"}[v.name])
+    fig.legend(loc="upper center", ncol=len(runs), fontsize=8)
+    fig.suptitle(f"{job.name}: the 1 kHz estimator + LQ and the 100 Hz P + h laws on machines "
+                 "unlike the model (each error alone; x: faulted)", y=0.995, fontsize=10)
+    fig.tight_layout(rect=(0, 0, 1, 0.95))
     data = _png(fig)
     plt.close(fig)
     files.write_bytes(path, data, "figure")

@@ -20,7 +20,7 @@ from typing import Any
 
 import numpy as np
 
-_P_TABLE_LAWS = ("p_feedback", "fixed_feedback")  # G acts on y
+_P_TABLE_LAWS = ("p_feedback", "fixed_feedback", "p_estimated")  # G acts on y (law 9 too)
 
 
 def state_gain(table_law: str, G0: np.ndarray, D: np.ndarray) -> np.ndarray:

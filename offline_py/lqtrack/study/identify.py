@@ -32,11 +32,13 @@ PARAMS = ("K", "omega_h", "zeta")
 
 @dataclass(frozen=True)
 class Data:
-    """One identification experiment: v (the valve signal the D/A put out), y (measured)."""
+    """One identification experiment: v (the valve signal the D/A put out), y (measured), r
+    (the servo's reference, the experiment's exogenous input)."""
 
     T: float
     v: np.ndarray
     y: np.ndarray
+    r: np.ndarray | None = None
 
 
 @dataclass
@@ -143,7 +145,8 @@ def dac_output(job: Job, run: RunSpec, u: np.ndarray) -> np.ndarray:
 
 def data_from_log(job: Job, run: RunSpec, log: Mapping[str, np.ndarray]) -> Data:
     """The fit's data from a run's log: the measured y0 and the D/A output of u0 (never ytrue)."""
-    return Data(T=job.T, v=dac_output(job, run, log["u0"]), y=np.asarray(log["y0"], float))
+    return Data(T=job.T, v=dac_output(job, run, log["u0"]), y=np.asarray(log["y0"], float),
+                r=np.asarray(log["r0"], float))
 
 
 def three_sigma(fit_: Fit, truth: Mapping[str, float]) -> dict[str, bool]:

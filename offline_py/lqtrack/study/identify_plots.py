@@ -34,3 +34,36 @@ def identify_figure(path: str | os.PathLike[str], ident: Any, *, unit: str = "ra
         a.grid(alpha=0.3)
     fig.tight_layout()
     return save(fig, path)
+
+
+def lti_figure(path: str | os.PathLike[str], f: Any, val: Any, *, unit: str = "rad") -> Path:
+    """The lti fit: the validation run against the model's output, the residual, and the
+    singular values that chose the order."""
+    t = np.arange(len(val.y)) * val.T
+    yhat = f.plant.simulate(val.v)[:, 0]
+    fig = plt.figure(figsize=(10.0, 6.5))
+    g = fig.add_gridspec(2, 2, width_ratios=[3, 1])
+    a1 = fig.add_subplot(g[0, 0])
+    a2 = fig.add_subplot(g[1, 0], sharex=a1)
+    a3 = fig.add_subplot(g[:, 1])
+    a1.plot(t, val.y, lw=0.8, label="measured y (validation)")
+    a1.plot(t, yhat, lw=0.8, ls="--", label=f"identified order-{f.order} model")
+    a1.set_ylabel(unit)
+    a1.legend(fontsize=8)
+    a1.set_title(f"subspace (PO-MOESP) fit; validation {f.validation_fit_percent:.1f} %",
+                 fontsize=9)
+    a2.plot(t, 1e3 * (val.y - yhat), lw=0.6, color="C3")
+    a2.set_ylabel(f"residual [m{unit}]")
+    a2.set_xlabel("t [s]")
+    sv = f.singular_values[:12]
+    k = np.arange(1, len(sv) + 1)
+    a3.semilogy(k, sv, "o-", ms=4)
+    a3.semilogy([f.order], [sv[f.order - 1]], "s", ms=9, mfc="none", color="C3",
+                label=f"order {f.order}")
+    a3.set_xlabel("index")
+    a3.set_title("singular values", fontsize=9)
+    a3.legend(fontsize=8)
+    for a in (a1, a2, a3):
+        a.grid(alpha=0.3, which="both")
+    fig.tight_layout()
+    return save(fig, path)

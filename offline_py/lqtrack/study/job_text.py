@@ -38,9 +38,10 @@ def _sections(lines: list[str]) -> list[tuple[str, int, int]]:
 
 
 def replace_plant(text: str, plant: Mapping[str, Any], truth: Mapping[str, Any],
-                  comment: str) -> str:
+                  comment: str, runs: str | None = None) -> str:
     """`text` with [plant] = `plant` (under `comment` lines) and [truth] = `truth` (dropped if
-    empty); every other section as it was."""
+    empty); with `runs`, every [[run]] (and its sub-tables) replaced by that text; every other
+    section as it was."""
     lines = text.splitlines()
     out: list[str] = []
     seen = False
@@ -50,10 +51,13 @@ def replace_plant(text: str, plant: Mapping[str, Any], truth: Mapping[str, Any],
             out += ["[plant]", *[f"# {c}" for c in comment.splitlines()]]
             out += [f"{k} = {_toml(v)}" for k, v in plant.items()]
             out.append("")
-        elif name == "truth":
+        elif name == "truth" or (runs is not None and (name == "run"
+                                                       or name.startswith("run."))):
             continue
         else:
             out += lines[a:b]
+    if runs is not None:
+        out += ["", *runs.rstrip("\n").splitlines()]
     if not seen:
         raise InputError("job file: no [plant] table header found to replace (a [plant] given "
                          "as dotted keys or inline cannot be rewritten)")

@@ -30,7 +30,8 @@ def with_hardware(run: RunSpec, hardware: Mapping[str, Any]) -> RunSpec:
 def run_log(job: Job, run: RunSpec, tables: Path, *, axes: int = 1,
             duration: float | None = None) -> dict[str, np.ndarray]:
     """The log of `run` of `job` (its [truth] the machine) on the table file `tables`."""
-    sense = "state" if run.law == "lq" else "outputs"
+    # lq senses the state; lq_estimated the outputs, fed back through the table's filter
+    sense = {"lq": "state", "lq_estimated": "estimate"}.get(run.law, "outputs")
     text = plant_toml(job, run, axes=axes, sense=sense)
     hil = _runtime.Hil(tables, plant_text=text, name=f"{job.name}-{run.name}.plant.toml")
     return hil.run(duration=duration if duration is not None else job.duration)

@@ -8,6 +8,7 @@ error, overshoot and oscillation of lqtrack.report.metrics, the same numbers `lq
 from __future__ import annotations
 
 import csv
+import dataclasses
 import io
 import itertools
 import math
@@ -22,13 +23,9 @@ import numpy as np
 
 from lqtrack.errors import InputError
 from lqtrack.job.jobs import Job, RunSpec
+from lqtrack.job.sweep_section import ABSOLUTE, INTEGER, RELATIVE
 from lqtrack.study.simulate import run_log, with_hardware, with_truth
 
-# Errors the sweep can vary: relative ones scale the model's value (machine = model (1 + e));
-# the others are the machine's value itself ([truth] keys; valve_asymmetry a [hardware] key).
-RELATIVE = ("omega_h", "zeta", "K")
-ABSOLUTE = ("dead_time", "friction", "omega_2", "zeta_2", "valve_asymmetry")
-INTEGER = ("dead_time",)
 METRICS = ("corner_deviation", "ramp_error", "overshoot", "oscillations", "rms_error")
 _FROM = {"corner_deviation": "max_corner_deviation", "ramp_error": "ramp_error",
          "overshoot": "max_overshoot", "oscillations": "max_oscillations",
@@ -71,6 +68,14 @@ def parse_vary(text: str) -> Vary:
     return Vary(name, lo, hi)
 
 
+def base_value(v: Vary) -> float:
+    """The error of the machine that is the model: 0 (or the range's end nearest 0); for
+    omega_2, inf (no second resonance), whatever the range."""
+    if v.name == "omega_2":
+        return math.inf
+    return min(max(0.0, v.lo), v.hi)
+
+
 DEFAULT_VARY = (Vary("omega_h", -0.3, 0.3), Vary("zeta", -0.3, 0.3), Vary("K", -0.3, 0.3),
                 Vary("dead_time", 0, 2))
 
@@ -79,7 +84,7 @@ def design(vary: Sequence[Vary], mode: str, *, points: int = 7, samples: int = 1
            seed: int = 1) -> np.ndarray:
     """The machines as an (S, len(vary)) array of errors. mode "grid": every combination of
     `points` values per error (integers: each whole value); "single": each error alone on its
-    grid, the others 0 (or their range's end nearest 0); "monte_carlo": `samples` uniform draws,
+    grid, the others at the model (base_value); "monte_carlo": `samples` uniform draws,
     seeded."""
     def grid(v: Vary) -> np.ndarray:
         if v.name in INTEGER:
@@ -89,7 +94,7 @@ def design(vary: Sequence[Vary], mode: str, *, points: int = 7, samples: int = 1
     if mode == "grid":
         return np.array(list(itertools.product(*[grid(v) for v in vary])), float)
     if mode == "single":
-        base = np.array([min(max(0.0, v.lo), v.hi) for v in vary])
+        base = np.array([base_value(v) for v in vary])
         rows = [base.copy()]
         for i, v in enumerate(vary):
             for x in grid(v):
@@ -141,10 +146,14 @@ _STATE: dict[str, Any] = {}
 
 def _init(job: Job, runs: Sequence[RunSpec], tables: dict[str, Path],
           vary: Sequence[Vary]) -> None:
+    from lqtrack.job.jobs import control_period
     from lqtrack.run.pipeline import build_reference
 
+    # each run is measured on its own grid: lq_estimated's is its estimator's rate
+    periods = {run.name: control_period(job, run) for run in runs}
+    refs = {T: build_reference(dataclasses.replace(job, T=T)) for T in set(periods.values())}
     _STATE.update(job=job, runs=list(runs), tables=tables, vary=list(vary),
-                  reference=build_reference(job))
+                  periods=periods, references={n: refs[T] for n, T in periods.items()})
 
 
 def measure(job: Job, run: RunSpec, reference: Any, log: dict[str, np.ndarray]
@@ -159,17 +168,19 @@ def measure(job: Job, run: RunSpec, reference: Any, log: dict[str, np.ndarray]
 
 
 def _chunk(items: Sequence[tuple[int, Sequence[float]]]) -> list[dict[str, Any]]:
-    job, vary, reference = _STATE["job"], _STATE["vary"], _STATE["reference"]
+    job, vary = _STATE["job"], _STATE["vary"]
     rows = []
     for i, errors in items:
         truth, hardware = machine(job, vary, errors)
         jt = with_truth(job, truth)
         for run in _STATE["runs"]:
             spec = with_hardware(run, hardware) if hardware else run
+            reference = _STATE["references"][run.name]
             log = run_log(jt, spec, _STATE["tables"][run.name], axes=reference.J)
+            jr = dataclasses.replace(jt, T=_STATE["periods"][run.name])
             rows.append({"sample": i, **{v.name: float(e) for v, e in zip(vary, errors,
                                                                           strict=True)},
-                         "run": run.name, "law": run.law, **measure(jt, spec, reference, log)})
+                         "run": run.name, "law": run.law, **measure(jr, spec, reference, log)})
     return rows
 
 
@@ -218,7 +229,7 @@ def advantage_limits(rows: Sequence[dict[str, Any]], vary: Sequence[Vary], *, be
             a, b = by.get((s, better)), by.get((s, than))
             if a is None or b is None:
                 continue
-            if any(a[o] != min(max(0.0, w.lo), w.hi) for o, w in
+            if any(a[o] != base_value(w) for o, w in
                    ((w.name, w) for w in vary if w.name in others)):
                 continue
             pts.append((a[v.name], a[metric] - b[metric], a[metric] / b[metric]))
