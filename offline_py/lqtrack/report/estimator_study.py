@@ -193,18 +193,19 @@ def _mismatch_figure(job: Job, runs: dict[str, Any], single: list[dict[str, Any]
                         label=runs[name]["label"] if i == j == 0 else None)
                 if bad.any():
                     ax.plot(x[bad], y[bad], "x", color="k", ms=7)
-                ax.set_yscale("log")
+                if key != "overshoot":  # an overshoot is often exactly 0: linear
+                    ax.set_yscale("log")
                 ax.grid(alpha=0.3, which="both")
                 if j == 0:
                     ax.set_ylabel(label)
         axes[-1][j].set_xlabel(
             f"machine {v.name} error [%]" if v.relative else
             {"dead_time": "dead time [card samples]", "friction": "Coulomb friction [V]",
-             "omega_2": "second resonance [rad/s] (right: none)"}[v.name])
-    fig.legend(loc="upper center", ncol=len(runs), fontsize=8)
+             "omega_2": "omega_2 [rad/s] (right: none)"}[v.name])
+    fig.legend(loc="upper center", ncol=len(runs), fontsize=8, bbox_to_anchor=(0.5, 0.965))
     fig.suptitle(f"{job.name}: the 1 kHz estimator + LQ and the 100 Hz P + h laws on machines "
                  "unlike the model (each error alone; x: faulted)", y=0.995, fontsize=10)
-    fig.tight_layout(rect=(0, 0, 1, 0.95))
+    fig.tight_layout(rect=(0, 0, 1, 0.93))
     data = _png(fig)
     plt.close(fig)
     files.write_bytes(path, data, "figure")
