@@ -14,7 +14,8 @@ from lqtrack.report.summary import report
 from lqtrack.run.pipeline import load_job, run
 
 EXPERIMENTS = ("tr400", "arm")
-# Not in "all": the 1 kHz estimator's study (examples/tr400_estimator.toml, 21 compiled runs).
+# Not in "all": the 1 kHz estimator's study (examples/tr400_estimator.toml: 21 compiled runs,
+# and 702 more on mismatched machines, in parallel).
 ESTIMATOR = "estimator"
 # a source tree (PYTHONPATH=offline_py) has no installed copy: examples/ of the repository
 _SOURCE_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"

@@ -82,7 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "machine, fit the exact ZOH model (7)-(9) by output error, validate on a "
                        "fresh experiment, and write DIR/<job>.identified.toml (the job with "
                        "[plant] replaced by the estimates), DIR/<job>.identify.json (the fit "
-                       "report) and DIR/<job>-identify.png.")
+                       "report) and DIR/<job>-identify.png. --model lti: a general linear model "
+                       "by subspace identification instead, written as [plant] kind = \"lti\" "
+                       "with one law lq run.")
     p.add_argument("job", metavar="JOB", help="job file (TOML) with a hydraulic [plant]")
     p.add_argument("-o", "--output", metavar="DIR", required=True, help="output directory")
     p.add_argument("--excitation", choices=("prbs", "chirp"), default="prbs",

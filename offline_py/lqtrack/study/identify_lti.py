@@ -131,6 +131,9 @@ def lti_job_text(job: Any, f: LtiFit) -> str:
                   "this state, so the run drives the identified model itself"))
     runs = (f'[[run]]\nname = "lq"\nlaw = "lq"\ntitle = "Full-state LQ tracking (13) on '
             f'the identified model"\nQ = {float(Kp) ** 2!r}\nP = 1.0\nmethod = "discrete"\n')
-    from lqtrack.study.job_text import replace_plant
+    from lqtrack.study.job_text import rekey, replace_plant
 
-    return replace_plant(text, plant, truth, comment, runs=runs)
+    text = replace_plant(text, plant, truth, comment, runs=runs)
+    # an lti plant has no valve: its limit becomes the controller's output clamp
+    return rekey(text, "hardware", {"valve_limit": "output_limit", "valve_asymmetry": None},
+                 "the valve limit of the identified machine, as the controller's clamp")

@@ -60,6 +60,7 @@ def lti_figure(path: str | os.PathLike[str], f: Any, val: Any, *, unit: str = "r
     a3.semilogy(k, sv, "o-", ms=4)
     a3.semilogy([f.order], [sv[f.order - 1]], "s", ms=9, mfc="none", color="C3",
                 label=f"order {f.order}")
+    a3.set_xticks(k)
     a3.set_xlabel("index")
     a3.set_title("singular values", fontsize=9)
     a3.legend(fontsize=8)

@@ -65,3 +65,27 @@ def replace_plant(text: str, plant: Mapping[str, Any], truth: Mapping[str, Any],
         out += ["", "[truth]  # the emulated machine (the job identified on it)"]
         out += [f"{k} = {_toml(v)}" for k, v in truth.items()]
     return "\n".join(out).rstrip("\n") + "\n"
+
+
+def rekey(text: str, section: str, keys: Mapping[str, str | None], note: str) -> str:
+    """`text` with the keys of [section] renamed (keys[k] a new name) or removed (None), each
+    changed line followed by `# note`; a new name already in the section removes the key."""
+    lines = text.splitlines()
+    out: list[str] = []
+    for name, a, b in _sections(lines):
+        body = lines[a:b]
+        if name == section:
+            have = {ln.split("=", 1)[0].strip() for ln in body if "=" in ln}
+            kept = []
+            for ln in body:
+                key = ln.split("=", 1)[0].strip() if "=" in ln else None
+                if key in keys:
+                    new = keys[key]
+                    if new is not None and new not in have:
+                        kept.append(f"{new} ={ln.split('=', 1)[1].split('#')[0].rstrip()}"
+                                    f"  # {note}")
+                    continue
+                kept.append(ln)
+            body = kept
+        out += body
+    return "\n".join(out).rstrip("\n") + "\n"
