@@ -9,7 +9,10 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from lqtrack.job.jobs import load_job
+import pytest
+
+from lqtrack.job.jobs import Job, load_job
+from lqtrack.report import estimator_study
 from lqtrack.report.summary import report
 from lqtrack.run.pipeline import generate, run
 from lqtrack.study import sweep
@@ -24,13 +27,20 @@ def _text(name: str, truth: str = "") -> str:
     return text + (f"\n[truth]\n{truth}" if truth else "")
 
 
-def test_estimator_rows_are_single_runs(tmp_path: Path) -> None:
-    path = tmp_path / "est.toml"
+@pytest.fixture(scope="module")
+def est(tmp_path_factory: pytest.TempPathFactory) -> tuple[Job, dict[str, Path]]:
+    tmp = tmp_path_factory.mktemp("est")
+    path = tmp / "est.toml"
     path.write_text(_text("est"))
     job = load_job(path)
+    tables, _ = generate(job, tmp / "t")
+    return job, tables
+
+
+def test_estimator_rows_are_single_runs(tmp_path: Path, est: tuple) -> None:
+    job, tables = est
     assert [r.law for r in job.runs] == ["lq_simplified", "lq_full", "lq_estimated"]
     assert job.runs[1].estimator is not None  # law 9: p_estimated
-    tables, _ = generate(job, tmp_path / "t")
     vary = [sweep.Vary("dead_time", 0, 2), sweep.Vary("K", -0.2, 0.2)]
     errors = sweep.design(vary, "single", points=3)
     rows = sweep.sweep(job, job.runs, tables, vary, errors, workers=2)
@@ -63,3 +73,28 @@ def test_estimator_rows_are_single_runs(tmp_path: Path) -> None:
     # overshoot at the corners grows with each tick (1 ms each at the 1 kHz card)
     over = [at[(d, 0.0, "lq_estimated")]["overshoot"] for d in (0.0, 1.0, 2.0)]
     assert over[0] < over[1] < over[2], over
+
+
+def test_study_table_reads_the_rows(est: tuple) -> None:
+    """The demo's mismatch table: every error's values, each run's row of the sweep; the
+    machine without a second resonance is the model's row."""
+    job, tables = est
+    robust = estimator_study.robustness(job, tables, points=2, samples=3, workers=2)
+    single = robust["single"]
+    table = estimator_study.mismatch_table(job, single)
+    base = [r for r in single if r["sample"] == 0]
+    assert all(r["omega_2"] is None and r["dead_time"] == 0.0 for r in base)
+    for cell in table:
+        assert set(cell["runs"]) == {r.name for r in job.runs}
+        at_model = cell["value"] is None if cell["error"] == "omega_2" else (
+            cell["value"] == sweep.base_value(next(v for v in estimator_study.MISMATCH
+                                                   if v.name == cell["error"])))
+        if at_model:
+            for r in base:
+                assert cell["runs"][r["run"]]["corner_deviation"] == r["corner_deviation"]
+    assert {c["error"] for c in table} == {v.name for v in estimator_study.MISMATCH}
+    assert robust["monte_carlo"]["machines"] == 3
+    lines = estimator_study.format_mismatch(
+        {"runs": {r.name: {} for r in job.runs},
+         "mismatch": {"table": table, "monte_carlo": robust["monte_carlo"]}}).splitlines()
+    assert lines[2].startswith("the model") and lines[-1].startswith("Monte Carlo (3)")

@@ -18,8 +18,11 @@ def run(args: argparse.Namespace) -> int:
         for name, m in doc["runs"].items():
             print(f"{name:<16} {m['T']:>7g} {m['max_corner_deviation']:>12.3e} "
                   f"{m['ramp_error']:>11.3e} {m['rms_error']:>10.3e}")
+        from lqtrack.report.estimator_study import format_mismatch
+
+        print(format_mismatch(doc))
         print(f"{len(doc['files'])} files in {args.output}: the study's metrics (*.json) and "
-              "figure (*.png)")
+              "figures (*.png)")
         return 0
     print(format_table(list(doc["runs"].values())))
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "

@@ -97,6 +97,40 @@ def mismatch_table(job: Job, single: list[dict[str, Any]]) -> list[dict[str, Any
     return out
 
 
+def format_mismatch(doc: dict[str, Any]) -> str:
+    """The terminal table: each run's corner deviation [mrad] on the model, at each error's
+    ends alone, and over the Monte Carlo (median / 90 % / worst)."""
+    mm = doc["mismatch"]
+    names = list(doc["runs"])
+    lines = ["corner deviation [mrad] on machines unlike the model",
+             f"{'machine':<22}" + "".join(f"{n:>22}" for n in names)]
+    ends: dict[str, list[Any]] = {}
+    for cell in mm["table"]:
+        ends.setdefault(cell["error"], []).append(cell)
+    first = MISMATCH[0]
+    rows = [("the model", next(c for c in ends[first.name]
+                                if c["value"] == sweeps.base_value(first)))]
+    for v in MISMATCH:
+        cells = [c for c in ends[v.name] if c["value"] is not None
+                 and c["value"] != sweeps.base_value(v)]
+        # both ends where the range spans the model, the far end where it starts there
+        for c in cells[-1:] if sweeps.base_value(v) == v.lo else (cells[0], cells[-1]):
+            x = c["value"]
+            label = (f"{v.name} {100 * x:+.0f} %" if v.relative else f"{v.name} {x:g}")
+            rows.append((label, c))
+    for label, c in rows:
+        lines.append(f"{label:<22}" + "".join(
+            f"{1e3 * c['runs'][n]['corner_deviation']:>22.2f}" for n in names))
+    mc = mm["monte_carlo"]
+    cells = []
+    for n in names:
+        cd = mc["summary"][n]["corner_deviation"]
+        cells.append(f"{1e3 * cd['median']:.1f}/{1e3 * cd['p90']:.1f}/{1e3 * cd['max']:.1f}")
+    lines.append(f"{'Monte Carlo (' + str(mc['machines']) + ')':<22}"
+                 + "".join(f"{c:>22}" for c in cells) + "  (median/90 %/worst)")
+    return "\n".join(lines)
+
+
 def study(job: Job, out: Path, *, workers: int | None = None) -> dict[str, Any]:
     """Run every law of `job` at its noise, on mismatched machines and over SIGMAS; write the
     JSON and the figures."""
