@@ -66,9 +66,11 @@ def _zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray
 
 def _p_loop(r: np.ndarray, Kp: float, K: float, w: float, z: float, T: float, *, delay: int = 0,
             friction: float = 0.0, fv: float = 0.01, w2: float = math.inf, z2: float = 0.05,
-            ) -> np.ndarray:
+            substeps: int | None = None) -> np.ndarray:
     """The sampled P loop y_k -> v_k = Kp (r_k - y_k) -> valve (delayed, friction) -> joint,
-    simulated here from (7)-(9) (and the link mode) with scipy's matrix exponential."""
+    simulated here from (7)-(9) (and the link mode) with scipy's matrix exponential; with
+    friction each tick is ceil(T / 0.1 ms) ZOH sub-steps, the friction taken at each one's
+    start (docs/runtime-config.md)."""
     A = np.array([[0, 1, 0], [0, 0, 1], [0, -w * w, -2 * z * w]], float)
     B = np.array([0, 0, K * w * w], float)
     C = np.array([1.0, 0, 0])
@@ -77,7 +79,8 @@ def _p_loop(r: np.ndarray, Kp: float, K: float, w: float, z: float, T: float, *,
         A[3, 4], A[4, 0], A[4, 3], A[4, 4] = 1.0, w2 * w2, -w2 * w2, -2 * z2 * w2
         B = np.concatenate([B, [0, 0]])
         C = np.array([0, 0, 0, 1.0, 0])
-    Ad, Bd = _zoh(A, B, T)
+    sub = substeps or (math.ceil(T / 1e-4 - 1e-9) if friction > 0.0 else 1)
+    Ad, Bd = _zoh(A, B, T / sub)
     x = np.zeros(A.shape[0])
     pending = [0.0] * delay
     y = np.empty(len(r))
@@ -87,8 +90,8 @@ def _p_loop(r: np.ndarray, Kp: float, K: float, w: float, z: float, T: float, *,
         if delay:
             pending.append(v)
             v = pending.pop(0)
-        v -= friction * math.tanh(x[1] / fv)
-        x = Ad @ x + Bd * v
+        for _ in range(sub):
+            x = Ad @ x + Bd * (v - friction * math.tanh(x[1] / fv))
     return y
 
 
@@ -116,3 +119,31 @@ def test_machine_moves_as_the_sampled_loop(tmp_path: Path, truth: dict) -> None:
                    z2=m.get("zeta_2", 0.05))
     got = np.asarray(log["ytrue0"])[:len(r)]
     assert np.max(np.abs(got - want[:len(got)])) < 1e-9
+
+
+def test_friction_follows_the_continuous_law(tmp_path: Path) -> None:
+    """At a high friction gain (K f T / friction_velocity = 0.48) the sub-stepped friction keeps
+    the joint near the continuous law (scipy's solve_ivp, tanh friction, the valve signal held
+    over each tick), ten times nearer than friction held over a whole tick, which chatters."""
+    from scipy.integrate import solve_ivp
+
+    truth = {"friction": 1.2, "friction_velocity": 0.01}
+    job = with_truth(tr400_job(tmp_path, periods=1), truth)
+    spec = with_hardware(job.run("p"), {"noise_std": 0.0, "quantization": 0.0, "dac_limit": None,
+                                "dac_bits": 0})
+    tables = generate(job, tmp_path / "t", ["p"])[0]["p"]
+    r = np.asarray(build_reference(job).r, float)[:, 0]
+    got = np.asarray(run_log(job, spec, tables)["ytrue0"])[:len(r)]
+    w, z, K, f, fv, T = 80.0, 0.3, 0.4, 1.2, 0.01, job.T
+    Kp = job.servo["bandwidth"] / K
+    x = np.zeros(3)
+    cont = np.empty(len(r))
+    for k in range(len(r)):
+        cont[k] = x[0]
+        v = Kp * (r[k] - x[0])
+        x = solve_ivp(lambda t, s, v=v: [s[1], s[2], w * w * (K * (v - f * math.tanh(s[1] / fv))
+                                                          - s[1]) - 2 * z * w * s[2]],
+                      (0.0, T), x, method="LSODA", rtol=1e-10, atol=1e-12).y[:, -1]
+    per_tick = _p_loop(r, Kp, K, w, z, T, friction=f, fv=fv, substeps=1)
+    n = len(got)
+    assert np.max(np.abs(got - cont[:n])) < 0.1 * np.max(np.abs(per_tick[:n] - cont[:n]))

@@ -134,6 +134,9 @@ void test_hydraulic_mismatch() {
   double z2 = K * v;
   for (int i = 0; i < 200; ++i) z2 = K * (v - 0.2 * std::tanh(z2 / 0.02));
   check_close(fr.linear().state(0)[1], z2, 1e-9, "friction: steady z2 = K (v - f tanh(z2/vc))");
+  // with friction a tick is ceil(T / kFrictionSubstep) sub-steps; the clock still counts ticks
+  check(fr.substeps() == 100 && fr.steps() == 500, "friction: 100 sub-steps per 10 ms tick");
+  check(fr.time() == base.t0 + 500 * base.T, "friction: time is t0 + k T");
 
   // second resonance: under constant v the link lags the ramp K v t by 2 zeta/omega_h + 2 zeta_2/omega_2
   HydraulicParams hr = base;

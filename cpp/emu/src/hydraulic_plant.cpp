@@ -97,7 +97,18 @@ Status HydraulicPlant::configure(const HydraulicParams& p, Error& err, const cha
     for (int i = 0; i < 3; ++i) lp.axis[j].x0[i] = h.z0[i];
     if (std::isfinite(h.omega_2)) add_link_resonance(lp.axis[j], h.omega_2, h.zeta_2);
   }
+  bool friction = false;
+  for (int j = 0; j < p.joints; ++j) friction = friction || p.joint[j].friction > 0.0;
+  // T > 0 and finite is checked by the linear plant; a ceil of at most 1e6 (T <= 100 s)
+  int sub = 1;
+  if (friction && p.T > kFrictionSubstep && p.T <= 100.0) {
+    sub = static_cast<int>(std::ceil(p.T / kFrictionSubstep - 1e-9));
+  }
+  lp.T = p.T / sub;
   if (lin_.configure(lp, err, prefix) != Status::kOk) return err.status;
+  substeps_ = sub;
+  T_ = p.T;
+  t0_ = p.t0;
   for (int j = 0; j < kMaxAxes; ++j) {
     const double a = j < p.joints ? p.joint[j].asymmetry : 0.0;
     v_max_[j] = j < p.joints ? p.joint[j].v_max : 0.0;
@@ -114,6 +125,7 @@ Status HydraulicPlant::configure(const HydraulicParams& p, Error& err, const cha
 
 void HydraulicPlant::reset() {
   lin_.reset();
+  ticks_ = 0;
   for (auto& q : pending_) {
     for (double& v : q) v = 0.0;  // the valve was closed before step 0
   }
@@ -134,7 +146,7 @@ double HydraulicPlant::valve(int joint, double v) const {
 }
 
 void HydraulicPlant::step(const double* v) {
-  double ve[kMaxAxes];
+  double vv[kMaxAxes];  // the valve's signal over the tick, before friction
   const int J = lin_.axes();
   for (int j = 0; j < J; ++j) {
     double cmd = v[j];
@@ -145,12 +157,19 @@ void HydraulicPlant::step(const double* v) {
       for (int i = d - 1; i > 0; --i) pending_[j][i] = pending_[j][i - 1];
       pending_[j][0] = now;
     }
-    ve[j] = valve_signal(cmd, v_max_[j], gain_pos_[j], gain_neg_[j]);
-    if (friction_[j] > 0.0) {  // the signal the friction takes, at the tick's start velocity
-      ve[j] -= friction_[j] * std::tanh(lin_.state(j)[1] / friction_velocity_[j]);
-    }
+    vv[j] = valve_signal(cmd, v_max_[j], gain_pos_[j], gain_neg_[j]);
   }
-  lin_.step(ve);
+  double ve[kMaxAxes];
+  for (int s = 0; s < substeps_; ++s) {
+    for (int j = 0; j < J; ++j) {
+      ve[j] = vv[j];
+      if (friction_[j] > 0.0) {  // the signal the friction takes, at the sub-step's velocity
+        ve[j] -= friction_[j] * std::tanh(lin_.state(j)[1] / friction_velocity_[j]);
+      }
+    }
+    lin_.step(ve);
+  }
+  ++ticks_;
 }
 
 }  // namespace lqtrack

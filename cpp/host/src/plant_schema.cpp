@@ -62,7 +62,8 @@ const SchemaKey kSchema[] = {
     {"plant", "friction", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, false, false, false,
      false, 0.0, "0", "", "a finite number >= 0", "valve units",
      "Coulomb friction, as the valve signal it takes to overcome it: the valve sees "
-     "v - friction tanh(q' / friction_velocity), q' at the tick's start"},
+     "v - friction tanh(q' / friction_velocity), q' at the start of each sub-step of at most "
+     "0.1 ms"},
     {"plant", "friction_velocity", "hydraulic", T::kNumber, S::kPerAxis, 0, kInf, true, false,
      false, false, 0.01, "0.01", "", "a finite number > 0", "rad/s",
      "velocity scale of the regularised Coulomb friction"},

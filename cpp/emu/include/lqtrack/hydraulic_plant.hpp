@@ -5,8 +5,10 @@
 //
 // The machine can differ from the model (7)-(9) the tables are computed for, as a real one does:
 // a pure delay of the valve signal (dead_time ticks), Coulomb friction as the valve signal it
-// takes to overcome it (friction tanh(q'/friction_velocity), evaluated at the tick's start and
-// held over the tick like the valve signal), and an unmodelled second resonance between the
+// takes to overcome it (friction tanh(q'/friction_velocity), re-evaluated at the start of
+// every sub-step of at most kFrictionSubstep: a tick is then that many exact ZOH sub-steps, so
+// the friction follows the velocity through a reversal instead of chattering at the tick
+// rate), and an unmodelled second resonance between the
 // actuator and the measured link, l'' = omega_2^2 (z1 - l) - 2 zeta_2 omega_2 l' (a 5th-order
 // joint whose output is l; still an exact ZOH step).
 #pragma once
@@ -33,6 +35,9 @@ struct HydraulicJointParams {
 };
 
 constexpr int kMaxDeadTime = 2;  // ticks
+// With friction, the longest span it is held over (a 100 Hz tick: 100 sub-steps): short
+// against the time the velocity takes to cross the tanh's width at any friction a valve meets.
+constexpr double kFrictionSubstep = 1e-4;  // s
 
 struct HydraulicParams {
   int joints = 1;                           // J, 1..kMaxAxes
@@ -53,10 +58,11 @@ class HydraulicPlant : public Plant {
   void step(const double* v) override;  // valve signals, one per joint
   void sense(double* y) const override { lin_.sense(y); }
   void true_outputs(double* y) const override { lin_.true_outputs(y); }
-  double time() const override { return lin_.time(); }
+  double time() const override { return t0_ + static_cast<double>(ticks_) * T_; }
 
   void reset();
-  std::int64_t steps() const { return lin_.steps(); }
+  std::int64_t steps() const { return ticks_; }
+  int substeps() const { return substeps_; }  // ZOH sub-steps per tick (1 without friction)
   const LinearPlant& linear() const { return lin_; }
   // The valve: saturation then asymmetric gain factor, as applied to joint j's signal.
   double valve(int joint, double v) const;
@@ -71,6 +77,9 @@ class HydraulicPlant : public Plant {
   double friction_[kMaxAxes] = {};
   double friction_velocity_[kMaxAxes] = {};
   bool resonance_ = false;  // 5 states per joint: (z1, z2, z3, l, l')
+  int substeps_ = 1;
+  double T_ = 0.0, t0_ = 0.0;
+  std::int64_t ticks_ = 0;
 };
 
 }  // namespace lqtrack
