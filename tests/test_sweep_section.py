@@ -81,7 +81,8 @@ def test_section_is_the_flags_and_flags_override(tmp_path: Path) -> None:
                          "vary": {"omega_h": (-0.3, 0.3), "dead_time": (0.0, 1.0)}}
     (tmp_path / "plain").mkdir()
     plain = _job(tmp_path / "plain", "s", "")  # the same job without the section
-    assert load_job(plain).run_hashes == job.run_hashes  # no run depends on [sweep]
+    bare = load_job(plain)  # no run depends on [sweep], nor the job's hash
+    assert bare.run_hashes == job.run_hashes and bare.hash == job.hash
     by_section, summary = _sweep(with_section, tmp_path / "a")
     by_flags, _ = _sweep(plain, tmp_path / "b", "--mode", "single", "--points", "3", "--seed",
                          "4", "--vary", "omega_h=-0.3:0.3", "--vary", "dead_time=0:1",

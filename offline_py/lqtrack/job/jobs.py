@@ -484,8 +484,12 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
+    if "sweep" in data:  # `lqtrack sweep`'s defaults: no run depends on them, nor the hash
+        from lqtrack.job.sweep_section import with_sweep
+
+        return with_sweep(data, path, parse_job)
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
-    top |= {"design", "time_scaling", "sweep"}
+    top |= {"design", "time_scaling"}
     for key in data:
         if key not in top:
             raise InputError(f"{path}: [{key}]: unknown section{did_you_mean(key, sorted(top))} "
@@ -538,11 +542,6 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
         runs.append(spec)
 
     design = _section(path, "design", data["design"], DESIGN_KEYS) if "design" in data else None
-    sweep = None
-    if "sweep" in data:  # `lqtrack sweep`'s defaults; no run depends on it
-        from lqtrack.job.sweep_section import parse_sweep
-
-        sweep = parse_sweep(path, data["sweep"], [r.name for r in runs])
     scaling = (_section(path, "time_scaling", data["time_scaling"], TIME_SCALING_KEYS)
                if "time_scaling" in data else None)
     if design is not None and scaling is not None:
@@ -560,7 +559,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
              "weights": weights, "servo": servo, "runs": [_hashed(r.__dict__) for r in runs]}
     # only when given: the hashes of jobs without them stay as they were
-    for key, value in (("design", design), ("time_scaling", scaling), ("sweep", sweep)):
+    for key, value in (("design", design), ("time_scaling", scaling)):
         if value is not None:
             whole[key] = value
     if truth:
@@ -588,8 +587,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                max_table_mb=job["max_table_mb"], plant=plant,
                hardware=hardware, reference=reference, weights=weights, servo=servo,
                runs=tuple(runs), hash=digest, run_hashes=run_hashes, design=design,
-               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"],
-               sweep=sweep)
+               time_scaling=scaling, truth=truth, chunk_samples=job["chunk_samples"])
 
 
 def _hashed(run: dict[str, Any]) -> dict[str, Any]:

@@ -4,7 +4,9 @@ command line overrides its key. docs/job-format.md, "[sweep]"."""
 
 from __future__ import annotations
 
+import dataclasses
 import math
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -66,3 +68,11 @@ def parse_sweep(path: Path, raw: Any, run_names: list[str]) -> dict[str, Any]:
                 raise InputError(f"{where}: {bad}")
             out["vary"][name] = (lo, hi)
     return out
+
+
+def with_sweep(data: dict[str, Any], path: Path, parse: Callable[..., Any]) -> Any:
+    """The job of `data` without its [sweep] (parse: jobs.parse_job), then [sweep] checked
+    against its runs and attached: the job and run hashes are those of the job without it."""
+    job = parse({k: v for k, v in data.items() if k != "sweep"}, path)
+    return dataclasses.replace(job, sweep=parse_sweep(path, data["sweep"],
+                                                      [r.name for r in job.runs]))
