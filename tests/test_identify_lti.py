@@ -114,9 +114,10 @@ def test_block_log_inverts_the_zoh() -> None:
     assert np.allclose(Ac, A, atol=1e-6 * 6400) and np.allclose(Bc, B, rtol=1e-8)
 
 
-def _identify(tmp: Path, name: str, truth: str, *extra: str) -> tuple[dict, str, Path]:
+def _identify(tmp: Path, name: str, truth: str, *extra: str, section: str = ""
+              ) -> tuple[dict, str, Path]:
     path = tmp / f"{name}.toml"
-    path.write_text(tr400_text(name, truth, periods=1))
+    path.write_text(section + tr400_text(name, truth, periods=1))
     out = tmp / "o"
     proc = subprocess.run([LQTRACK, "identify", str(path), "-o", str(out), "--model", "lti",
                            *extra], capture_output=True, text=True)
@@ -127,7 +128,8 @@ def _identify(tmp: Path, name: str, truth: str, *extra: str) -> tuple[dict, str,
 
 def test_hydraulic_joint_through_the_runtime(tmp_path: Path) -> None:
     # the machine is not the job's model: the fit is not told omega_h 96, zeta 0.22, K 0.34
-    rep, text, out = _identify(tmp_path, "h3", "omega_h = 96.0\nzeta = 0.22\nK = 0.34\n")
+    rep, text, out = _identify(tmp_path, "h3", "omega_h = 96.0\nzeta = 0.22\nK = 0.34\n",
+                               section='[sweep]\nruns = ["lq_full"]\n')
     assert rep["order"] == 3
     (res,) = rep["resonances"]
     # the acceptance for the hydraulic fit: omega_h within 3 %, zeta within 10 %
@@ -140,6 +142,7 @@ def test_hydraulic_joint_through_the_runtime(tmp_path: Path) -> None:
     assert rep["validation_fit_percent"] > 99.0
     data = tomllib.loads(text)
     assert data["plant"]["kind"] == "lti" and [r["law"] for r in data["run"]] == ["lq"]
+    assert "sweep" not in data  # it named the runs that are gone
     assert data["truth"]["A"][2] == [0.0, -96.0**2, -2 * 0.22 * 96.0]
     job = load_job(out / "h3.identified.toml")  # and it loads, and runs
     run = subprocess.run([LQTRACK, "run", str(job.path), "-o", str(tmp_path / "r")],

@@ -40,8 +40,8 @@ def _sections(lines: list[str]) -> list[tuple[str, int, int]]:
 def replace_plant(text: str, plant: Mapping[str, Any], truth: Mapping[str, Any],
                   comment: str, runs: str | None = None) -> str:
     """`text` with [plant] = `plant` (under `comment` lines) and [truth] = `truth` (dropped if
-    empty); with `runs`, every [[run]] (and its sub-tables) replaced by that text; every other
-    section as it was."""
+    empty); with `runs`, every [[run]] (and its sub-tables) replaced by that text and [sweep]
+    dropped; every other section as it was."""
     lines = text.splitlines()
     out: list[str] = []
     seen = False
@@ -51,9 +51,8 @@ def replace_plant(text: str, plant: Mapping[str, Any], truth: Mapping[str, Any],
             out += ["[plant]", *[f"# {c}" for c in comment.splitlines()]]
             out += [f"{k} = {_toml(v)}" for k, v in plant.items()]
             out.append("")
-        elif name == "truth" or (runs is not None and (name == "run"
-                                                       or name.startswith("run."))):
-            continue
+        elif name == "truth" or (runs is not None and name.split(".")[0] in ("run", "sweep")):
+            continue  # new runs: the old ones go, and the [sweep] that names them
         else:
             out += lines[a:b]
     if runs is not None:
