@@ -65,7 +65,7 @@ def test_bad_section_on_the_command_line(tmp_path: Path) -> None:
 
 
 def _sweep(path: Path, out: Path, *flags: str) -> tuple[str, dict]:
-    proc = subprocess.run([LQTRACK, "sweep", str(path), "-o", str(out), "--workers", "2",
+    proc = subprocess.run([LQTRACK, "sweep", str(path), "-o", str(out), "--workers", "1",
                            *flags], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stderr
     name = path.stem
