@@ -470,6 +470,7 @@ class Job:
     constrained: dict[str, Any] | None = None   # [constrained], when given
     truth: dict[str, Any] = field(default_factory=dict)  # [truth]: the machine, where not [plant]
     chunk_samples: int = 1 << 16
+    sweep: dict[str, Any] | None = None  # [sweep], the keys given: `lqtrack sweep`'s defaults
 
     def run(self, name: str) -> RunSpec:
         for r in self.runs:
@@ -535,6 +536,10 @@ def _kind_section(path: Path, where: str, raw: Any, kind_key: str,
 
 def parse_job(data: dict[str, Any], path: Path) -> Job:
     """Validate parsed TOML `data` (from `path`, used in messages and for relative paths)."""
+    if "sweep" in data:  # `lqtrack sweep`'s defaults: no run depends on them, nor the hash
+        from lqtrack.job.sweep_section import with_sweep
+
+        return with_sweep(data, path, parse_job)
     top = {"job", "plant", "hardware", "reference", "weights", "servo", "run", "truth"}
     top |= {"design", "time_scaling", "constrained"}
     for key in data:
