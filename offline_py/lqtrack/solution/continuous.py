@@ -22,7 +22,7 @@ from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, steady_state_solvable, symmetric
-from lqtrack.solution import scan
+from lqtrack.solution import doubling, scan
 
 _CONVERGED = 1e-13  # relative distance of R(t) to the algebraic solution at which G is constant
 
@@ -74,17 +74,26 @@ def are(pb: Problem, check: bool) -> np.ndarray | None:
     """Stabilizing solution of the algebraic Riccati equation (15) with R' = 0, per axis.
 
     With check=True an unsolvable axis raises SolverError; otherwise None is returned.
+    check=False: the batched doubling's answer when it has one (as discrete.dare).
     """
+    DQD = tr(pb.D) @ pb.Q @ pb.D
+    if not check:
+        X = doubling.care(pb.A, pb.B, DQD, pb.P)
+        if X is not None:
+            return X
     out = []
     for j in range(pb.B.shape[0]):
-        Qt = pb.D[j].T @ pb.Q[j] @ pb.D[j]
         try:
             steady_state_solvable(pb.A[j], pb.B[j], pb.D[j], pb.Q[j], j, discrete=False)
         except SolverError:
             if check:
                 raise
             return None
-        args = (pb.A[j], pb.B[j], Qt, pb.P[j])
+        X = doubling.care(pb.A[j : j + 1], pb.B[j : j + 1], DQD[j : j + 1], pb.P[j : j + 1])
+        if X is not None:
+            out.append(X[0])
+            continue
+        args = (pb.A[j], pb.B[j], DQD[j], pb.P[j])
         R = algebraic_riccati(solve_continuous_are, args, j, check)
         if R is None:
             return None
@@ -233,12 +242,14 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
     J, n, _ = pb.A.shape
     Sig = pb.B @ np.linalg.solve(pb.P, tr(pb.B))
     Ac = pb.A - Sig @ R_inf
-    W_inf = np.array([solve_continuous_lyapunov(Ac[j], -Sig[j]) for j in range(J)])
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
     scale = np.abs(R_inf).max(axis=(1, 2))
-    alpha = max(float(np.linalg.eigvals(Ac[j]).real.max()) for j in range(J))
+    alpha = float(np.linalg.eigvals(Ac).real.max())
     if not alpha < 0.0:
         return None
+    W_inf = doubling.lyapunov(Ac, Sig)
+    if W_inf is None:
+        W_inf = np.array([solve_continuous_lyapunov(Ac[j], -Sig[j]) for j in range(J)])
     Phi = expm(Ac * pb.T)
     L = min(N - 1, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * alpha * pb.T))) + 16)
     eye = np.eye(n)

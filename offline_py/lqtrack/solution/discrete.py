@@ -20,7 +20,7 @@ from scipy.linalg import expm, solve_discrete_are
 
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, steady_state_solvable
-from lqtrack.solution import scan
+from lqtrack.solution import doubling, scan
 from lqtrack.solution.continuous import Problem, mv, tr
 
 _CONVERGED = 1e-13
@@ -37,9 +37,19 @@ def zoh(A: np.ndarray, B: np.ndarray, T: float) -> tuple[np.ndarray, np.ndarray]
 
 
 def dare(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, check: bool) -> np.ndarray | None:
-    """Stabilizing solution of the discrete algebraic Riccati equation, per axis."""
-    out = []
+    """Stabilizing solution of the discrete algebraic Riccati equation, per axis.
+
+    check=False (the finite horizon, where R_inf only shortcuts the sweep): the batched
+    doubling's answer when it has one (it is stabilizing with a small residual, see
+    lqtrack.solution.doubling); else, and always for check=True, each axis checked and
+    solved on its own, so that a failure names its axis."""
     T = pb.T
+    DQD = T * tr(pb.D) @ pb.Q @ pb.D
+    if not check:
+        X = doubling.dare(Ad, Bd, DQD, T * pb.P)
+        if X is not None:
+            return X
+    out = []
     for j in range(Ad.shape[0]):
         try:
             steady_state_solvable(Ad[j], Bd[j], pb.D[j], pb.Q[j], j, discrete=True)
@@ -47,7 +57,11 @@ def dare(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, check: bool) -> np.ndarray
             if check:
                 raise
             return None
-        args = (Ad[j], Bd[j], T * pb.D[j].T @ pb.Q[j] @ pb.D[j], T * pb.P[j])
+        X = doubling.dare(Ad[j : j + 1], Bd[j : j + 1], DQD[j : j + 1], T * pb.P[j : j + 1])
+        if X is not None:
+            out.append(X[0])
+            continue
+        args = (Ad[j], Bd[j], DQD[j], T * pb.P[j])
         R = algebraic_riccati(solve_discrete_are, args, j, check)
         if R is None:
             return None
@@ -165,8 +179,6 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
     Returns (R (L+1, J, n, n), i_conv (J,): from i_conv on, the axis is within _CONVERGED of
     R_inf, -1 if never), or None where it does not apply (the caller then sweeps).
     """
-    from scipy.linalg import solve_discrete_lyapunov
-
     from lqtrack.solution.continuous import _powers
 
     N = pb.r.shape[0]
@@ -175,10 +187,14 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
     Ac = Ad + Bd @ G_inf
     W = pb.T * pb.P + tr(Bd) @ R_inf @ Bd
     Sg = Bd @ np.linalg.solve(W, tr(Bd))
-    rho = max(float(np.abs(np.linalg.eigvals(Ac[j])).max()) for j in range(J))
+    rho = float(np.abs(np.linalg.eigvals(Ac)).max())
     if not 0.0 < rho < 1.0:
         return None
-    L_inf = np.array([solve_discrete_lyapunov(Ac[j], Sg[j]) for j in range(J)])
+    L_inf = doubling.stein(Ac, Sg)
+    if L_inf is None:
+        from scipy.linalg import solve_discrete_lyapunov
+
+        L_inf = np.array([solve_discrete_lyapunov(Ac[j], Sg[j]) for j in range(J)])
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
     scale = np.abs(R_inf).max(axis=(1, 2))
     L = min(N, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * np.log(rho)))) + 16)

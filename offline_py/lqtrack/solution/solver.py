@@ -26,6 +26,7 @@ from lqtrack.model.references import Reference
 from lqtrack.solution import continuous as ct
 from lqtrack.solution import discrete as dt
 from lqtrack.solution import scan
+from lqtrack.solution.threads import one_blas_thread
 from lqtrack.solution.weights import per_axis
 
 
@@ -171,6 +172,13 @@ def solve(
     final position instead of letting go of it. predict=False skips the predicted trajectory
     (x_opt, y_opt, u_opt are then None): the tables alone.
     """
+    with one_blas_thread():
+        return _solve(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0,
+                      terminal, predict)
+
+
+def _solve(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal,
+           predict) -> Solution:
     pb, plants, G_fixed, x_ref, x_start = prepare(
         plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal)
     T = pb.T

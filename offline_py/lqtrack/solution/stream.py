@@ -31,6 +31,7 @@ from lqtrack.solution import continuous as ct
 from lqtrack.solution import discrete as dt
 from lqtrack.solution import scan
 from lqtrack.solution.continuous import mv, tr
+from lqtrack.solution.threads import one_blas_thread
 
 Block = dict[str, np.ndarray]
 
@@ -58,6 +59,13 @@ def solve_stream(plant: Any, reference: Any, Q: Any = 1.0, P: Any = 1.0, S: Any 
     """solve() (same arguments and checks) as a StreamSolution."""
     from lqtrack.solution import solver
 
+    with one_blas_thread():
+        return _solve_stream(solver, plant, reference, Q, P, S, method, horizon, feedback,
+                             accel_ff, x0, terminal, predict)
+
+
+def _solve_stream(solver, plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0,
+                  terminal, predict) -> StreamSolution:
     pb, _plants, G_fixed, _x_ref, x_start = solver.prepare(
         plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal)
     N, J, n, m, p = pb.shape
@@ -74,7 +82,18 @@ def solve_stream(plant: Any, reference: Any, Q: Any = 1.0, P: Any = 1.0, S: Any 
         return StreamSolution(N, J, n, m, p, sol.G.shape[0], sol.G[:1].copy(), predict,
                               lambda chunk: _sliced(sol, chunk))
     return StreamSolution(N, J, n, m, p, N if seg.tail is not None else 1, seg.G0[None],
-                          predict, lambda chunk: seg.blocks(chunk, x_start))
+                          predict, lambda chunk: _one_thread(seg.blocks(chunk, x_start)))
+
+
+def _one_thread(blocks: Iterator[tuple[int, Block]]) -> Iterator[tuple[int, Block]]:
+    """Each block computed with one BLAS thread (lqtrack.solution.threads); the caller's own
+    work between blocks (writing them) runs under its own setting."""
+    while True:
+        with one_blas_thread():
+            item = next(blocks, None)
+        if item is None:
+            return
+        yield item
 
 
 def _sliced(sol: Any, chunk: int) -> Iterator[tuple[int, Block]]:
