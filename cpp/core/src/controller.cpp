@@ -23,6 +23,21 @@ void copy_feedback(const double* y, VecN<kMaxFeedback>* x, int axes) {
   }
 }
 
+// One measured output per axis (p = 1), y_j = D x_j with NF states: the loops of the general
+// case unrolled, the same sum from 0.0 in the same order (so the same bits).
+template <int NF>
+void single_output(const MatN<kMaxOutputs, kMaxFeedback>& D, const VecN<kMaxFeedback>* x,
+                   double* y, int axes) {
+  double d[NF];
+  for (int c = 0; c < NF; ++c) d[c] = D(0, c);
+  for (int j = 0; j < axes; ++j) {
+    const double* xj = x[j].data();
+    double s = 0.0;
+    for (int c = 0; c < NF; ++c) s += d[c] * xj[c];
+    y[j] = s;
+  }
+}
+
 }  // namespace
 
 Status Controller::configure(const ControllerOptions& opt, const Table& table, IoCard& card,
@@ -212,6 +227,8 @@ void Controller::form_feedback() {
     for (int i = 0; i < J_ * p_; ++i) y_meas_[i] = y_[i];
     return;
   }
+  if (p_ == 1 && nf_ == 2) return single_output<2>(D_, x_, y_meas_, J_);
+  if (p_ == 1 && nf_ == 3) return single_output<3>(D_, x_, y_meas_, J_);
   for (int j = 0; j < J_; ++j) {
     for (int i = 0; i < p_; ++i) {
       double s = 0.0;
@@ -477,19 +494,19 @@ void Controller::limit_and_check() {
     for (int c = 0; c < nout_; ++c) out_[c] = 0.0;
     for (int i = 0; i < J_ * m_; ++i) u_axis_[i] = 0.0;
   }
-  bool saturated = false;
-  int sat_channel = -1;
-  for (int c = 0; c < nout_; ++c) {
-    const double lim = opt_.u_max[c];
-    if (out_[c] > lim || out_[c] < -lim) {
-      out_[c] = out_[c] > 0.0 ? lim : -lim;
-      if (!saturated) sat_channel = c;
-      saturated = true;
-    }
+  // One pass without branches: the clamp, the first saturated channel, and u_axis_ = out_.
+  int sat_channel = nout_;
+  const bool copy_u = !arm_;
+  for (int c = nout_ - 1; c >= 0; --c) {
+    const double lim = opt_.u_max[c], v = out_[c];
+    const bool hi = v > lim, lo = v < -lim;
+    const double o = hi ? lim : (lo ? -lim : v);
+    sat_channel = hi || lo ? c : sat_channel;
+    out_[c] = o;
+    if (copy_u) u_axis_[c] = o;
   }
-  if (!arm_) {
-    for (int c = 0; c < nout_; ++c) u_axis_[c] = out_[c];
-  }
+  const bool saturated = sat_channel < nout_;
+  if (!saturated) sat_channel = -1;
   st_.saturated = saturated;
   st_.saturated_run = saturated ? st_.saturated_run + 1 : 0;
   if (opt_.saturation_check && st_.fault == Status::kOk &&

@@ -159,6 +159,12 @@ Status EmulatedIo::configure(Plant& plant, const IoParams& p, Error& err, const 
                      prefix, i, i, p.out[i].min, p.out[i].max);
     }
   }
+  unquantised_ = true;
+  for (int i = 0; i < nout_; ++i) {
+    unquantised_ = unquantised_ && p.out[i].bits == 0;
+    dac_min_[i] = p.out[i].min;
+    dac_max_[i] = p.out[i].max;
+  }
   ziggurat_layers();  // the generator's tables are built now, never inside a tick
   reset();
   return Status::kOk;
@@ -189,6 +195,17 @@ double EmulatedIo::convert_input(int channel, double y) const {
 // never reaches the D/A. The channel gets its zero output instead (valve closed, no torque),
 // not its last value, which may be a fully open valve; each such value is counted.
 void EmulatedIo::write(const double* u) {
+  if (unquantised_) {  // dac_convert of a finite u with dac_bits = 0 is clamp(u, min, max)
+    int rejected = 0;
+    for (int i = 0; i < nout_; ++i) {
+      const double v = u[i];
+      const bool ok = std::isfinite(v);
+      dac_[i] = ok ? clamp(v, dac_min_[i], dac_max_[i]) : dac_zero_[i];
+      rejected += ok ? 0 : 1;
+    }
+    rejected_ += rejected;
+    return;
+  }
   for (int i = 0; i < nout_; ++i) {
     const double v = std::isfinite(u[i]) ? dac_convert(p_.out[i], dac_codes_[i], dac_lsb_[i], u[i])
                                          : std::numeric_limits<double>::quiet_NaN();

@@ -109,6 +109,10 @@ class EmulatedIo : public IoCard {
   double dac_codes_[kMaxChannels] = {};
   double dac_lsb_[kMaxChannels] = {};
   double dac_zero_[kMaxChannels] = {};  // each D/A's output for 0 (what a non-finite value gets)
+  // Unquantised D/As (dac_bits = 0 on every output) write clamp(u, min, max) from these
+  // contiguous copies, without dac_convert's per-channel branches.
+  bool unquantised_ = false;
+  double dac_min_[kMaxChannels] = {}, dac_max_[kMaxChannels] = {};
   std::int64_t rejected_ = 0;
   bool fresh_ = true;
   double raw_[kMaxChannels] = {};
