@@ -125,6 +125,30 @@ def numpy_hil(ticks: int, J: int = 6) -> None:
         x = x @ Ad.T + u[:, None] * Bd[:, 0]
 
 
+def numpy_ticks(ticks: int, J: int, nf: int) -> None:
+    """The controller tick alone in numpy, the baseline of the tick figures: per tick read the
+    card's values, check them, u = G_k x + F r_k + Kv (r_k - r_{k-1}) / T + u_ff_k per joint,
+    limit, write (nf = 1: the P law's constant gain; nf = 3: full state, per-sample G_k)."""
+    G = np.tile(np.array([-KP, -0.05, -1e-4][:nf]), (N if nf > 1 else 1, J, 1))
+    r = reference(J)
+    uff = np.zeros((N, J))
+    card_in = np.full(J * nf, 1e-3)
+    card_out = np.zeros(J)
+    limit = np.full(J, 1e6)
+    r_prev = r[0]
+    for k in range(ticks):
+        row = k % N
+        y = card_in.copy()
+        if not np.all(np.abs(y) <= 1e9):
+            raise RuntimeError("sensor fault")
+        x = y.reshape(J, nf)
+        Gk = G[row if nf > 1 else 0]
+        rk = r[row]
+        u = np.einsum("jc,jc->j", Gk, x) + KP * rk + (rk - r_prev) / (K * T) + uff[row]
+        card_out[:] = np.clip(u, -limit, limit)
+        r_prev = rk
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--ticks", type=int, default=1_000_000, help="ticks per timed run")
@@ -147,11 +171,19 @@ def main() -> int:
             hils[name] = (d / f"t{i}.lqt", d / f"p{i}.toml")
 
         print(f"controller tick alone, median of {reps} x {n} ticks")
+        tick_ns = {}
         for name, (tpath, ppath) in hils.items():
             h = _runtime.Hil(tpath, ppath)
             h.step(1)  # one real sample on the card
             s = median(lambda h=h: h.step_controller(n), reps)
-            print(f"  {name:38s} {s / n * 1e9:8.1f} ns/tick")
+            tick_ns[name] = s / n * 1e9
+            print(f"  {name:38s} {tick_ns[name]:8.1f} ns/tick")
+        np_ticks = max(1000, n // 50)
+        for name, nf in (("P law, 6 joints", 1), ("lq_discrete, 6 joints, full state", 3)):
+            s = median(lambda nf=nf: numpy_ticks(np_ticks, 6, nf), reps)
+            ns = s / np_ticks * 1e9
+            print(f"  {'numpy, ' + name:38s} {ns:8.1f} ns/tick  C++ {ns / tick_ns[name]:,.0f}x "
+                  "faster")
 
         print(f"\nHIL lockstep loop (card + tick + plant), median of {reps} x {n} ticks")
         rtf = {}

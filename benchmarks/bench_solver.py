@@ -29,6 +29,7 @@ import numpy as np
 from scipy.linalg import expm
 
 import lqtrack
+from bench_peers import bandwidth_gbs
 from lqtrack.model import plants
 from lqtrack.model import references as refs
 
@@ -95,6 +96,11 @@ def numpy_loop(A, B, D, q, p, r, T):
     return G, hs
 
 
+def result_bytes(sol) -> int:
+    """Bytes of the tables and the predicted trajectory a solve returns."""
+    return sum(a.nbytes for a in (sol.G, sol.h, sol.u_ff, sol.x_opt, sol.y_opt, sol.u_opt))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -118,6 +124,10 @@ def main() -> None:
     N1 = ref1.N
     tab_w, tab_c = timed(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, predict=False), args.runs)
     full_w, full_c = timed(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0), args.runs)
+    disc_w, disc_c = timed(
+        lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, method="discrete"), args.runs)
+    bw = bandwidth_gbs()
+    floor1 = result_bytes(lqtrack.solve(di, ref1, Q=1e4, P=1.0)) / (bw * 1e9 / 2)
     peak_tab = peak_mb(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, predict=False))
     peak_full = peak_mb(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0))
 
@@ -150,6 +160,14 @@ def main() -> None:
         f"{full_c * 1e3:8.1f} ms CPU"
     )
     print(
+        f"  discrete method, with trajectory  {disc_w * 1e3:8.1f} ms wall {disc_c * 1e3:8.1f} ms"
+        " CPU   target <= 50 ms"
+    )
+    print(
+        f"  physical floor                    {floor1 * 1e3:8.1f} ms: the result's bytes written"
+        f" at {bw:.1f} GB/s (a numpy copy measured now)"
+    )
+    print(
         f"  peak memory (tracemalloc)         {peak_tab:8.1f} MB tables, {peak_full:.1f} MB with"
         f" x_opt   target < 200 MB"
     )
@@ -176,6 +194,7 @@ def main() -> None:
     Q2 = [(5.0 + 2.0 * j) ** 4 for j in range(J)]
     tab2_w, tab2_c = timed(lambda: lqtrack.solve(di, ref2, Q=Q2, predict=False), args.runs)
     full2_w, full2_c = timed(lambda: lqtrack.solve(di, ref2, Q=Q2), args.runs)
+    floor2 = result_bytes(lqtrack.solve(di, ref2, Q=Q2)) / (bw * 1e9 / 2)
     peak2_tab = peak_mb(lambda: lqtrack.solve(di, ref2, Q=Q2, predict=False))
     peak2_full = peak_mb(lambda: lqtrack.solve(di, ref2, Q=Q2))
     rb2 = r2[:20000, 0]
@@ -191,8 +210,9 @@ def main() -> None:
     )
     print(
         f"  tables + predicted trajectory     {full2_w * 1e3:8.1f} ms wall {full2_c * 1e3:8.1f} ms"
-        f" CPU"
+        f" CPU   target <= 100 ms"
     )
+    print(f"  physical floor                    {floor2 * 1e3:8.1f} ms")
     print(
         f"  peak memory (tracemalloc)         {peak2_tab:8.1f} MB tables, {peak2_full:.1f} MB with"
         " x_opt"
