@@ -51,13 +51,9 @@ class Identification:
                             "validation": len(self.validation.y)}}
 
 
-def identify(job: Job, *, seconds: float = 20.0, kind: str = "prbs", seed: int = 1,
-             max_delay: int = 0) -> Identification:
-    """Estimation on excitation `seed`, validation on `seed + 1` (and card noise seed + 1)."""
-    if job.plant["kind"] != "hydraulic":
-        raise InputError(f"{job.path}: identification fits the hydraulic joint (7)-(9); this "
-                         f"plant is {job.plant['kind']!r}")
-    run = servo_run(job)
+def experiments(job: Job, run: Any, seconds: float, kind: str, seed: int) -> tuple[Data, Data]:
+    """The closed-loop experiments under the P servo `run`: estimation on excitation `seed`,
+    validation on `seed + 1` (and card noise seed + 1)."""
     hw = job.run_hardware(run)
 
     def excite(s: int) -> Any:
@@ -67,6 +63,17 @@ def identify(job: Job, *, seconds: float = 20.0, kind: str = "prbs", seed: int =
 
     est = data_from_log(job, run, experiment(job, run, excite(seed), seed=hw["seed"]))
     val = data_from_log(job, run, experiment(job, run, excite(seed + 1), seed=hw["seed"] + 1))
+    return est, val
+
+
+def identify(job: Job, *, seconds: float = 20.0, kind: str = "prbs", seed: int = 1,
+             max_delay: int = 0) -> Identification:
+    """Estimation on excitation `seed`, validation on `seed + 1` (and card noise seed + 1)."""
+    if job.plant["kind"] != "hydraulic":
+        raise InputError(f"{job.path}: identification fits the hydraulic joint (7)-(9); this "
+                         f"plant is {job.plant['kind']!r}")
+    run = servo_run(job)
+    est, val = experiments(job, run, seconds, kind, seed)
     start = start_from(job)
     f = fit(est, start, max_delay=max_delay)
     yv = simulate(f.estimate, val.v, val.T, f.dead_time)

@@ -79,23 +79,14 @@ def identify_lti(job: Any, *, seconds: float = 20.0, kind: str = "prbs", seed: i
                  order: int | None = None) -> tuple[LtiFit, Data, Data]:
     """The experiments of lqtrack.study.identification.identify (estimation on excitation
     `seed`, validation on `seed + 1` with card noise seed + 1), fitted by subspace."""
-    from lqtrack.study import excitation
-    from lqtrack.study.closed_loop import experiment, servo_run
-    from lqtrack.study.identify import data_from_log
+    from lqtrack.study.closed_loop import servo_run
+    from lqtrack.study.identification import experiments
 
     run = servo_run(job)
     if job.run_hardware(run)["delay"]:
         raise InputError(f"{job.path}: --model lti: the P servo with hardware.delay does not "
                          "pass the reference straight to the valve; run it without the delay")
-    hw = job.run_hardware(run)
-
-    def excite(s: int) -> Any:
-        if kind == "chirp":
-            return excitation.chirp(job, run, seconds)
-        return excitation.prbs(job, run, seconds, seed=s)
-
-    est = data_from_log(job, run, experiment(job, run, excite(seed), seed=hw["seed"]))
-    val = data_from_log(job, run, experiment(job, run, excite(seed + 1), seed=hw["seed"] + 1))
+    est, val = experiments(job, run, seconds, kind, seed)
     f = fit_lti(est, val, order=order)
     f.settings = {"job": job.name, "servo_run": run.name, "excitation": kind,
                   "seconds": seconds, "seed": seed, "order_given": order,
