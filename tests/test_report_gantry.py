@@ -216,7 +216,7 @@ def test_a_non_finite_value_in_a_log_cuts_the_metrics_there(gantry, tmp_path) ->
                      parse_constant=lambda c: pytest.fail(f"metrics.json holds {c}"))
     m = doc["runs"]["board"]
     assert m["samples"] == cut
-    assert f"line {head + 2 + cut}: column ytrue1 is 'nan'" in m["non_finite"]
+    assert f"line {head + 2 + cut}: column ytrue1 is nan" in m["non_finite"]
     log = read_log_columns(out / "gantry-p.log.csv")
     e = np.hypot(log["r0"][:cut] - log["ytrue0"][:cut], log["r1"][:cut] - log["ytrue1"][:cut])
     assert m["max_error"] == pytest.approx(e.max(), rel=1e-12)

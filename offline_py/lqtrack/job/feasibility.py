@@ -276,7 +276,8 @@ def _provenance(job: Job, run: RunSpec) -> dict[str, Any]:
 
 
 def layout(job: Job, run: RunSpec, N: int, J: int) -> dict[str, int]:
-    """Dimensions of the run's table: law, J, n, nf, m, p, N, Ng, trajectory, model_size."""
+    """Dimensions of the run's table: law, J, n, nf, m, p, N, Ng, trajectory, model_size (and
+    h = 0 where the table has no h section)."""
     kind, law = job.plant["kind"], run.law
     n_model = {"hydraulic": 3, "single_integrator": 1}.get(kind, 2)
     if kind == "lti":
@@ -293,7 +294,9 @@ def layout(job: Job, run: RunSpec, N: int, J: int) -> dict[str, int]:
     if law == "lq_estimated":
         return dict(J=J, n=n_model, nf=n_model, m=1, p=1, N=N, Ng=Ng, traj=1, model=0, est=1)
     if law in ("lq", "lq_estimated"):
-        return dict(J=J, n=n_model, nf=n_model, m=1, p=1, N=N, Ng=Ng, traj=1, model=0)
+        # law 7 (the [constrained] run): no h, the trajectory is its optimum
+        free = (job.constrained or {}).get("run") != run.name
+        return dict(J=J, n=n_model, nf=n_model, m=1, p=1, N=N, Ng=Ng, traj=1, model=0, h=free)
     return dict(J=J, n=2, nf=2, m=1, p=1, N=N, Ng=Ng, traj=1, model=9)  # computed torque
 
 
@@ -303,7 +306,9 @@ def table_bytes(d: dict[str, int], provenance_bytes: int, itemsize: int = 8,
     the directory, then each section at the next multiple of ALIGN (docs/table-format.md), the
     provenance and (format 1.1) the plant_model text last."""
     J, n, nf, m, p, N, Ng = (d[k] for k in ("J", "n", "nf", "m", "p", "N", "Ng"))
-    counts = [Ng * J * m * nf, J * m * p, J * m * p, N * J * p, N * J * m, N * J * n]
+    counts = [Ng * J * m * nf, J * m * p, J * m * p, N * J * p, N * J * m]
+    if d.get("h", 1):
+        counts.append(N * J * n)
     if d["traj"]:
         counts += [N * J * n, N * J * p, N * J * m]
     if d["model"]:

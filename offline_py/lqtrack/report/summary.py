@@ -266,7 +266,7 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
     """
     from lqtrack.report import figures as figs
     from lqtrack.report import loop, prediction, rawlog
-    from lqtrack.run.runner import read_log
+    from lqtrack.run.runner import measurable, read_log
 
     by_job: dict[str, tuple[Job, Any, Any, list[RunView]]] = {}
     views: list[RunView] = []
@@ -281,7 +281,7 @@ def report(logs: Sequence[Path], out: Path, *, job: Job | None = None,
 
     for path in logs:
         path = Path(path)
-        log = read_log(path)  # the log itself first: a wrong file is named as such
+        log = measurable(read_log(path))  # the log itself first: a wrong file is named as such
         if job is None and rawlog.is_raw(path):
             m = rawlog.raw_metrics(path, log, threshold_deg=corner_threshold)
             once(m["run"], path)

@@ -15,6 +15,7 @@ from __future__ import annotations
 import ctypes
 import json
 import os
+import re
 import shutil
 import signal
 import subprocess
@@ -186,7 +187,26 @@ class RunLog(dict[str, np.ndarray]):
 
     preamble: tuple[str, ...] = ()
     truncated: str | None = None
-    non_finite: str | None = None  # where a value first stopped being finite (rows cut there)
+    non_finite: str | None = None  # set by measurable(): where the measured columns stop
+    first_line: int = 2            # the file line of the first row
+
+
+def measurable(log: RunLog, prefixes: tuple[str, ...] = ("t", "r", "ytrue", "u")) -> RunLog:
+    """The rows before the first non-finite value of a measured column (t, r*, ytrue*, u*: a
+    diverged plant's truth), with ``.non_finite`` saying where; the log itself when all are
+    finite. The measured y may be NaN (a failed sensor): the metrics do not read it."""
+    cols = [c for c in log if c == "t" or re.fullmatch(r"(r|ytrue|u)\d+", c)]
+    cols = [c for c in cols if c.rstrip("0123456789") in prefixes]
+    bad = [(int(np.argmin(np.isfinite(log[c]))), c) for c in cols
+           if not np.all(np.isfinite(log[c]))]
+    if not bad:
+        return log
+    k, c = min(bad)
+    out = RunLog({name: col[:k] for name, col in log.items()})
+    out.preamble, out.truncated, out.first_line = log.preamble, log.truncated, log.first_line
+    out.non_finite = (f"line {k + log.first_line}: column {c} is {log[c][k]!r}; the rows from "
+                      "there on are left out")
+    return out
 
 
 LOG_HEADER = "tick,t,fault_code,reaction"
@@ -196,8 +216,7 @@ _OLD_HEADER = "tick,t,status,fault"
 
 def read_log(path: str | os.PathLike[str]) -> RunLog:
     """Columns of a per-tick log by name: float64 arrays, int64 for tick, fault_code and
-    reaction; ``.truncated`` says whether (and why) the run was cut short. Rows from the first
-    non-finite value on are left out, and ``.non_finite`` says where that was.
+    reaction; ``.truncated`` says whether (and why) the run was cut short.
 
     Raises InputError naming the file, the line (1-based, as in the file) and what was
     expected for an unreadable, empty, non-ASCII or malformed log.
@@ -237,13 +256,7 @@ def read_log(path: str | os.PathLike[str]) -> RunLog:
     except ValueError:
         rows = _parse_rows(p, names, body, lead + 2)
     out.truncated = truncated
-    bad = ~np.isfinite(rows)
-    bad[:, [j for j, name in enumerate(names) if name in INTEGER_COLUMNS]] = False
-    if bad.any():  # a diverged plant's truth: what can be measured is the rows before it
-        i, j = np.argwhere(bad)[0]
-        out.non_finite = (f"line {i + lead + 2}: column {names[j]} is "
-                          f"{body[i].split(',')[j][:40]!r}; the rows from there on are left out")
-        rows = rows[:i]
+    out.first_line = lead + 2
     for j, name in enumerate(names):
         col = np.ascontiguousarray(rows[:, j])
         if name in INTEGER_COLUMNS:
