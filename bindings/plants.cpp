@@ -38,7 +38,8 @@ using Array = py::array_t<double, py::array::c_style | py::array::forcecast>;
 
 const char* const kTypeNames[] = {"string", "integer", "number", "boolean", "matrix", "tables"};
 const char* const kShapeNames[] = {"one",      "per_axis", "per_input", "per_output", "per_joint",
-                                   "pair",     "state",    "matrix",    "events"};
+                                   "pair",     "state",    "matrix",    "events",     "joints",
+                                   "values"};
 
 std::vector<std::string> words(const char* list) {
   std::vector<std::string> out;

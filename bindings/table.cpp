@@ -245,6 +245,11 @@ void bind_table(py::module_& m) {
         const Table& t = p.table;
         return copy_array(t.model(), {t.model_size()});
       })
+      .def_property_readonly("urdf_model", [](const PyTable& p) -> py::object {
+        const Table& t = p.table;
+        if (t.urdf_values() == 0) return py::none();
+        return copy_array(t.urdf_model(), {ss(t.urdf_values())});
+      })
       .def_property_readonly("est_model", [](const PyTable& p) -> py::object {
         const Table& t = p.table;
         if (!t.has_estimator()) return py::none();

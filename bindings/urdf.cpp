@@ -157,9 +157,9 @@ class PyUrdfPlant {
   Eigen::VectorXd q() const { return plant_.q(); }
   Eigen::VectorXd qd() const { return plant_.qd(); }
   Eigen::Vector3d frame_position() const {
-    Eigen::Vector3d y;
-    plant_.true_outputs(y.data());
-    return y;
+    double y[3 + kMaxUrdfJoints];
+    plant_.true_outputs(y);
+    return Eigen::Vector3d(y[0], y[1], y[2]);
   }
   double energy() const { return plant_.energy(); }
   double time() const { return plant_.time(); }

@@ -102,6 +102,7 @@ def _no_alloc_tables() -> dict[str, Tables]:
             provenance={"tool": "cpp test"}),
         "no_alloc_p_2_joints.lqt": _p_table(2, N, 8.0, 0.0, _wave(N, 2, T)),
         **_no_alloc_estimator_tables(),
+        **_no_alloc_urdf_tables(),
         # preview (law 6): P loop Kp = 8 on 3 joints, kernel W_i = 0.01 * 0.9^i, 60 rows
         "no_alloc_preview.lqt": Tables(
             law="preview", T=T, t0=0.0, G=np.full((1, 3, 1, 1), -8.0),
@@ -110,6 +111,43 @@ def _no_alloc_tables() -> dict[str, Tables]:
                                    (60, 3, 1, 1)).copy(),
             preview=(1e-3, 40, 0.9**60), states=3, provenance={"tool": "cpp test"}),
     }
+
+
+def _urdf_chain() -> np.ndarray:
+    """test_no_alloc.cpp's 7-joint chain in the exported layout (docs/arms.md): axes z, y, x in
+    turn (joint 3 prismatic), joint i at (0, 0.05 i, 0.3) from its parent, mass 1 + i, centre
+    of mass 0.15 m up, inertia 0.01 I, damping 0.1, friction 0.2, effort 50; the frame 0.1 m
+    above joint 6."""
+    head = [1, 7, 0, 0, -9.81, 6, *np.eye(3).ravel(), 0, 0, 0.1, 0, 0]
+    joints = []
+    for i in range(7):
+        axis = np.eye(3)[(2, 1, 0)[i % 3]]
+        joints += [i - 1, 2 if i == 3 else 1, *axis, *np.eye(3).ravel(), 0, 0.05 * i, 0.3,
+                   1.0 + i, 0, 0, 0.15, 0.01, 0, 0, 0.01, 0, 0.01, 0.1, 0.2, 0, 0, 0, 50]
+    return np.array(head + joints, dtype=float)
+
+
+def _no_alloc_urdf_tables() -> dict[str, Tables]:
+    """Law 10 on the chain: 3 task axes (x, y, z) on a circle of 0.05 m about the frame's start
+    (0, 1.05, 2.2), null-space gains 4 and 4; 7 joint axes on the wave. G = [-100, -14.1],
+    F = 100."""
+    N, T = 3000, 0.01
+    t = np.arange(N) * T
+    circle = np.stack([0.05 * _libm(math.sin, t), 1.05 + 0.05 * _libm(math.cos, t) - 0.05,
+                       np.full(N, 2.2)], axis=1)
+    out = {}
+    for name, r, params in (
+            ("no_alloc_urdf_task.lqt", circle, [1, 0, 1, 2, 4.0, 4.0, 0.01] + [0.0] * 7),
+            ("no_alloc_urdf_joint.lqt", _wave(N, 7, T),
+             [0, -1, -1, -1, 0.0, 0.0, 0.01] + [0.0] * 7)):
+        J = r.shape[1]
+        out[name] = Tables(law="urdf_torque", T=T, t0=0.0,
+                           G=np.broadcast_to([-100.0, -14.1], (1, J, 1, 2)).copy(),
+                           F=np.full((J, 1, 1), 100.0), Kv=np.zeros((J, 1, 1)),
+                           r=r.reshape(N, J, 1), u_ff=np.zeros((N, J, 1)), h=np.zeros((N, J, 2)),
+                           model=np.array(params, dtype=float), urdf_model=_urdf_chain(),
+                           provenance={"tool": "cpp test"})
+    return out
 
 
 def _no_alloc_estimator_tables() -> dict[str, Tables]:

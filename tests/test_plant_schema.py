@@ -20,7 +20,7 @@ DOC = ROOT / "docs" / "runtime-config.md"
 
 def test_committed_doc_tables_equal_the_schema_rendering():
     text = DOC.read_text(encoding="utf-8")
-    assert text.count("<!-- schema ") == 10
+    assert text.count("<!-- schema ") == 11
     assert plant_config.render_doc(text) == text, (
         "docs/runtime-config.md is out of date: "
         "python -m lqtrack.job.plant_config docs/runtime-config.md")

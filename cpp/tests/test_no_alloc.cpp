@@ -175,7 +175,7 @@ void run_case(const Case& c, const std::string& dir, std::int64_t ticks, const s
 // The URDF arm model's per-tick evaluation (pose, M, b, J, J'q', friction, and the solves a
 // computed-torque tick makes with them) on a 7-joint chain of mixed axes, one prismatic, and the
 // emulated URDF arm stepping under those torques.
-void urdf_model_case() {
+lqtrack::UrdfModel urdf_chain() {
   lqtrack::UrdfModel m;
   m.nv = 7;
   m.frame_parent = 6;
@@ -193,6 +193,25 @@ void urdf_model_case() {
     j.friction = 0.2;
     j.effort = 50.0;
   }
+  return m;
+}
+
+// PLANT.toml of kind "urdf" for the chain (the arm of tests/test_cpp_unit.py's law-10 tables).
+std::string urdf_plant_toml(int axes) {
+  double v[lqtrack::urdf_model_values(lqtrack::kMaxUrdfJoints)];
+  const lqtrack::UrdfModel m = urdf_chain();
+  lqtrack::urdf_model_write(m, v);
+  std::string s = "[plant]\nkind = \"urdf\"\naxes = " + std::to_string(axes) + "\nmodel = [";
+  char num[40];
+  for (std::int64_t i = 0; i < lqtrack::urdf_model_values(m.nv); ++i) {
+    std::snprintf(num, sizeof num, "%s%.17g", i ? ", " : "", v[i]);
+    s += num;
+  }
+  return s + "]\ntau_max = 50\n[controller]\nrate_hz = 100\nat_end = \"hold\"\n";
+}
+
+void urdf_model_case() {
+  const lqtrack::UrdfModel m = urdf_chain();
   lqtrack::UrdfPlantParams pp;
   pp.model = m;
   lqtrack::UrdfPlant plant;
@@ -372,6 +391,10 @@ int main() {
   cases.push_back({"compact_gain_segment", "no_alloc_compact.lqt",
                    "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                    "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+  // Law 10 (computed torque on the URDF chain, 1 kHz RK4 plant) through the controller: task space
+  // (3 axes, the null-space term on the 4 free joints) and joint space (7 axes, the wave).
+  cases.push_back({"urdf_task_space_7_joints", "no_alloc_urdf_task.lqt", urdf_plant_toml(3)});
+  cases.push_back({"urdf_joint_space_7_joints", "no_alloc_urdf_joint.lqt", urdf_plant_toml(7)});
   urdf_model_case();
   for (const Case& c : cases) run_case(c, dir, ticks);
   for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);

@@ -46,6 +46,10 @@ MAX_MODEL = 64
 MAX_PREVIEW = 1 << 20  # lqtrack::kMaxPreview: kernel rows
 MAX_JSON_DEPTH = 64  # lqtrack::kMaxJsonDepth
 ARM_MODEL_PARAMS = 9  # l1, l2, m1, m2, lc1, lc2, I1, I2, g
+# urdf_torque's model section: space (0 joint, 1 task), rows[3] (-1 past the task axes),
+# null_kp, null_kd, coulomb_velocity, then q_rest per joint (lqtrack::kUrdfLawParams + nv).
+URDF_LAW_PARAMS = 7
+URDF_HEADER_VALUES, URDF_JOINT_VALUES, MAX_URDF_JOINTS = 20, 33, 8
 
 LAWS: dict[str, int] = {
     "lq_continuous": 1,
@@ -56,6 +60,7 @@ LAWS: dict[str, int] = {
     "preview": 6,  # format 1.2: u_ff on line from the kernel (lqtrack.solution.preview)
     "lq_estimated": 8,  # u = G xhat + u_ff, the full state estimated from the outputs
     "p_estimated": 9,   # a P law on the outputs; the estimate feeds the watchdog and the log
+    "urdf_torque": 10,  # computed torque on a URDF arm: sections urdf_model (22) and model
 }
 ESTIMATED_LAWS = ("lq_estimated", "p_estimated")
 LAW_NAMES = {v: k for k, v in LAWS.items()}
@@ -70,6 +75,7 @@ SECTION_IDS: dict[str, int] = {
     "kernel": 13, "preview": 14,  # format 1.2, law preview
     "G_seg": 15,  # format 1.2, compact tables: the gains where they vary
     "est_model": 19, "est_gain": 20, "est_period": 21,
+    "urdf_model": 22,  # law urdf_torque: the exported arm, float64 whatever the dtype
 }
 ESTIMATOR = ("est_model", "est_gain", "est_period")
 PREVIEW_MINOR = 2  # a file with a 1.2 section is written as 1.2
@@ -119,6 +125,8 @@ class Tables:
     est_model: np.ndarray | None = None
     est_gain: np.ndarray | None = None
     est_period: float | None = None
+    # Law urdf_torque: the exported arm (lqtrack.model.urdf, docs/arms.md), 20 + 33 nv values.
+    urdf_model: np.ndarray | None = None
 
     @property
     def has_estimator(self) -> bool:
@@ -267,6 +275,16 @@ def _check_dims(law: str, d: dict[str, int], file_size: int | None) -> None:
     if law in ("p_feedback", "fixed_feedback", "p_estimated") and d["nf"] != d["p"]:
         raise _Refused("kTableDimensions",
                        f"nf = {d['nf']}, law {law} feeds back the outputs: expected p = {d['p']}")
+    if law == "urdf_torque":
+        for key, want in (("n", 2), ("nf", 2), ("m", 1), ("p", 1)):
+            if d[key] != want:
+                raise _Refused("kTableDimensions",
+                               f"{key} = {d[key]}, law urdf_torque expects {want}")
+        lo, hi = URDF_LAW_PARAMS + 1, URDF_LAW_PARAMS + MAX_URDF_JOINTS
+        if not lo <= d["k"] <= hi:
+            raise _Refused("kTableDimensions",
+                           f"model_size = {d['k']}, law urdf_torque expects {URDF_LAW_PARAMS} + "
+                           f"joints (1..{MAX_URDF_JOINTS}): {lo}..{hi}")
     if law == "computed_torque":
         for key, want in (("J", 2), ("n", 2), ("nf", 2), ("m", 1), ("p", 1),
                           ("k", ARM_MODEL_PARAMS)):
@@ -346,7 +364,8 @@ def _from_view(t: Any, source: str) -> TableFile:
                     model=t.model if t.model_size else np.zeros(0),
                     provenance=_provenance(t.provenance, source), plant_model=t.plant_model,
                     est_model=t.est_model, est_gain=t.est_gain, est_period=t.est_period,
-                    kernel=t.kernel, preview=t.preview, states=t.states)
+                    kernel=t.kernel, preview=t.preview, states=t.states,
+                    urdf_model=t.urdf_model)
     return TableFile(tables=tables, dtype="float32" if t.stored_as_float32 else "float64",
                      version=tuple(t.version), compat_flags=t.compat_flags, crc=t.crc,
                      size=t.size)
@@ -546,8 +565,10 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
     if seg is not None:
         payload.append(("G_seg", encode_section("G_seg", seg, dtype)))  # id 15
     payload += [(name, encode_section(name, a, dtype)) for name, a in estimator]  # ids 19-21
+    urdf = _urdf_section(tables, dims)
+    payload += urdf  # id 22
     entries, file_size = section_layout([(name, len(blob)) for name, blob in payload])
-    minor = (PREVIEW_MINOR if estimator or preview or compact
+    minor = (PREVIEW_MINOR if estimator or preview or compact or urdf
              else VERSION_MINOR if tables.plant_model else 0)
     incompat = (INCOMPAT_ESTIMATOR if estimator else 0) | (FLAG_COMPACT if compact else 0)
     head = pack_head(tables.law, T, t0, dims, dtype, entries, file_size, minor, incompat)
@@ -556,6 +577,20 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
     for (_sid, off, length), (_name, blob) in zip(entries, payload, strict=True):
         out[off:off + length] = blob
     return reseal(out)
+
+
+def _urdf_section(tables: Tables, dims: dict[str, int]) -> list[tuple[str, bytes]]:
+    """The urdf_model section (law urdf_torque only), float64 whatever the table's dtype; the
+    reader checks the arm itself (urdf_model_read) and the law's parameters against it."""
+    if (tables.law == "urdf_torque") != (tables.urdf_model is not None):
+        raise InputError(f"tables: law {tables.law} needs "
+                         f"{'the' if tables.law == 'urdf_torque' else 'no'} urdf_model")
+    if tables.urdf_model is None:
+        return []
+    nv = dims["k"] - URDF_LAW_PARAMS
+    values = _as_array("urdf_model", tables.urdf_model,
+                       (URDF_HEADER_VALUES + URDF_JOINT_VALUES * nv,))
+    return [("urdf_model", encode_section("urdf_model", values, "float64"))]
 
 
 def _estimator_sections(tables: Tables, shapes: dict[str, tuple[int, ...]]

@@ -7,6 +7,8 @@
 #include <limits>
 #include <type_traits>
 
+#include "lqtrack/urdf_table.hpp"
+
 namespace lqtrack {
 
 namespace {
@@ -36,9 +38,13 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   const bool arm = table.law() == Law::kComputedTorque;
   const int J = table.axes(), nf = table.feedback(), m = table.inputs(), p = table.outputs();
   const bool est_feedback = table.law() == Law::kLqEstimated;
-  const int nin = arm ? 4 : J * (est_feedback ? p : nf), nout = arm ? 2 : J * m;
+  // Law 10: the card senses q then q' of every joint and drives one torque per joint.
+  const bool urdf = table.law() == Law::kUrdfTorque;
+  const int nv = urdf ? table.model_size() - kUrdfLawParams : 0;
+  const int nin = arm ? 4 : urdf ? 2 * nv : J * (est_feedback ? p : nf);
+  const int nout = arm ? 2 : urdf ? nv : J * m;
   const bool fits =
-      arm == (opt.source == FeedbackSource::kArmKinematics) && nf == opt.map_cols && p == opt.map_rows &&
+      (arm || urdf) == (opt.source == FeedbackSource::kArmKinematics) && nf == opt.map_cols && p == opt.map_rows &&
       card.input_channels() == nin && card.output_channels() == nout && opt.input_channels == nin &&
       opt.output_channels == nout && (!opt.watchdog || table.has_trajectory()) &&
       (!arm || (J == 2 && nf == 2 && m == 1 && p == 1 && table.model_size() == kArmModelParams)) &&
@@ -59,6 +65,12 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   for (double& v : est_u_) v = 0.0;
   opt_ = opt;
   arm_ = arm;
+  urdf_ = urdf;
+  if (urdf && urdf_from_table(table.urdf_model(), table.urdf_values(), table.model(), table.model_size(), J,
+                              urdf_model_, urdf_law_, err) != Status::kOk) {
+    urdf_ = false;
+    return err.status;
+  }
   if (arm) {
     const TableRow md = table.model();
     model_ = ArmParams();
@@ -188,6 +200,20 @@ void Controller::form_feedback() {
       y_meas_[i] = pos(i);
       q_[i] = y_[i];
       qd_[i] = y_[2 + i];
+    }
+    return;
+  }
+  if (urdf_) {  // x of a joint axis [q_i, q_i'], of a task axis [p_i, p_i'] (urdf_task_state)
+    const int nv = urdf_model_.nv;
+    const double* q = y_;
+    const double* qd = y_ + nv;
+    urdf_pose(urdf_model_, q, urdf_pose_);
+    double pos[3], vel[kMaxUrdfJoints];
+    urdf_task_state(urdf_model_, urdf_law_, urdf_pose_, qd, pos, vel);
+    for (int i = 0; i < J_; ++i) {
+      x_[i](0) = urdf_law_.task ? pos[i] : q[i];
+      x_[i](1) = vel[i];
+      y_meas_[i] = x_[i](0);
     }
     return;
   }
@@ -455,6 +481,13 @@ void Controller::output_channels_from_law(bool force_zero) {
       out_[0] = tau(0);
       out_[1] = tau(1);
     }
+  } else if (urdf_) {
+    if (force_zero) {
+      for (int c = 0; c < nout_; ++c) out_[c] = 0.0;
+    } else {
+      const int nv = urdf_model_.nv;
+      urdf_law_torque(urdf_model_, urdf_law_, urdf_pose_, y_, y_ + nv, u_axis_, out_);
+    }
   } else {
     for (int c = 0; c < nout_; ++c) out_[c] = force_zero ? 0.0 : u_axis_[c];
   }
@@ -487,7 +520,7 @@ void Controller::limit_and_check() {
       saturated = true;
     }
   }
-  if (!arm_) {
+  if (!arm_ && !urdf_) {  // computed torque: u stays the acceleration command
     for (int c = 0; c < nout_; ++c) u_axis_[c] = out_[c];
   }
   st_.saturated = saturated;

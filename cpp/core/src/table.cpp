@@ -13,6 +13,7 @@
 #include "lqtrack/crc32.hpp"
 #include "lqtrack/json_check.hpp"
 #include "lqtrack/types.hpp"
+#include "lqtrack/urdf_table.hpp"
 
 namespace lqtrack {
 namespace {
@@ -37,12 +38,13 @@ constexpr int kG = Table::kG, kF = Table::kF, kKv = Table::kKv, kR = Table::kR,
               kPreviewInfo = Table::kPreviewInfo, kGSeg = Table::kGSeg,
               kNumSec = Table::kNumSections;
 constexpr int kEstModel = Table::kEstModel, kEstGain = Table::kEstGain,
-              kEstPeriod = Table::kEstPeriod;
+              kEstPeriod = Table::kEstPeriod, kUrdfModel = Table::kUrdfModel;
 // Ids this reader knows have a name; the others (16-18 here) are skipped as unknown.
 const char* const kSecName[kNumSec] = {"",      "G",     "F",     "Kv",    "r",
                                        "u_ff",  "h",     "x_opt", "y_opt", "u_opt",
                                        "model", "provenance", "plant_model", "kernel", "preview",
-                                       "G_seg", "", "", "", "est_model", "est_gain", "est_period"};
+                                       "G_seg", "", "", "", "est_model", "est_gain", "est_period",
+                                       "urdf_model"};
 bool known_id(std::uint32_t id) {
   return id >= 1 && id < static_cast<std::uint32_t>(kNumSec) && kSecName[id][0] != '\0';
 }
@@ -51,7 +53,7 @@ bool estimated(Law law) { return law == Law::kLqEstimated || law == Law::kPEstim
 constexpr std::uint64_t kMaxPlantModel = 1024;
 // The preview section: tolerance, window needed, decay, always float64 (docs/table-format.md).
 constexpr std::uint64_t kPreviewInfoBytes = 3 * 8;
-constexpr std::uint8_t kLastLaw = 9;  // 7 (a constrained law) is not defined
+constexpr std::uint8_t kLastLaw = 10;  // 7 (a constrained law) is not defined
 
 std::uint16_t le16(const std::uint8_t* p) {
   return static_cast<std::uint16_t>(p[0] | (p[1] << 8));
@@ -107,6 +109,7 @@ void section_shape(const Dims& d, int sec, std::uint64_t shape[4], int& rank) {
     case kEstModel: set({J, n + p, n + m}); break;
     case kEstGain: set({J, n, p}); break;
     case kEstPeriod: set({1}); break;
+    case kUrdfModel: set({static_cast<std::uint64_t>(urdf_model_values(static_cast<int>(d.k) - kUrdfLawParams))}); break;
     default: rank = 0; break;
   }
 }
@@ -164,6 +167,22 @@ Status check_dims(Law law, const Dims& d, std::size_t file_size, Error& err) {
                      static_cast<ull>(d.Ng));
     }
   }
+  if (law == Law::kUrdfTorque) {
+    const std::uint32_t lo = kUrdfLawParams + 1, hi = kUrdfLawParams + kMaxUrdfJoints;
+    const struct { const char* key; std::uint32_t v; } want[] = {
+        {"n", d.n}, {"nf", d.nf}, {"m", d.m}, {"p", d.p}};
+    for (const auto& c : want) {
+      if (c.v != (c.key[0] == 'm' || c.key[0] == 'p' ? 1u : 2u)) {
+        return err.set(Status::kTableDimensions, "%s = %u, law urdf_torque expects %u", c.key, c.v,
+                       c.key[0] == 'm' || c.key[0] == 'p' ? 1u : 2u);
+      }
+    }
+    if (d.k < lo || d.k > hi) {
+      return err.set(Status::kTableDimensions,
+                     "model_size = %u, law urdf_torque expects %u + joints (1..%d): %u..%u", d.k,
+                     static_cast<std::uint32_t>(kUrdfLawParams), kMaxUrdfJoints, lo, hi);
+    }
+  }
   if (law == Law::kComputedTorque) {
     const struct { const char* key; std::uint32_t v, want; } ct[] = {
         {"J", d.J, 2}, {"n", d.n, 2}, {"nf", d.nf, 2}, {"m", d.m, 1}, {"p", d.p, 1},
@@ -190,6 +209,7 @@ const char* law_name(Law law) {
     case Law::kPreview: return "preview";
     case Law::kLqEstimated: return "lq_estimated";
     case Law::kPEstimated: return "p_estimated";
+    case Law::kUrdfTorque: return "urdf_torque";
   }
   return "unknown";
 }
@@ -356,7 +376,7 @@ Status Table::parse_header(const std::uint8_t* data, std::size_t size, Header& h
                    h.dtype);
   }
   if (law_code < 1 || law_code > kLastLaw || law_code == 7) {
-    return err.set(Status::kTableBadLaw, "law = %u, expected 1..6, 8 or 9", law_code);
+    return err.set(Status::kTableBadLaw, "law = %u, expected 1..6 or 8..10", law_code);
   }
   h.law = static_cast<Law>(law_code);
   h.T = load_le_f64(data + 64);
@@ -448,6 +468,19 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
         return err.set(Status::kTableSizeMismatch, "section preview length = %llu bytes, expected %llu",
                        static_cast<ull>(len), static_cast<ull>(kPreviewInfoBytes));
       }
+    } else if (id == kUrdfModel) {
+      // always float64, whatever the dtype: the arm's geometry and inertias at full precision
+      if (h.law != Law::kUrdfTorque) {
+        return err.set(Status::kTableBadHeader, "section urdf_model present in a law %s table",
+                       law_name(h.law));
+      }
+      const std::uint64_t want = section_count(h.d, kUrdfModel) * 8;
+      if (len != want) {
+        return err.set(Status::kTableSizeMismatch,
+                       "section urdf_model length = %llu bytes, expected %llu (float64, %u joints "
+                       "from model_size = %u)",
+                       static_cast<ull>(len), static_cast<ull>(want), h.d.k - kUrdfLawParams, h.d.k);
+      }
     } else if (known && id != kProvenance && id != kPlantModel) {
       const std::uint64_t want = section_count(h.d, static_cast<int>(id)) * h.item();
       if (len != want) {
@@ -480,6 +513,9 @@ Status Table::parse_directory(const std::uint8_t* data, std::size_t size, const 
       return err.set(Status::kTableBadHeader, "section %s present in a law %s table", kSecName[id],
                      law_name(h.law));
     }
+  }
+  if (h.law == Law::kUrdfTorque && !dir.present[kUrdfModel]) {
+    return err.set(Status::kTableMissingSection, "section urdf_model absent with law urdf_torque");
   }
   if (dir.present[kModel] != (h.d.k > 0)) {
     return err.set(Status::kTableMissingSection, "section model %s with model_size = %u",
@@ -542,7 +578,23 @@ Status Table::check_sections(const std::uint8_t* data, const Header& h, const Di
     }
   }
   if (dir.present[kPreviewInfo]) return check_preview_info(data + dir.off[kPreviewInfo], d, err);
-  return Status::kOk;
+  return check_urdf(data, h, dir, err);
+}
+
+// After #18, for law 10: the arm (finite, then urdf_model_read's checks) and the law's
+// parameters against it.
+Status Table::check_urdf(const std::uint8_t* data, const Header& h, const Directory& dir,
+                         Error& err) {
+  if (!dir.present[kUrdfModel]) return Status::kOk;
+  if (check_finite(data + dir.off[kUrdfModel], false, h.d, kUrdfModel, err) != Status::kOk) {
+    return err.status;
+  }
+  UrdfModel arm;
+  UrdfLaw law;
+  return urdf_from_table(TableRow(data + dir.off[kUrdfModel], false),
+                         static_cast<std::int64_t>(section_count(h.d, kUrdfModel)),
+                         TableRow(data + dir.off[kModel], h.dtype == 2), static_cast<int>(h.d.k),
+                         static_cast<int>(h.d.J), arm, law, err);
 }
 
 // After #18, for laws 8 and 9: the card period divides T, and the model has no feedthrough.
@@ -650,6 +702,7 @@ Status Table::load_buffer(const std::uint8_t* data, std::size_t size, const Tabl
                                       static_cast<std::size_t>(dir.len[kPlantModel]));
   }
   t.preview_rows_ = static_cast<std::int64_t>(dir.L);
+  t.urdf_values_ = dir.present[kUrdfModel] ? static_cast<std::int64_t>(section_count(h.d, kUrdfModel)) : 0;
   if (dir.present[kPreviewInfo]) {
     for (int i = 0; i < 3; ++i) t.preview_[i] = load_le_f64(data + dir.off[kPreviewInfo] + 8 * i);
   }

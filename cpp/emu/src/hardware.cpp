@@ -20,8 +20,12 @@ Status EmulatedHardware::configure(const HardwareParams& p, Error& err) {
       if (arm_.configure(p.arm, err, "plant.arm") != Status::kOk) return err.status;
       plant = &arm_;
       break;
+    case PlantKind::kUrdf:
+      if (urdf_.configure(p.urdf, err, "plant") != Status::kOk) return err.status;
+      plant = &urdf_;
+      break;
     default:
-      return err.set(Status::kConfigRange, "plant.kind = %d, expected linear, hydraulic or arm",
+      return err.set(Status::kConfigRange, "plant.kind = %d, expected linear, hydraulic, arm or urdf",
                      static_cast<int>(p.kind));
   }
   if (io_.configure(*plant, p.io, err, "card") != Status::kOk) return err.status;
@@ -35,12 +39,13 @@ void EmulatedHardware::reset() {
     case PlantKind::kLinear: linear_.reset(); break;
     case PlantKind::kHydraulic: hydraulic_.reset(); break;
     case PlantKind::kArm: arm_.reset(); break;
+    case PlantKind::kUrdf: urdf_.reset(); break;
   }
   io_.reset();
 }
 
 int EmulatedHardware::true_states() const {
-  if (kind_ == PlantKind::kArm) return 0;
+  if (kind_ == PlantKind::kArm || kind_ == PlantKind::kUrdf) return 0;
   return (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).states();
 }
 
@@ -50,7 +55,7 @@ const double* EmulatedHardware::true_state(int axis) const {
 
 int EmulatedHardware::truth_count() const {
   const int nout = plant_->outputs();
-  const int axes = kind_ == PlantKind::kArm ? 0 : (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).axes();
+  const int axes = kind_ == PlantKind::kArm || kind_ == PlantKind::kUrdf ? 0 : (kind_ == PlantKind::kHydraulic ? hydraulic_.linear() : linear_).axes();
   const int all = nout + axes * true_states();
   return all <= kMaxChannels ? all : nout;
 }

@@ -106,6 +106,7 @@ void UrdfPlant::true_outputs(double* y) const {
   UrdfPose pose;
   urdf_pose(model_, q_.data(), pose);
   for (int i = 0; i < 3; ++i) y[i] = pose.frame_p(i);
+  for (int i = 0; i < model_.nv; ++i) y[3 + i] = q_(i);
 }
 
 double UrdfPlant::energy() const {

@@ -9,12 +9,15 @@
 #include <cstring>
 #include <initializer_list>
 #include <limits>
+#include <memory>
 #include <string>
 #include <vector>
 
 #include "lqtrack/linear_plant.hpp"
 #include "lqtrack/plant_schema.hpp"
 #include "lqtrack/toml.hpp"
+#include "lqtrack/urdf_model.hpp"
+#include "lqtrack/urdf_plant.hpp"
 #include "lqtrack/zoh.hpp"
 
 namespace lqtrack {
@@ -459,6 +462,60 @@ Status read_x0(Reader& rd, const Value& plant, int axes, int n, double (*x0)[kMa
   return Status::kOk;
 }
 
+// plant.kind = "urdf": the exported model (checked by urdf_model_read, its refusals naming
+// plant.model[joint] and the field), its joints' initial state and limits, the card's channels.
+Status read_urdf(Reader& rd, const Value& plant, RunConfig& cfg) {
+  Error& err = rd.err();
+  HardwareParams& hw = cfg.hardware;
+  hw.kind = PlantKind::kUrdf;
+  UrdfPlantParams& u = hw.urdf;
+  const SchemaKey& mk = row("plant", "model");
+  const Value* v = plant.find("model");
+  if (v == nullptr) return rd.missing("plant", "model", mk.expected);
+  constexpr int kMost = static_cast<int>(urdf_model_values(kMaxUrdfJoints));
+  const int count = v->type == Type::kArray ? static_cast<int>(v->items.size()) : 0;
+  if (count < kUrdfHeaderValues + kUrdfJointValues || count > kMost) {
+    return err.set(v->type == Type::kArray ? Status::kConfigRange : Status::kConfigType,
+                   "%s:%d: plant.model has %d values, expected %s", rd.file(), v->line, count, mk.expected);
+  }
+  double values[kMost];
+  LQ_TRY(rd.fixed_array(*v, "plant", "model", count, values, Reader::range(mk)));
+  Error inner;
+  if (urdf_model_read(values, count, u.model, inner, "plant.model") != Status::kOk) {
+    return err.set(Status::kConfigRange, "%s:%d: %s", rd.file(), v->line, inner.message);
+  }
+  const int nv = u.model.nv;
+  std::int64_t axes = nv;
+  LQ_TRY(rd.integer(plant, "plant", "axes", axes, 1, nv,
+                    nv > 3 ? "the model's joint count (joint space) or 1..3 (task space)"
+                           : "1..the model's joint count"));
+  if (axes > 3 && axes != nv) {
+    return err.set(Status::kConfigRange, "%s:%d: plant.axes = %lld, expected %d (one per joint) or 1..3 (task axes)",
+                   rd.file(), plant.find("axes")->line, static_cast<long long>(axes), nv);
+  }
+  cfg.axes = static_cast<int>(axes);
+  LQ_TRY(rd.number(plant, "plant", row("plant", "coulomb_velocity"), u.coulomb_velocity));
+  LQ_TRY(rd.number(plant, "plant", row("plant", "sub_rate"), u.sub_rate));
+  LQ_TRY(rd.per(plant, "plant", row("plant", "tau_max"), nv, u.tau_max));
+  for (const char* key : {"q0", "qd0"}) {
+    double* out = key[1] == '0' ? u.q0 : u.qd0;
+    for (int i = 0; i < nv; ++i) out[i] = 0.0;
+    const Value* jv = plant.find(key);
+    if (jv != nullptr) LQ_TRY(rd.fixed_array(*jv, "plant", key, nv, out, Reader::range(row("plant", key))));
+  }
+  cfg.states = 2 * nv;
+  cfg.inputs = 1;
+  cfg.outputs = 1;
+  ControllerOptions& c = cfg.controller;
+  c.source = FeedbackSource::kArmKinematics;
+  c.input_channels = 2 * nv;
+  c.output_channels = nv;
+  c.map_rows = 1;
+  c.map_cols = 2;
+  c.output_map[0][0] = 1.0;
+  return Status::kOk;
+}
+
 Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   Error& err = rd.err();
   int kind = -1;
@@ -469,6 +526,7 @@ Status read_plant(Reader& rd, const Value& plant, RunConfig& cfg) {
   const bool arm = model == PlantModel::kTwoLinkArm;
   LQ_TRY(rd.unknown_keys(plant, "plant", "plant", model));
   LQ_TRY(rd.boolean(plant, "plant", row("plant", "model_mismatch"), cfg.model_mismatch));
+  if (model == PlantModel::kUrdf) return read_urdf(rd, plant, cfg);
   std::int64_t axes = arm ? 2 : 1;
   LQ_TRY(rd.integer(plant, "plant", "axes", axes, arm ? 2 : 1, arm ? 2 : kMaxAxes,
                     arm ? "2 (the two-link arm has two task axes)" : row("plant", "axes").expected));
@@ -755,8 +813,9 @@ Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig
     }
     cfg.card_steps = static_cast<int>(std::round(ratio));
   }
-  if (cfg.hardware.kind == PlantKind::kArm) {
-    const double ratio = cfg.hardware.arm.sub_rate / c.rate_hz;
+  if (cfg.hardware.kind == PlantKind::kArm || cfg.hardware.kind == PlantKind::kUrdf) {
+    const double sub = cfg.hardware.kind == PlantKind::kArm ? cfg.hardware.arm.sub_rate : cfg.hardware.urdf.sub_rate;
+    const double ratio = sub / c.rate_hz;
     if (std::fabs(ratio - std::round(ratio)) > 1e-9 * ratio || std::round(ratio) < 1.0) {
       const Value* rate_v = t.find("rate_hz");
       const Value* sub_v = plant.find("sub_rate");
@@ -764,7 +823,7 @@ Status read_controller(Reader& rd, const Value& t, const Value& plant, RunConfig
       return err.set(Status::kConfigRange,
                      "%s:%d: plant.sub_rate = %s Hz is not an integer multiple of controller.rate_hz = %s Hz",
                      rd.file(), sub_v ? sub_v->line : rate_v->line,
-                     written(sub_v, -1, cfg.hardware.arm.sub_rate, sub_text),
+                     written(sub_v, -1, sub, sub_text),
                      written(rate_v, -1, c.rate_hz, rate_text));
     }
   }
@@ -853,6 +912,16 @@ Status check_derived(Reader& rd, const Value& plant, const Value& card, const Va
   }
   const double T = 1.0 / cfg.controller.rate_hz;
   const HardwareParams& hw = cfg.hardware;
+  if (hw.kind == PlantKind::kUrdf) {  // the emulated arm's own checks (torque limits, sub-rate)
+    UrdfPlantParams p = hw.urdf;
+    p.T = T;
+    auto probe = std::make_unique<UrdfPlant>();
+    Error inner;
+    if (probe->configure(p, inner, "plant") != Status::kOk) {
+      return err.set(Status::kConfigRange, "%s:%d: %s", rd.file(), plant.line, inner.message);
+    }
+    return Status::kOk;
+  }
   if (hw.kind == PlantKind::kArm) {
     const ArmPlantParams& a = hw.arm;
     const Vec2 q(a.q0[0], a.q0[1]), qd(a.qd0[0], a.qd0[1]);
@@ -1082,6 +1151,12 @@ std::string plant_model_text(const RunConfig& cfg) {
       add_field(out, "D", v, c);
       break;
     }
+    case PlantModel::kUrdf: {
+      // The arm itself is compared value by value with the table's urdf_model (check_table).
+      const double nv = hw.urdf.model.nv;
+      add_field(out, "nv", &nv, 1);
+      break;
+    }
     case PlantModel::kTwoLinkArm: {
       // The model of the computed-torque law (the table's model section): no payload, friction.
       const ArmParams& m = hw.arm.arm;
@@ -1143,6 +1218,33 @@ Status check_table(const RunConfig& cfg, const Table& table, const char* table_n
                    law_name(table.law()), cfg.kind.c_str(), cfg.source.c_str(),
                    arm ? "a computed_torque table for the two_link_arm"
                        : "a linear-plant law; computed_torque needs plant.kind = \"two_link_arm\"");
+  }
+  const bool urdf = cfg.hardware.kind == PlantKind::kUrdf, ut = table.law() == Law::kUrdfTorque;
+  if (urdf != ut) {
+    return err.set(Status::kTableExpectMismatch,
+                   "%s: law %s cannot drive plant.kind = \"%s\" (%s: expected %s)", table_name,
+                   law_name(table.law()), cfg.kind.c_str(), cfg.source.c_str(),
+                   urdf ? "a urdf_torque table" : "another law; urdf_torque needs plant.kind = \"urdf\"");
+  }
+  if (ut && !cfg.model_mismatch) {  // the controller's arm is the emulated one, value for value
+    double mine[urdf_model_values(kMaxUrdfJoints)];
+    urdf_model_write(cfg.hardware.urdf.model, mine);
+    const std::int64_t n = urdf_model_values(cfg.hardware.urdf.model.nv);
+    const TableRow tv = table.urdf_model();
+    if (table.urdf_values() != n) {
+      return err.set(Status::kTableExpectMismatch, "%s: computed for an arm of %lld joints, but %s has %d",
+                     table_name, static_cast<long long>(table.model_size() - kUrdfLawParams), cfg.source.c_str(),
+                     cfg.hardware.urdf.model.nv);
+    }
+    for (std::int64_t i = 0; i < n; ++i) {
+      if (tv[i] != mine[i]) {
+        return err.set(Status::kTableExpectMismatch,
+                       "%s: computed for another arm: urdf_model[%lld] = %.17g, but %s has plant.model[%lld] = "
+                       "%.17g: regenerate the tables for this arm, or set [plant] model_mismatch = true",
+                       table_name, static_cast<long long>(i), tv[i], cfg.source.c_str(),
+                       static_cast<long long>(i), mine[i]);
+      }
+    }
   }
   if (ct && table.model_size() != kArmModelParams) {
     return err.set(Status::kTableExpectMismatch, "%s: computed_torque table has %d model values, expected %d (l1, l2, m1, m2, lc1, lc2, I1, I2, g)",

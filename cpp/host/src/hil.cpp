@@ -206,8 +206,8 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err, c
   HardwareParams& hw = cfg_.hardware;
   // The plant and the card step at the card rate (card_steps samples per control tick).
   const double T = table_.period() / cfg_.card_steps, t0 = table_.t0();
-  hw.linear.T = hw.hydraulic.T = hw.arm.T = T;
-  hw.linear.t0 = hw.hydraulic.t0 = hw.arm.t0 = t0;
+  hw.linear.T = hw.hydraulic.T = hw.arm.T = hw.urdf.T = T;
+  hw.linear.t0 = hw.hydraulic.t0 = hw.arm.t0 = hw.urdf.t0 = t0;
   if (hw_.configure(hw, err) != Status::kOk) {
     char inner[sizeof err.message];
     std::memcpy(inner, err.message, sizeof inner);
@@ -225,6 +225,11 @@ Status HilRun::setup(const RunConfig& cfg, const char* table_path, Error& err, c
     return err.set(err.status, "%s with %s: %s", table_path, cfg_.source.c_str(), inner);
   }
   layout_.init(ctl_.axes(), ctl_.outputs_per_axis(), ctl_.inputs_per_axis(), ctl_.computed_torque());
+  // A URDF arm's true outputs are the frame origin then q: each axis logs its own component.
+  for (int j = 0; j < kMaxAxes; ++j) truth_of_axis_[j] = j;
+  if (ctl_.urdf_torque()) {
+    for (int j = 0; j < ctl_.axes(); ++j) truth_of_axis_[j] = ctl_.urdf_law().task ? ctl_.urdf_law().rows[j] : 3 + j;
+  }
   if (ctl_.has_estimator()) {
     if (remote_ && hw_.truth_count() < hw_.plant().outputs() + ctl_.axes() * hw_.true_states()) {
       return err.set(Status::kUsage, "%s: the true states of %d axes do not fit in an I/O link frame "
@@ -330,7 +335,7 @@ void HilRun::fill_row() {
     for (int j = 0; j < L.axes(); ++j) {
       row_[L.r(j, 0)] = r[j];
       row_[L.y(j, 0)] = y[j];
-      row_[L.ytrue(j, 0)] = ytrue_[j];
+      row_[L.ytrue(j, 0)] = ytrue_[truth_of_axis_[j]];
       row_[L.u(j, 0)] = u[j];
       row_[L.uff(j, 0)] = uff[j];
     }

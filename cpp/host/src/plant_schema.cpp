@@ -22,11 +22,12 @@ using S = KeyShape;
 const SchemaKey kSchema[] = {
     // [plant], every kind
     {"plant", "kind", "", T::kString, S::kOne, 0, 0, false, false, false, true, kNone, "—",
-     "hydraulic single_integrator double_integrator lti two_link_arm", "", "",
+     "hydraulic single_integrator double_integrator lti two_link_arm urdf", "", "",
      "the plant model"},
     {"plant", "axes", "", T::kInteger, S::kOne, 1, 8, false, false, false, false, 1, "1", "",
      "an integer 1..8", "",
-     "number of axes (joints). `two_link_arm`: must be 2 if given"},
+     "number of axes (joints). `two_link_arm`: must be 2 if given. `urdf`: the table's axes, "
+     "nv (one per joint, joint space; the default) or 1..3 (task space)"},
     {"plant", "sense", kLinearKinds, T::kString, S::kOne, 0, 0, false, false, false, false, kNone,
      "`\"outputs\"`", "outputs state estimate", "", "",
      "what the sensors deliver: `\"outputs\"` (D x, the position, per axis: P laws `p_feedback`, "
@@ -107,20 +108,27 @@ const SchemaKey kSchema[] = {
      0.0, "[0, 0]", "", "a finite number >= 0", "N m", "joint Coulomb friction"},
     {"plant", "payload", "two_link_arm", T::kNumber, S::kOne, 0, kInf, false, false, false, false,
      0.0, "0", "", "a finite number >= 0", "kg", "point mass at the tip of link 2"},
-    {"plant", "coulomb_velocity", "two_link_arm", T::kNumber, S::kOne, 0, kInf, true, false, false,
+    {"plant", "coulomb_velocity", "two_link_arm urdf", T::kNumber, S::kOne, 0, kInf, true, false, false,
      false, 0.01, "0.01", "", "a finite number > 0", "rad/s",
      "Coulomb friction regularised as coulomb tanh(q' / coulomb_velocity)"},
-    {"plant", "tau_max", "two_link_arm", T::kNumber, S::kPerJoint, 0, kInf, true, false, true,
-     false, kInf, "inf", "", "a number > 0 or inf", "N m",
+    {"plant", "tau_max", "two_link_arm urdf", T::kNumber, S::kPerJoint, 0, kInf, true, false, true,
+     false, kInf, "inf", "", "a number > 0 or inf", "N m (N for a prismatic joint)",
      "actuator torque limit \\|tau_i\\| <= tau_max_i"},
-    {"plant", "sub_rate", "two_link_arm", T::kNumber, S::kOne, 1000, 1e6, false, false, false,
+    {"plant", "sub_rate", "two_link_arm urdf", T::kNumber, S::kOne, 1000, 1e6, false, false, false,
      false, 1000.0, "1000", "", "a number in [1000, 1e6] Hz", "Hz",
      "RK4 integrator rate; `sub_rate / controller.rate_hz` must be an integer"},
-    {"plant", "q0", "two_link_arm", T::kNumber, S::kPair, -kInf, kInf, false, false, false, false,
-     0.0, "[0, 0]", "", "a finite number", "rad",
-     "initial joint angles (q1 from the x axis, q2 relative to link 1)"},
-    {"plant", "qd0", "two_link_arm", T::kNumber, S::kPair, -kInf, kInf, false, false, false, false,
-     0.0, "[0, 0]", "", "a finite number", "rad/s", "initial joint velocities"},
+    {"plant", "q0", "two_link_arm urdf", T::kNumber, S::kJoints, -kInf, kInf, false, false, false,
+     false, 0.0, "zeros", "", "a finite number", "rad (m)",
+     "initial joint angles (`two_link_arm`: q1 from the x axis, q2 relative to link 1; `urdf`: "
+     "in the model's joint order)"},
+    {"plant", "qd0", "two_link_arm urdf", T::kNumber, S::kJoints, -kInf, kInf, false, false, false,
+     false, 0.0, "zeros", "", "a finite number", "rad/s (m/s)", "initial joint velocities"},
+    // urdf
+    {"plant", "model", "urdf", T::kNumber, S::kValues, -kInf, kInf, false, false, false, true, kNone,
+     "—", "", "an array of 20 + 33 nv finite numbers, nv = 1..8", "",
+     "the arm: its URDF's exported model (docs/arms.md, \"The exported model\"; "
+     "`lqtrack.model.urdf.load_arm(...).values()`); the card senses q then q' of every joint and "
+     "drives one torque per joint"},
     // [card]
     {"card", "adc_quantum", "", T::kNumber, S::kPerInput, 0, kInf, false, false, false, false, 0.0,
      "0", "", "a finite number >= 0", "sensor units",
@@ -236,7 +244,7 @@ const SchemaKey kSchema[] = {
 };
 
 const char* const kModelNames[kPlantModels] = {"hydraulic", "single_integrator",
-                                               "double_integrator", "lti", "two_link_arm"};
+                                               "double_integrator", "lti", "two_link_arm", "urdf"};
 
 // Whether the space-separated list has the word.
 bool has_word(const char* list, const char* word) {

@@ -21,8 +21,8 @@ bool PlantServer::start_session(const Frame& f, Error& err) {
   // The plant runs on the controller's grid: T and t0 as the table gives them to it.
   if (!hw_.configured() || f.period != period_ || f.t0 != t0_) {
     HardwareParams& hw = cfg_.hardware;
-    hw.linear.T = hw.hydraulic.T = hw.arm.T = f.period;
-    hw.linear.t0 = hw.hydraulic.t0 = hw.arm.t0 = f.t0;
+    hw.linear.T = hw.hydraulic.T = hw.arm.T = hw.urdf.T = f.period;
+    hw.linear.t0 = hw.hydraulic.t0 = hw.arm.t0 = hw.urdf.t0 = f.t0;
     if (hw_.configure(hw, err) != Status::kOk) return false;
     period_ = f.period;
     t0_ = f.t0;

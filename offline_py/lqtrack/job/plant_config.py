@@ -288,7 +288,8 @@ def schema_markdown(section: str, kind: str = "") -> str:
                 continue
         shape = {"one": "", "per_axis": "per-axis ", "per_input": "per-input-channel ",
                  "per_output": "per-output-channel ", "per_joint": "per-joint ",
-                 "pair": "array of 2, ", "state": "", "matrix": "", "events": ""}[row["shape"]]
+                 "pair": "array of 2, ", "state": "", "matrix": "", "events": "",
+                 "joints": "per-joint array, ", "values": "array, "}[row["shape"]]
         typ = shape + row["type"] + (", required" if row["required"] else "")
         lines.append(f"| `{row['name']}` | {typ} | {_range_text(row)} | {row['default_text']} | "
                      f"{row['unit']} | {row['doc']} |")

@@ -4,7 +4,8 @@
 // the Kv term being the 1988 controller's reference velocity by finite difference (46). For
 // computed torque u is the task-space acceleration command of (34) and the joint torques are
 //   tau = M(q) J^-1(q) (u - Jdot(q) qdot) - n(q, qdot)  (paper §5)
-// with the table's arm model. Everything is sized in configure(); tick() never allocates,
+// with the table's arm model; for kUrdfTorque tau = M(q) a + b(q, qdot) + f(qdot) with a from u
+// in joint or task space (urdf_law.hpp) and the table's urdf_model. Everything is sized in configure(); tick() never allocates,
 // throws or does I/O. Faults and their reactions: docs/faults.md.
 #pragma once
 
@@ -19,6 +20,8 @@
 #include "lqtrack/status.hpp"
 #include "lqtrack/table.hpp"
 #include "lqtrack/types.hpp"
+#include "lqtrack/urdf_law.hpp"
+#include "lqtrack/urdf_model.hpp"
 
 namespace lqtrack {
 
@@ -76,6 +79,8 @@ class Controller {
   int inputs_per_axis() const { return m_; }
   int output_channels() const { return nout_; }
   bool computed_torque() const { return arm_; }
+  bool urdf_torque() const { return urdf_; }
+  const UrdfLaw& urdf_law() const { return urdf_law_; }  // law 10: joint or task space, rows
   double period() const { return T_; }
   double t0() const { return t0_; }
   std::int64_t samples() const { return N_; }
@@ -159,6 +164,11 @@ class Controller {
   ControllerOptions opt_;
   ArmParams model_;
   bool arm_ = false;
+  // kUrdfTorque: the arm and law from the table (configure), this tick's pose (form_feedback).
+  bool urdf_ = false;
+  UrdfModel urdf_model_;
+  UrdfLaw urdf_law_;
+  UrdfPose urdf_pose_;
   int J_ = 0, nf_ = 0, m_ = 0, p_ = 0, nin_ = 0, nout_ = 0;
   std::int64_t N_ = 0;
   double T_ = 0.0, t0_ = 0.0;

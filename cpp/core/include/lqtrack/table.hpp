@@ -33,6 +33,8 @@ enum class Law : std::uint8_t {
   kLqEstimated = 8,     // u_k = G_k xhat_k + u_ff_k, full-state LQ on the estimate (nf = n)
   kPEstimated = 9,      // a P law (nf = p) on the measured output; the estimate feeds the
                         // watchdog and the log
+  kUrdfTorque = 10,     // computed torque on a URDF arm (urdf_law.hpp): the urdf_model section
+                        // is the arm, the model section the law's parameters (kUrdfLawParams)
 };
 
 // incompat_flags bit 3: the table carries an estimator (laws 8 and 9, sections 19-21).
@@ -45,6 +47,10 @@ const char* law_name(Law law);
 // Arm model carried by a kComputedTorque table (the controller's model of the arm), in this
 // order: l1, l2, m1, m2, lc1, lc2, I1, I2, g.
 constexpr int kArmModelParams = 9;
+
+// The model section of a kUrdfTorque table: space (0 joint, 1 task), the task rows (three, -1
+// past the axes), null_kp, null_kd, coulomb_velocity, then q_rest (one per joint): 7 + nv.
+constexpr int kUrdfLawParams = 7;
 
 // What the controller is configured for; a table that disagrees is refused.
 // A field left at 0 is not checked.
@@ -190,6 +196,9 @@ class Table {
   TableRow est_gain() const { return row(kEstGain, 0, 0); }
   double est_period() const { return est_period_; }
   int est_steps() const { return est_steps_; }  // card samples per table row, T / est_period
+  // kUrdfTorque: the exported arm model (docs/arms.md), always float64, urdf_values() of them.
+  TableRow urdf_model() const { return TableRow(data_ + off_[kUrdfModel], false); }
+  std::int64_t urdf_values() const { return urdf_values_; }
   // kPreview (format 1.2): kernel row i in [0, preview_rows()), axes * m * p values W_i with
   // u_ff_k = sum_i W_i r_{k+i}; the cut tolerance, the window the 1e-9 bound needs and the
   // decay ||(A_cl^T)^L|| at the cut, from the preview section.
@@ -211,7 +220,7 @@ class Table {
   enum Section : int {
     kG = 1, kF, kKv, kR, kUff, kH, kX, kY, kU, kModel, kProvenance, kPlantModel,
     kKernel = 13, kPreviewInfo = 14, kGSeg = 15, kEstModel = 19, kEstGain = 20,
-    kEstPeriod = 21, kNumSections
+    kEstPeriod = 21, kUrdfModel = 22, kNumSections
   };
 
  private:
@@ -224,6 +233,8 @@ class Table {
                                 Directory& dir, Error& err);
   static Status check_sections(const std::uint8_t* data, const Header& h, const Directory& dir,
                                Error& err);
+  static Status check_urdf(const std::uint8_t* data, const Header& h, const Directory& dir,
+                           Error& err);
   static Status check_estimator(const std::uint8_t* data, const Header& h, const Directory& dir,
                                 int& steps, double& Te, Error& err);
   TableRow row(int section, std::int64_t k, std::int64_t width) const {
@@ -241,6 +252,7 @@ class Table {
   int version_major_ = 0, version_minor_ = 0;
   std::size_t size_ = 0;
   std::int64_t preview_rows_ = 0;
+  std::int64_t urdf_values_ = 0;
   double preview_[3] = {0.0, 0.0, 0.0};
   std::string_view provenance_, plant_model_;
   // The caller's buffer and each section's byte offset in it (0 when absent).

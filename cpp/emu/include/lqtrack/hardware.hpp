@@ -9,16 +9,18 @@
 #include "lqtrack/emulated_io.hpp"
 #include "lqtrack/hydraulic_plant.hpp"
 #include "lqtrack/linear_plant.hpp"
+#include "lqtrack/urdf_plant.hpp"
 
 namespace lqtrack {
 
-enum class PlantKind : std::uint8_t { kLinear = 0, kHydraulic = 1, kArm = 2 };
+enum class PlantKind : std::uint8_t { kLinear = 0, kHydraulic = 1, kArm = 2, kUrdf = 3 };
 
 struct HardwareParams {
   PlantKind kind = PlantKind::kHydraulic;
   LinearPlantParams linear;       // used when kind == kLinear
   HydraulicParams hydraulic;      // used when kind == kHydraulic
   ArmPlantParams arm;             // used when kind == kArm
+  UrdfPlantParams urdf;           // used when kind == kUrdf
   IoParams io;
 };
 
@@ -54,6 +56,7 @@ class EmulatedHardware {
   LinearPlant linear_;
   HydraulicPlant hydraulic_;
   ArmPlant arm_;
+  UrdfPlant urdf_;
   EmulatedIo io_;
   Plant* plant_ = nullptr;
 };

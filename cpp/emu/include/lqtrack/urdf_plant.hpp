@@ -2,7 +2,7 @@
 // true arm, which may differ from the controller's model), |tau_i| clamped to the URDF effort limits (or
 // tau_max), integrated like the 2-link arm plant: classical RK4 at a sub-rate >= 1 kHz, the
 // torque held over the period. Sensors: q then q' (nv each). True outputs: the frame origin
-// (x, y, z in the base frame).
+// (x, y, z in the base frame), then the joint angles q (what a task or a joint axis measures).
 #pragma once
 
 #include <cstdint>
@@ -26,7 +26,7 @@ class UrdfPlant : public Plant {
 
   int inputs() const override { return model_.nv; }
   int sensors() const override { return 2 * model_.nv; }
-  int outputs() const override { return 3; }
+  int outputs() const override { return 3 + model_.nv; }
   void step(const double* tau) override;
   void sense(double* y) const override;
   void true_outputs(double* y) const override;

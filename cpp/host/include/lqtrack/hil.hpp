@@ -124,6 +124,7 @@ class HilRun {
   LogLayout layout_;
   std::int64_t k_ = 0;
   double ytrue_[kMaxChannels] = {};
+  int truth_of_axis_[kMaxAxes] = {};  // the true output logged as axis j's ytrue (p = 1)
   double row_[kMaxLogColumns] = {};
   std::vector<std::int64_t> jitter_hist_;  // 1 us bins, taken at setup
   std::vector<double> ring_;               // --realtime rows for the writer, taken before the loop

@@ -16,8 +16,9 @@ enum class PlantModel : std::uint8_t {
   kDoubleIntegrator = 2,
   kLti = 3,
   kTwoLinkArm = 4,
+  kUrdf = 5,  // a serial arm from its URDF, as the exported model of docs/arms.md
 };
-constexpr int kPlantModels = 5;
+constexpr int kPlantModels = 6;
 const char* plant_model_name(PlantModel m);  // "hydraulic", ..., "two_link_arm"
 
 enum class KeyType : std::uint8_t { kString, kInteger, kNumber, kBoolean, kMatrix, kTables };
@@ -28,11 +29,13 @@ enum class KeyShape : std::uint8_t {
   kPerAxis,    // one value for every axis, or an array of `axes`
   kPerInput,   // one value for every input channel, or one per channel
   kPerOutput,  // ... output channel
-  kPerJoint,   // the arm's two joints: one value or an array of 2
+  kPerJoint,   // the arm's joints (two_link_arm: 2, urdf: nv): one value or one per joint
   kPair,       // exactly an array of 2
   kState,      // x0: n numbers (every axis) or `axes` arrays of n
   kMatrix,     // an array of arrays
   kEvents,     // [[section.key]] tables
+  kJoints,     // an array of one value per joint (two_link_arm: 2, urdf: nv)
+  kValues,     // an array of numbers whose length the key's doc gives
 };
 
 struct SchemaKey {

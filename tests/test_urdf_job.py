@@ -1,0 +1,297 @@
+"""URDF arms from the table file to the compiled run: law 10 urdf_torque and its urdf_model
+section (docs/table-format.md), written by Python and read by the C++ reader; the compiled
+controller driving the emulated URDF arm. The format tests need no pinocchio: their arm is
+written out by hand in the exported layout of docs/arms.md."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from lqtrack.errors import InputError, TableError
+from lqtrack.tables import SECTION_IDS, Tables, decode_table_file, encode_tables, replace, reseal
+
+
+def _chain(nv: int) -> np.ndarray:
+    """An exported arm (docs/arms.md): nv revolute joints about z then y alternately, 0.3 m
+    links along x, 2 kg bodies with their centre mid-link, the frame at the last link's end."""
+    head = [1.0, nv, 0.0, 0.0, -9.81, nv - 1, *np.eye(3).ravel(), 0.3, 0.0, 0.0, 0.0, 0.0]
+    joints = []
+    for i in range(nv):
+        axis = [0.0, 0.0, 1.0] if i % 2 == 0 else [0.0, 1.0, 0.0]
+        joints += [i - 1, 1.0, *axis, *np.eye(3).ravel(), 0.3 if i else 0.0, 0.0, 0.0,
+                   2.0, 0.15, 0.0, 0.0, 0.002, 0.0, 0.0, 0.02, 0.0, 0.02,
+                   0.1, 0.0, -3.0, 3.0, 5.0, 100.0]
+    return np.array(head + joints, dtype=float)
+
+
+def _law_params(nv: int, rows: tuple[int, ...] | None, q_rest: np.ndarray) -> np.ndarray:
+    """The model section of law urdf_torque: space, rows (-1 past the axes), null_kp, null_kd,
+    coulomb_velocity, q_rest."""
+    r = list(rows or ()) + [-1] * (3 - len(rows or ()))
+    return np.array([1.0 if rows else 0.0, *r, 100.0, 14.1, 0.01, *q_rest], dtype=float)
+
+
+def _urdf_tables(nv: int = 3, rows: tuple[int, ...] | None = (0, 2), N: int = 20) -> Tables:
+    J = len(rows) if rows else nv
+    q_rest = 0.1 * np.arange(1.0, nv + 1.0) + 1.0 / 3.0
+    return Tables(law="urdf_torque", T=0.01, t0=0.0,
+                  G=np.broadcast_to([-100.0, -14.1], (1, J, 1, 2)).copy(),
+                  F=np.full((J, 1, 1), 100.0), Kv=np.zeros((J, 1, 1)),
+                  r=np.zeros((N, J, 1)), u_ff=np.zeros((N, J, 1)), h=np.zeros((N, J, 2)),
+                  model=_law_params(nv, rows, q_rest), urdf_model=_chain(nv),
+                  provenance={"tool": "test"})
+
+
+def _directory(data: bytes) -> dict[int, tuple[int, int]]:
+    """{section id: (offset, length)} from the header's directory (docs/table-format.md)."""
+    count = struct.unpack_from("<H", data, 22)[0]
+    out = {}
+    for i in range(count):
+        sid, _res, off, length = struct.unpack_from("<IIQQ", data, 128 + 24 * i)
+        out[sid] = (off, length)
+    return out
+
+
+def _patched(data: bytes, section: str, index: int, value: float, fmt: str = "<d") -> bytes:
+    off, _ = _directory(data)[SECTION_IDS[section]]
+    out = bytearray(data)
+    struct.pack_into(fmt, out, off + struct.calcsize(fmt) * index, value)
+    return reseal(out)
+
+
+@pytest.mark.parametrize("dtype", ["float64", "float32"])
+def test_urdf_table_round_trip(dtype: str):
+    t = _urdf_tables()
+    data = encode_tables(t, dtype=dtype)
+    sec = _directory(data)
+    off, length = sec[22]
+    assert length == 8 * (20 + 33 * 3)  # float64 whatever the dtype
+    stored = np.frombuffer(data[off:off + length], dtype="<f8")
+    assert np.array_equal(stored, t.urdf_model)
+    back = decode_table_file(data)
+    assert back.version == (1, 2) and back.tables.law == "urdf_torque"
+    assert np.array_equal(back.tables.urdf_model, t.urdf_model)  # float32 file: not rounded
+    model_want = t.model.astype(np.float32 if dtype == "float32" else np.float64)
+    assert np.array_equal(back.tables.model, model_want.astype(float))
+
+
+@pytest.mark.parametrize("section, index, value, message", [
+    ("urdf_model", 20 + 33 + 17, float("nan"), "section urdf_model element [70] = nan"),
+    ("urdf_model", 1, 4.0, "section urdf_model: 119 values, expected 152 for nv = 4"),
+    ("urdf_model", 20 + 17, -2.0, "mass"),
+    ("urdf_model", 20 + 2, 0.5, "axis"),
+    ("model", 0, 2.0, "section model space = 2, expected 0 (joint) or 1 (task)"),
+    ("model", 2, 0.0, "urdf law: task rows must be distinct in 0..2"),
+    ("model", 3, 1.0, "section model rows[2] = 1, expected -1 (no task axis)"),
+    ("model", 5, -1.0, "null-space gains"),
+    ("model", 8, float("inf"), "section model element [8] = inf"),
+])
+def test_urdf_table_refusals(section: str, index: int, value: float, message: str):
+    data = _patched(encode_tables(_urdf_tables()), section, index, value)
+    with pytest.raises(TableError) as err:
+        decode_table_file(data, "t.lqt")
+    text = str(err.value)
+    assert text.startswith("t.lqt: ") and "\n" not in text
+    assert message in text, text
+
+
+def test_urdf_table_dimensions():
+    t = _urdf_tables(nv=3, rows=None)
+    assert decode_table_file(encode_tables(t)).tables.J == 3
+    with pytest.raises(TableError, match=r"urdf law: 2 joint axes for 3 joints"):
+        bad = _urdf_tables(nv=3, rows=(0, 1))
+        decode_table_file(encode_tables(replace(bad, model=t.model)))
+    with pytest.raises(InputError, match=r"model_size = 7, law urdf_torque expects 7 \+ joints"):
+        encode_tables(replace(t, model=t.model[:7]))
+    with pytest.raises(InputError, match=r"urdf_model has shape \(119,\), expected \(86,\)"):
+        encode_tables(replace(t, model=t.model[:9]))
+    with pytest.raises(InputError, match=r"law urdf_torque needs the urdf_model"):
+        encode_tables(replace(t, urdf_model=None))
+    with pytest.raises(InputError, match=r"law p_feedback needs no urdf_model"):
+        p = Tables(law="p_feedback", T=0.01, t0=0.0, G=np.full((1, 1, 1, 1), -1.0),
+                   F=np.ones((1, 1, 1)), Kv=np.zeros((1, 1, 1)), r=np.zeros((5, 1, 1)),
+                   u_ff=np.zeros((5, 1, 1)), h=np.zeros((5, 1, 1)), urdf_model=_chain(1))
+        encode_tables(p)
+
+
+# ---------------------------------------------------------------------------------------------
+# The compiled controller (law 10) driving the emulated URDF arm of a PLANT.toml kind "urdf"
+
+OMEGA = 10.0  # rad/s: the LQ design's bandwidth (g1 = -100, g2 = -14.1), as tests/test_urdf_arm.py
+UR5_Q0 = np.array([0.0, -1.2, 1.6, -1.9, -1.5708, 0.0])
+XZ = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _ur5():
+    pytest.importorskip("pinocchio", reason="pinocchio (pip install '.[arms]') is not installed")
+    from lqtrack.model import urdf as urdf_mod
+
+    try:
+        return urdf_mod.load_arm(robot="ur5")
+    except InputError as exc:
+        if "example-robot-data" in str(exc):
+            pytest.skip(f"example-robot-data is not installed: {exc}")
+        raise
+
+
+def _ideal(r: np.ndarray, T: float, deriv: int = 0) -> np.ndarray:
+    """The full-preview LQ optimum K(w) r, K = 1 / (1 + (w / OMEGA)^4), of each axis's double
+    integrator (or its deriv-th derivative), by FFT (tests/test_paper_arm.py's yardstick)."""
+    pad = 4000
+    rp = np.vstack([np.repeat(r[:1], pad, 0), r, np.repeat(r[-1:], pad, 0)]) - r[0]
+    w = 2 * np.pi * np.fft.rfftfreq(len(rp), T)
+    H = 1.0 / (1.0 + (w / OMEGA) ** 4) * (1j * w) ** deriv
+    y = np.fft.irfft(np.fft.rfft(rp, axis=0) * H[:, None], n=len(rp), axis=0)
+    return y[pad:pad + len(r)] + (r[0] if deriv == 0 else 0.0)
+
+
+def _tracking_tables(r: np.ndarray, T: float, params: np.ndarray, values: np.ndarray) -> Tables:
+    """Per axis u = y*'' + g1 (x - y*) + g2 (x' - y*'), y* the optimum of r: G = [g1, g2],
+    F = -g1 on the table's reference y*, u_ff = y*'' - g2 y*'."""
+    y, yd, ydd = _ideal(r, T), _ideal(r, T, 1), _ideal(r, T, 2)
+    N, J = r.shape
+    g1, g2 = -OMEGA**2, -np.sqrt(2.0) * OMEGA
+    return Tables(law="urdf_torque", T=T, t0=0.0,
+                  G=np.broadcast_to([g1, g2], (1, J, 1, 2)).copy(), F=np.full((J, 1, 1), -g1),
+                  Kv=np.zeros((J, 1, 1)), r=y[:, :, None], u_ff=(ydd - g2 * yd)[:, :, None],
+                  h=np.zeros((N, J, 2)), model=params, urdf_model=values,
+                  provenance={"tool": "test"})
+
+
+def _plant_toml(values: np.ndarray, axes: int, q0: np.ndarray, extra: str = "") -> str:
+    v = ", ".join(f"{x:.17g}" for x in values)
+    q = ", ".join(f"{x:.17g}" for x in q0)
+    return (f'[plant]\nkind = "urdf"\naxes = {axes}\nmodel = [{v}]\nq0 = [{q}]\n{extra}'
+            f'[controller]\nrate_hz = 100\n')
+
+
+def _corner_path(t: np.ndarray) -> np.ndarray:
+    """At rest until 0.5 s, 0.15 m along x at 0.2 m/s, a sharp 90-degree corner, 0.1 m along y,
+    then at rest (tests/test_urdf_arm.py's line-corner-line)."""
+    s = np.clip(0.2 * (t - 0.5), 0.0, 0.25)
+    return np.stack([np.minimum(s, 0.15), np.maximum(s - 0.15, 0.0)], -1)
+
+
+def _run(tmp_path, tables: Tables, plant: str) -> dict:
+    from lqtrack import _runtime
+    from lqtrack.tables import write_tables
+
+    write_tables(tmp_path / "t.lqt", tables)
+    hil = _runtime.Hil(tmp_path / "t.lqt", plant_text=plant, name="P.toml")
+    log = hil.run()
+    assert hil.fault is None, hil.fault
+    return log
+
+
+def test_compiled_ur5_task_space_stays_within_the_optimum_bound(tmp_path):
+    """Law 10 in task space (the frame origin's x, y, z; the path in the x-z plane): the compiled
+    controller's computed torque makes each axis a double integrator, so the emulated UR5's
+    frame follows the optimum y* within 0.5 omega T max|r - y*| (the bound of
+    tests/test_paper_arm.py and tests/test_urdf_arm.py), measured on the log's true outputs."""
+    arm = _ur5()
+    from lqtrack.model.urdf_ik import plane_path, solve_path
+
+    T = 0.01
+    t = np.arange(0.0, 3.5, T)
+    r = plane_path(arm, UR5_Q0, _corner_path(t), XZ)
+    solve_path(arm, t, r, UR5_Q0)  # in reach, in limits, not singular
+    params = np.array([1.0, 0, 1, 2, OMEGA**2, np.sqrt(2.0) * OMEGA, 0.01, *UR5_Q0])
+    log = _run(tmp_path, _tracking_tables(r, T, params, arm.values()),
+               _plant_toml(arm.values(), 3, UR5_Q0))
+    y = _ideal(r, T)
+    out = np.stack([log[f"ytrue{j}"] for j in range(3)], -1)
+    meas = np.stack([log[f"y{j}"] for j in range(3)], -1)
+    assert np.array_equal(out, meas)  # an ideal card: the controller's p(q) is the true frame
+    err = np.linalg.norm(out - y, axis=1).max()
+    tol = 0.5 * OMEGA * T * np.linalg.norm(r - y, axis=1).max()
+    assert err < tol, (err, tol)
+
+
+def test_compiled_ur5_joint_space_stays_within_the_optimum_bound(tmp_path):
+    """Law 10 in joint space, one axis per joint (a 0.3 rad move of every joint): the joints
+    follow their optimum within the same bound; the log's ytrue is the plant's q."""
+    arm = _ur5()
+    T = 0.01
+    t = np.arange(0.0, 3.0, T)
+    r = UR5_Q0 + np.clip(0.3 * (t - 0.5), 0.0, 0.3)[:, None] * np.array([1, -1, 1, 0.5, -0.5, 1])
+    params = np.array([0.0, -1, -1, -1, 0.0, 0.0, 0.01, *UR5_Q0])
+    log = _run(tmp_path, _tracking_tables(r, T, params, arm.values()),
+               _plant_toml(arm.values(), 6, UR5_Q0))
+    y = _ideal(r, T)
+    out = np.stack([log[f"ytrue{j}"] for j in range(6)], -1)
+    err = np.linalg.norm(out - y, axis=1).max()
+    tol = 0.5 * OMEGA * T * np.linalg.norm(r - y, axis=1).max()
+    assert err < tol, (err, tol)
+
+
+def test_urdf_plant_and_table_must_agree(tmp_path):
+    """A urdf_torque table runs only on a kind "urdf" plant of the same arm, value for value;
+    a PLANT.toml's bad model names the key and the field."""
+    from lqtrack import _runtime
+    from lqtrack.tables import write_tables
+
+    t = _urdf_tables(nv=3, rows=(0, 1, 2))
+    write_tables(tmp_path / "t.lqt", t)
+    q0 = np.zeros(3)
+    other = t.urdf_model.copy()
+    other[20 + 17] = 2.5  # joint 0's mass
+    with pytest.raises(Exception, match=r"computed for another arm: urdf_model\[37\] = 2, but "
+                                        r"P.toml has plant.model\[37\] = 2.5"):
+        _runtime.Hil(tmp_path / "t.lqt", plant_text=_plant_toml(other, 3, q0), name="P.toml")
+    hil = _runtime.Hil(tmp_path / "t.lqt", name="P.toml",
+                       plant_text=_plant_toml(other, 3, q0, "model_mismatch = true\n"))
+    assert hil.samples == 20
+    with pytest.raises(Exception, match=r"law urdf_torque cannot drive plant.kind = "
+                                        r"\"double_integrator\""):
+        _runtime.Hil(tmp_path / "t.lqt", plant_text='[plant]\nkind = "double_integrator"\n'
+                     'axes = 3\nsense = "state"\n[controller]\nrate_hz = 100\n', name="P.toml")
+    bad = t.urdf_model.copy()
+    bad[20 + 2] = 0.5  # joint 0's axis, not of unit length
+    with pytest.raises(Exception, match=r"P.toml:4: plant.model\[0\]: \|axis\| = "
+                                        r"1.118033988749894\d, expected 1"):
+        _runtime.Hil(tmp_path / "t.lqt", plant_text=_plant_toml(bad, 3, q0), name="P.toml")
+    with pytest.raises(Exception, match=r"plant.q0 has 2 values, expected 3"):
+        _runtime.Hil(tmp_path / "t.lqt", plant_text=_plant_toml(t.urdf_model, 3, q0[:2]),
+                     name="P.toml")
+
+
+def test_ur5_over_the_io_link_is_the_in_process_run_bit_for_bit(tmp_path):
+    """lqtrack-controller --io udp:// against lqtrack-plant serving the same kind "urdf"
+    PLANT.toml (a noisy, seeded card) writes the in-process log byte for byte."""
+    import subprocess
+
+    from io_link_support import PlantProcess, counters
+    from lqtrack.run.runner import find_controller
+    from lqtrack.tables import write_tables
+
+    arm = _ur5()
+    from lqtrack.model.urdf_ik import plane_path
+
+    T, N = 0.01, 150
+    t = np.arange(N) * T
+    r = plane_path(arm, UR5_Q0, _corner_path(t + 0.5), XZ)
+    params = np.array([1.0, 0, 1, 2, OMEGA**2, np.sqrt(2.0) * OMEGA, 0.01, *UR5_Q0])
+    write_tables(tmp_path / "t.lqt", _tracking_tables(r, T, params, arm.values()))
+    toml = _plant_toml(arm.values(), 3, UR5_Q0).replace(
+        "[controller]", "[card]\nnoise_std = 1e-6\nseed = 5\n[controller]")
+    (tmp_path / "P.toml").write_text(toml)
+    exe = find_controller()
+
+    def run(log, *extra):
+        done = subprocess.run([str(exe), "--tables", str(tmp_path / "t.lqt"), "--plant",
+                               str(tmp_path / "P.toml"), "--log", str(tmp_path / log), *extra],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+        return done
+
+    run("here.csv")
+    server = PlantProcess(exe.with_name("lqtrack-plant"), tmp_path / "P.toml", "--sessions", "1")
+    there = run("there.csv", "--io", server.url)
+    assert (tmp_path / "there.csv").read_bytes() == (tmp_path / "here.csv").read_bytes()
+    c = counters(there.stderr, "controller")
+    assert (c["sent"], c["accepted"], c["timeouts"]) == (N + 1, N, 0)  # + the end frame
+    rc, err = server.finish()
+    assert rc == 0, err
