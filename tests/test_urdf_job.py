@@ -295,3 +295,49 @@ def test_ur5_over_the_io_link_is_the_in_process_run_bit_for_bit(tmp_path):
     assert (c["sent"], c["accepted"], c["timeouts"]) == (N + 1, N, 0)  # + the end frame
     rc, err = server.finish()
     assert rc == 0, err
+
+
+def test_ur5_against_mujoco_is_the_emulated_run_to_integration_roundoff(tmp_path):
+    """The compiled controller on the task-space UR5 table drives MuJoCo's own model of the
+    UR5's URDF (lqtrack plant-mujoco --urdf, RK4 at 1 ms as the emulator): the frame stays
+    within the optimum bound, and the two plants' frames agree to 1 nm, both integrating the
+    same contact-free, undamped rigid-body dynamics with the same method and step (M, b agree
+    to 1e-9: tests/test_urdf_arm.py)."""
+    import subprocess
+    import sys
+
+    pytest.importorskip("mujoco", reason="mujoco (pip install '.[arms]') is not installed")
+    from io_link_support import PlantProcess
+    from lqtrack.model.urdf import robot_urdf
+    from lqtrack.model.urdf_ik import plane_path
+    from lqtrack.run.runner import find_controller, read_log
+    from lqtrack.tables import write_tables
+
+    arm = _ur5()
+    T = 0.01
+    t = np.arange(0.0, 3.5, T)
+    r = plane_path(arm, UR5_Q0, _corner_path(t), XZ)
+    params = np.array([1.0, 0, 1, 2, OMEGA**2, np.sqrt(2.0) * OMEGA, 0.01, *UR5_Q0])
+    write_tables(tmp_path / "t.lqt", _tracking_tables(r, T, params, arm.values()))
+    (tmp_path / "P.toml").write_text(_plant_toml(arm.values(), 3, UR5_Q0))
+    exe = find_controller()
+
+    def run(log, *extra):
+        done = subprocess.run([str(exe), "--tables", str(tmp_path / "t.lqt"), "--plant",
+                               str(tmp_path / "P.toml"), "--log", str(tmp_path / log), *extra],
+                              capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stderr
+
+    run("here.csv")
+    server = PlantProcess([sys.executable, "-m", "lqtrack.cli", "plant-mujoco"],
+                          tmp_path / "P.toml", "--urdf", str(robot_urdf("ur5")), "--frame",
+                          "tool0", "--timestep", "0.001", "--integrator", "RK4", "--sessions", "1")
+    run("mujoco.csv", "--io", server.url)
+    assert server.finish()[0] == 0
+    here, there = read_log(tmp_path / "here.csv"), read_log(tmp_path / "mujoco.csv")
+    y = _ideal(r, T)
+    frames = [np.stack([log[f"ytrue{j}"] for j in range(3)], -1) for log in (here, there)]
+    tol = 0.5 * OMEGA * T * np.linalg.norm(r - y, axis=1).max()
+    for out in frames:
+        assert np.linalg.norm(out - y, axis=1).max() < tol
+    assert np.abs(frames[0] - frames[1]).max() < 1e-9

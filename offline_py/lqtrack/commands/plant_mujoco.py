@@ -43,7 +43,7 @@ def serve(args: argparse.Namespace) -> int:
     pf = read_plant_file(args.plant)
     model = load_model(mjcf=args.mjcf, urdf=args.urdf)
     set_options(model, args.timestep, args.integrator)
-    arm = MujocoArm(model, args.frame, joints=pf.outputs, truth=2)
+    arm = MujocoArm(model, args.frame, joints=pf.outputs, truth=pf.truth)
     arm.set_period(1.0 / pf.rate_hz)  # refused here, before listening, if the steps misfit
     sock = bind(args.listen, args.allow_remote)
     link = PlantLink(sock, _Arm(arm, pf), pf.card, outputs=pf.outputs, inputs=pf.inputs,

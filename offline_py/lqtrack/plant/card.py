@@ -44,6 +44,7 @@ class PlantFile:
     outputs: int               # D/A channels: one torque per joint
     q0: np.ndarray
     qd0: np.ndarray
+    truth: int                 # true outputs: the frame's x, y (two_link_arm); x, y, z, q (urdf)
     tau_max: np.ndarray
     rate_hz: float
     dropout_limit: int
@@ -66,9 +67,9 @@ def read_plant_file(path: str | Path) -> PlantFile:
     doc = tomllib.loads(text)
     plant, card = doc["plant"], doc.get("card", {})
     controller, faults = doc["controller"], doc.get("faults", {})
-    if plant["kind"] != "two_link_arm":
+    if plant["kind"] not in ("two_link_arm", "urdf"):
         raise InputError(f"{p}: plant.kind = {plant['kind']!r}: the MuJoCo plant serves the "
-                         "arms (kind \"two_link_arm\")")
+                         "arms (kind \"two_link_arm\" or \"urdf\")")
     for key in _NOT_EMULATED:
         if key in card:
             raise InputError(f"{p}: card.{key}: not emulated by the MuJoCo plant (use "
@@ -80,12 +81,15 @@ def read_plant_file(path: str | Path) -> PlantFile:
     if "rate_hz" in card and not math.isclose(float(card["rate_hz"]), rate, rel_tol=1e-12):
         raise InputError(f"{p}: card.rate_hz above controller.rate_hz: the I/O link carries one "
                          "sample per control tick (docs/io-protocol.md)")
-    joints = 2
+    # a URDF arm's joint count is its exported model's nv (docs/arms.md), checked by the reader
+    urdf = plant["kind"] == "urdf"
+    joints = int(plant["model"][1]) if urdf else 2
     nin, nout = 2 * joints, joints
     return PlantFile(
         path=p, kind=plant["kind"], inputs=nin, outputs=nout,
         q0=_per_channel(plant, "plant", "q0", joints),
         qd0=_per_channel(plant, "plant", "qd0", joints),
+        truth=3 + joints if urdf else 2,
         tau_max=_per_channel(plant, "plant", "tau_max", joints),
         rate_hz=rate,
         dropout_limit=int(faults.get("dropout_limit", _schema_default("faults", "dropout_limit"))),

@@ -129,6 +129,9 @@ class MujocoArm:
         return np.concatenate([self.data.qpos, self.data.qvel])
 
     def true_outputs(self) -> np.ndarray:
-        """The frame's world position, its first `truth` coordinates (x, y for a planar arm)."""
+        """The frame's world position, its first `truth` coordinates (x, y for a planar arm);
+        truth = 3 + nv (a URDF arm, as the emulated one): x, y, z, then q."""
         p = self.data.site_xpos[self._site] if self._site >= 0 else self.data.xpos[self._body]
+        if self.truth == 3 + self.model.nv:
+            return np.concatenate([p, self.data.qpos]).astype(float)
         return np.array(p[:self.truth], float)
