@@ -98,6 +98,25 @@ def test_urdf_table_refusals(section: str, index: int, value: float, message: st
     assert message in text, text
 
 
+def test_inspect_and_export_show_the_arm(tmp_path, capsys):
+    """`lqtrack inspect` names the arm by joint count and the SHA-256 of its float64 bytes
+    (hashlib on the values written); `lqtrack export --npz` carries them."""
+    import hashlib
+    import json
+
+    from lqtrack import cli
+    from lqtrack.tables import write_tables
+
+    t = _urdf_tables()
+    write_tables(tmp_path / "t.lqt", t, dtype="float32")
+    assert cli.main(["inspect", "--json", str(tmp_path / "t.lqt")]) == 0
+    shown = json.loads(capsys.readouterr().out)["urdf_model"]
+    assert shown == {"joints": 3, "values": 119,
+                     "sha256": hashlib.sha256(t.urdf_model.astype("<f8").tobytes()).hexdigest()}
+    assert cli.main(["export", str(tmp_path / "t.lqt"), "--npz", str(tmp_path / "t.npz")]) == 0
+    assert np.array_equal(np.load(tmp_path / "t.npz")["urdf_model"], t.urdf_model)
+
+
 def test_urdf_table_dimensions():
     t = _urdf_tables(nv=3, rows=None)
     assert decode_table_file(encode_tables(t)).tables.J == 3

@@ -26,6 +26,8 @@ def _sections(t: Tables) -> dict[str, np.ndarray]:
     if t.has_estimator:  # laws 8, 9 (format 1.2)
         out.update(est_model=t.est_model, est_gain=t.est_gain,
                    est_period=np.array([t.est_period]))
+    if t.urdf_model is not None:  # law 10 (format 1.2)
+        out["urdf_model"] = t.urdf_model
     return {k: v for k, v in out.items() if v is not None and (k != "model" or v.size)}
 
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 from typing import Any
@@ -34,6 +35,11 @@ def summary(f: TableFile) -> dict[str, Any]:
             "kernel_rows": int(t.kernel.shape[0]), "tolerance": t.preview[0],
             "window_1e9": int(t.preview[1]), "decay": t.preview[2]},
         "model": t.model.tolist(),
+        # law 10: the arm's exported model (docs/arms.md), by its joint count and SHA-256 of
+        # its float64 bytes (lqtrack.model.urdf's model_hash)
+        "urdf_model": None if t.urdf_model is None else {
+            "joints": int(t.urdf_model[1]), "values": int(t.urdf_model.size),
+            "sha256": hashlib.sha256(t.urdf_model.astype("<f8").tobytes()).hexdigest()},
         "provenance": t.provenance,
         "plant_model": t.plant_model,
         # laws 8, 9: the card period, card samples per row and the Kalman gain L (J, n, p)
@@ -59,6 +65,8 @@ def _text(path: str, s: dict[str, Any]) -> str:
            f"{s['preview']['tolerance']:.3g}), window {s['preview']['window_1e9']} for 1e-9"]
           if s["preview"] else []),
         f"  model       {', '.join(f'{v:.9g}' for v in s['model']) or 'none'}",
+        *([f"  urdf model  {s['urdf_model']['joints']} joints, {s['urdf_model']['values']} "
+           f"float64 values, SHA-256 {s['urdf_model']['sha256']}"] if s["urdf_model"] else []),
         f"  plant model {s['plant_model'] or '(none)'}",
         *([f"  estimator   card T = {s['estimator']['period']:.9g} s, "
            f"{s['estimator']['steps']} samples per row, L = "
