@@ -5,7 +5,9 @@ written out by hand in the exported layout of docs/arms.md."""
 
 from __future__ import annotations
 
+import re
 import struct
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -360,3 +362,114 @@ def test_ur5_against_mujoco_is_the_emulated_run_to_integration_roundoff(tmp_path
     for out in frames:
         assert np.linalg.norm(out - y, axis=1).max() < tol
     assert np.abs(frames[0] - frames[1]).max() < 1e-9
+
+
+# ---------------------------------------------------------------------------------------------
+# Jobs: [plant] kind = "urdf" through `lqtrack run` (examples/ur5.toml)
+
+ROOT_DIR = Path(__file__).resolve().parents[1]
+
+
+def _within_optimum_bound(out_dir, name: str) -> tuple[float, float]:
+    """The compiled run's largest |y - y*| over the log (y the true frame position or joint
+    angles, y* the table's predicted optimum) and the bound 0.5 omega T max|r - y*|."""
+    from lqtrack.run.runner import read_log
+    from lqtrack.tables import read_tables
+
+    t = read_tables(out_dir / f"{name}.lqt")
+    log = read_log(out_dir / f"{name}.log.csv")
+    n, J = len(log["tick"]), t.J
+    y = np.stack([log[f"ytrue{j}"] for j in range(J)], -1)
+    yo, r = t.y_opt[:n, :, 0], t.r[:n, :, 0]
+    w = (1.0e4 / 1.0) ** 0.25
+    return (float(np.linalg.norm(y - yo, axis=1).max()),
+            0.5 * w * t.T * float(np.linalg.norm(r - yo, axis=1).max()))
+
+
+def test_ur5_job_runs_end_to_end_within_the_optimum_bound(tmp_path):
+    """`lqtrack run examples/ur5.toml` (the §5 lines and arc in the UR5's x-z plane) through
+    the compiled controller and `lqtrack report`: the flange follows the tables' optimum y*
+    within 0.5 omega T max|r - y*| over the whole run, corners included."""
+    _ur5()
+    from lqtrack import cli
+
+    out = tmp_path / "out"
+    assert cli.main(["run", str(ROOT_DIR / "examples" / "ur5.toml"), "-o", str(out)]) == 0
+    err, tol = _within_optimum_bound(out, "ur5-lq")
+    assert err < tol, (err, tol)
+    plant = (out / "ur5-lq.plant.toml").read_text()
+    assert 'kind = "urdf"' in plant and "axes = 2" in plant
+    assert cli.main(["report", str(out / "ur5-lq.log.csv"), "-o", str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "ur5-lq-xy.png").is_file()
+
+
+def _joint_job(tmp_path: Path, waypoints: str) -> Path:
+    text = f"""[job]
+name = "ur5j"
+T = 0.01
+duration = 3.0
+[plant]
+kind = "urdf"
+robot = "ur5"
+[reference]
+kind = "polyline"
+waypoints = {waypoints}
+speed = 0.3
+t_start = 0.5
+t_end = 4.0
+[weights]
+Q = 1.0e4
+P = 1.0
+[[run]]
+name = "lq"
+law = "computed_torque"
+method = "continuous"
+horizon = "infinite"
+"""
+    path = tmp_path / "ur5j.toml"
+    path.write_text(text)
+    return path
+
+
+def test_ur5_joint_space_job_stays_within_the_optimum_bound(tmp_path):
+    """A reference of one axis per joint runs law 10 in joint space: every joint follows the
+    optimum of its own move (0.3 rad on each) within the same bound."""
+    _ur5()
+    from lqtrack import cli
+
+    job = _joint_job(tmp_path, "[[0.0, -1.2, 1.6, -1.9, -1.5708, 0.0], "
+                               "[0.3, -1.5, 1.9, -1.6, -1.2708, 0.3]]")
+    assert cli.main(["run", str(job), "-o", str(tmp_path / "out")]) == 0
+    err, tol = _within_optimum_bound(tmp_path / "out", "ur5j-lq")
+    assert err < tol, (err, tol)
+
+
+def test_a_path_out_of_reach_exits_2_naming_time_and_joint(tmp_path):
+    """`lqtrack check`, `generate` and `run` refuse a path that leaves the workspace (a first
+    line of 0.5 m upwards) with exit status 2 and one line naming the time and a joint; a joint
+    reference beyond a URDF limit likewise."""
+    import subprocess
+    import sys
+
+    _ur5()
+    text = (ROOT_DIR / "examples" / "ur5.toml").read_text()
+    assert "first = 0.15 " in text
+    far = tmp_path / "far.toml"
+    far.write_text(text.replace("first = 0.15 ", "first = 0.5 "))
+    for cmd in (["check"], ["generate", "-o", str(tmp_path / "g")],
+                ["run", "-o", str(tmp_path / "r")]):
+        done = subprocess.run([sys.executable, "-m", "lqtrack.cli", cmd[0], str(far), *cmd[1:]],
+                              capture_output=True, text=True, timeout=300)
+        assert done.returncode == 2, (cmd, done.stderr)
+        line = done.stderr.strip()
+        assert "\n" not in line and "Traceback" not in line, line
+        assert re.search(r"\[reference\]: at t = [0-9.]+ s \(sample \d+\) the path leaves the "
+                         r"workspace: .* moves mostly joint \w+", line), line
+    assert not (tmp_path / "g").exists() and not (tmp_path / "r").exists()
+    job = _joint_job(tmp_path, "[[0.0, -1.2, 2.9, -1.9, -1.5708, 0.0], "
+                               "[0.0, -1.2, 3.3, -1.9, -1.5708, 0.0]]")  # the elbow's is pi
+    done = subprocess.run([sys.executable, "-m", "lqtrack.cli", "check", str(job)],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert re.search(r"at t = [0-9.]+ s \(sample \d+\) joint elbow_joint = 3\.14\d* beyond its "
+                     r"upper limit 3\.14159 \(URDF\)$", done.stderr.strip()), done.stderr

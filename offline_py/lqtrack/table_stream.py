@@ -24,6 +24,7 @@ from lqtrack.tables import (
     ARRAY_SECTIONS,
     CRC_OFFSET,
     HEADER_SIZE,
+    PREVIEW_MINOR,
     TRAJECTORY,
     VERSION_MINOR,
     Tables,
@@ -32,6 +33,7 @@ from lqtrack.tables import (
     pack_head,
     section_layout,
     text_sections,
+    urdf_section,
 )
 
 DEFAULT_CHUNK = 1 << 16  # samples per block: a few MB per section for 8 axes of 8 states
@@ -64,6 +66,7 @@ class TableSource:
     model: np.ndarray = field(default_factory=lambda: np.zeros(0))
     provenance: dict[str, Any] = field(default_factory=dict)
     plant_model: str = ""
+    urdf_model: np.ndarray | None = None  # law urdf_torque: the arm (section 22, float64)
 
     @property
     def nf(self) -> int:
@@ -112,7 +115,8 @@ def from_tables(tables: Tables) -> TableSource:
                        G0=np.asarray(tables.G, dtype=np.float64)[:1], F=np.asarray(tables.F),
                        Kv=np.asarray(tables.Kv), trajectory=traj, blocks=blocks,
                        model=np.asarray(tables.model, dtype=np.float64).reshape(-1),
-                       provenance=tables.provenance, plant_model=tables.plant_model)
+                       provenance=tables.provenance, plant_model=tables.plant_model,
+                       urdf_model=tables.urdf_model)
 
 
 def materialise(src: TableSource, chunk: int = DEFAULT_CHUNK) -> Tables:
@@ -127,7 +131,8 @@ def materialise(src: TableSource, chunk: int = DEFAULT_CHUNK) -> Tables:
     return Tables(law=src.law, T=src.T, t0=src.t0, G=G, F=src.F, Kv=src.Kv, r=full["r"],
                   u_ff=full["u_ff"], h=full["h"], x_opt=full.get("x_opt"),
                   y_opt=full.get("y_opt"), u_opt=full.get("u_opt"), model=src.model,
-                  provenance=src.provenance, plant_model=src.plant_model)
+                  provenance=src.provenance, plant_model=src.plant_model,
+                  urdf_model=src.urdf_model)
 
 
 # --------------------------------------------------------------------------- CRC-32 combine
@@ -172,6 +177,9 @@ def crc32_combine(crc1: int, crc2: int, len2: int) -> int:
 
 def _checked(src: TableSource, dtype: str) -> None:
     check_head(src.law, float(src.T), float(src.t0), src.dims(), dtype)
+    urdf_section(Tables(law=src.law, T=src.T, t0=src.t0, G=src.G0, F=src.F, Kv=src.Kv,
+                        r=np.zeros((1, src.J, src.p)), u_ff=None, h=None,
+                        urdf_model=src.urdf_model), src.dims())  # its shape, law 10 only
     for name in ("F", "Kv"):
         a = np.asarray(getattr(src, name))
         if a.shape != src.shapes()[name]:
@@ -190,6 +198,9 @@ def write_source(path: str | os.PathLike[str], src: TableSource, dtype: str = "f
     itemsize = np.dtype(np.float64 if dtype == "float64" else np.float32).itemsize
     shapes = src.shapes()
     texts = text_sections(src.provenance, src.plant_model)
+    if src.urdf_model is not None:  # id 22 after the texts: float64 bytes, whatever the dtype
+        texts.append(("urdf_model", encode_section(
+            "urdf_model", np.asarray(src.urdf_model, np.float64), "float64")))
     names = src.sections()
     per_sample = [s for s in names if s in PER_SAMPLE or (s == "G" and src.Ng > 1)]
     fixed = {"F": np.asarray(src.F, np.float64), "Kv": np.asarray(src.Kv, np.float64),
@@ -206,7 +217,8 @@ def write_source(path: str | os.PathLike[str], src: TableSource, dtype: str = "f
     entries, file_size = section_layout(lengths)
     offsets = {s: off for (s, _), (_sid, off, _ln) in zip(lengths, entries, strict=True)}
     head = pack_head(src.law, float(src.T), float(src.t0), src.dims(), dtype, entries,
-                     file_size, VERSION_MINOR if src.plant_model else 0)
+                     file_size, PREVIEW_MINOR if src.urdf_model is not None
+                     else VERSION_MINOR if src.plant_model else 0)
     crcs = dict.fromkeys(per_sample, 0)
     filled = dict.fromkeys(per_sample, 0)
 

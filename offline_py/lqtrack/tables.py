@@ -565,7 +565,7 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
     if seg is not None:
         payload.append(("G_seg", encode_section("G_seg", seg, dtype)))  # id 15
     payload += [(name, encode_section(name, a, dtype)) for name, a in estimator]  # ids 19-21
-    urdf = _urdf_section(tables, dims)
+    urdf = urdf_section(tables, dims)
     payload += urdf  # id 22
     entries, file_size = section_layout([(name, len(blob)) for name, blob in payload])
     minor = (PREVIEW_MINOR if estimator or preview or compact or urdf
@@ -579,7 +579,7 @@ def encode_tables(tables: Tables, dtype: str = "float64", compact: bool = False)
     return reseal(out)
 
 
-def _urdf_section(tables: Tables, dims: dict[str, int]) -> list[tuple[str, bytes]]:
+def urdf_section(tables: Tables, dims: dict[str, int]) -> list[tuple[str, bytes]]:
     """The urdf_model section (law urdf_torque only), float64 whatever the table's dtype; the
     reader checks the arm itself (urdf_model_read) and the law's parameters against it."""
     if (tables.law == "urdf_torque") != (tables.urdf_model is not None):

@@ -27,7 +27,8 @@ from lqtrack.model.references import refuse_lone_cr
 
 LAWS = ("p", "p_velff", "lq_simplified", "lq_full", "lq", "computed_torque", "two_step",
         "lq_estimated")
-PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "lti", "two_link_arm")
+PLANT_KINDS = ("hydraulic", "single_integrator", "double_integrator", "lti", "two_link_arm",
+               "urdf")
 LINEAR_KINDS = ("hydraulic", "single_integrator", "double_integrator", "lti")
 STARTS = ("on_reference", "origin")
 REFERENCE_KINDS = ("sawtooth", "polyline", "line_arc", "csv")
@@ -95,6 +96,20 @@ def _str(choices: tuple[str, ...] | None = None, pattern: re.Pattern[str] | None
             raise _Bad(f"a name of letters, digits, '_', '-', '.' (at most 64), got {v!r}")
         return v
     return check
+
+
+def _names(v: Any) -> list[str]:
+    if not isinstance(v, list) or not all(isinstance(e, str) for e in v):
+        raise _Bad(f"an array of joint names, got {_shown(v)}")
+    return list(v)
+
+
+def _numbers(v: Any) -> list[float]:
+    ok = isinstance(v, list) and 1 <= len(v) <= 8 and all(
+        isinstance(e, int | float) and not isinstance(e, bool) and math.isfinite(e) for e in v)
+    if not ok:
+        raise _Bad(f"an array of 1..8 finite numbers, got {_shown(v)}")
+    return [float(e) for e in v]
 
 
 def _bool(v: Any) -> bool:
@@ -203,6 +218,16 @@ PLANT_KEYS: dict[str, Schema] = {
         "payload": (_NONNEG, 0.0),
         "coulomb_velocity": (_POS, None),  # rad/s: Coulomb friction as c tanh(q'/this)
         "elbow": (_str(("positive", "negative")), "positive"),  # sign of q2 on the path
+    },
+    # a serial arm from its URDF (lqtrack.job.urdf_job, docs/arms.md)
+    "urdf": {
+        "urdf": (_str(), None), "robot": (_str(("ur5", "panda")), None),
+        "frame": (_str(), None), "locked": (_names, None),
+        "q0": (_numbers, None),  # rad (m): the pose the inverse kinematics starts from
+        "plane": (_str(("xy", "xz", "yz")), "xz"),  # the base plane a 2-axis path lies in
+        "manipulability_min": (_POS, 1e-3),
+        "null_kp": (_NONNEG, None), "null_kd": (_NONNEG, None),  # the null-space term
+        "coulomb_velocity": (_POS, None),
     },
 }
 
@@ -496,6 +521,7 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
     plant = _kind_section(path, "plant", data["plant"], "kind", PLANT_KEYS)
     _arm_defaults(plant)
     _linear_plant(path, plant)
+    _urdf_plant(path, plant)
     truth = parse_truth(path, data["truth"], plant["kind"]) if "truth" in data else {}
     hardware = _section(path, "hardware", data.get("hardware", {}), HARDWARE_KEYS)
     _hardware_fits(path, "hardware", data.get("hardware", {}), plant["kind"])
@@ -620,7 +646,8 @@ def check_made_for(job: Job, run: RunSpec, recorded: Any, what: Path | str, why:
 
 
 _HARDWARE_FOR = {"valve_limit": ("hydraulic",), "valve_asymmetry": ("hydraulic",),
-                 "torque_limit": ("two_link_arm",), "sub_rate": ("two_link_arm",)}
+                 "torque_limit": ("two_link_arm", "urdf"),
+                 "sub_rate": ("two_link_arm", "urdf")}
 
 
 def _hardware_fits(path: Path, where: str, given: dict[str, Any], kind: str) -> None:
@@ -639,6 +666,15 @@ def _arm_defaults(plant: dict[str, Any]) -> None:
             plant["lc" + i] = plant["l" + i] / 2
         if plant["I" + i] is None:
             plant["I" + i] = plant["m" + i] * plant["l" + i] ** 2 / 12
+
+
+def _urdf_plant(path: Path, plant: dict[str, Any]) -> None:
+    """kind urdf: exactly one of urdf and robot (the arm itself is read where it is used)."""
+    if plant["kind"] != "urdf":
+        return
+    if (plant["urdf"] is None) == (plant["robot"] is None):
+        raise InputError(f"{path}: plant.urdf: give exactly one of plant.urdf = PATH and "
+                         "plant.robot = \"ur5\" or \"panda\"")
 
 
 def plant_states(plant: dict[str, Any]) -> int:
@@ -696,7 +732,7 @@ _LAW_PLANTS = {
     "lq_simplified": ("hydraulic", "single_integrator"),
     "lq_full": ("hydraulic", "single_integrator", "double_integrator"),
     "lq": ("hydraulic", "single_integrator", "double_integrator", "lti"),
-    "computed_torque": ("two_link_arm",),
+    "computed_torque": ("two_link_arm", "urdf"),
     "two_step": ("hydraulic", "single_integrator", "two_link_arm"),
     "lq_estimated": ("hydraulic", "single_integrator", "double_integrator"),
 }

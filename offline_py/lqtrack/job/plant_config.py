@@ -136,8 +136,13 @@ def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:
     if kind == "lti":
         return lti_model_text(pl["A"], pl["B"], pl["D"], axes=axes, T=job.T,
                               delay=bool(hw["delay"]))
-    states = {"hydraulic": 3, "single_integrator": 1, "double_integrator": 2,
-              "two_link_arm": 4}[kind]
+    if kind == "urdf":
+        from lqtrack.job.urdf_job import arm_of
+
+        states = 2 * arm_of(job).nv
+    else:
+        states = {"hydraulic": 3, "single_integrator": 1, "double_integrator": 2,
+                  "two_link_arm": 4}[kind]
     fields = [f"kind={kind}", f"axes={axes}", f"states={states}",
               f"T={_g17(control_period(job, run))}", f"delay={1 if hw['delay'] else 0}"]
     if kind == "hydraulic":
@@ -148,6 +153,10 @@ def plant_model(job: Job, run: RunSpec, *, axes: int) -> str:
     elif kind == "two_link_arm":
         fields += [f"{k}={_g17(pl[k])}" for k in ("l1", "l2", "m1", "m2", "lc1", "lc2", "I1",
                                                    "I2", "g")]
+    elif kind == "urdf":
+        from lqtrack.job.urdf_job import plant_model_fields
+
+        fields += plant_model_fields(job)
     return ";".join(fields)
 
 
@@ -228,6 +237,10 @@ def plant_toml(job: Job, run: RunSpec, *, axes: int, sense: str = "outputs",
         lines.append(f"sub_rate = {_v(hw['sub_rate'])}")
         lines.append(f"q0 = {_v([float(q) for q in (q0 if q0 is not None else (0.0, 0.0))])}")
         lines.append("qd0 = [0.0, 0.0]")
+    elif kind == "urdf":
+        from lqtrack.job.urdf_job import plant_toml_lines
+
+        lines += plant_toml_lines(job, hw, axes, q0)
     else:
         lines += [f"axes = {axes}", f"sense = {_v(sense)}"]
         if kind == "hydraulic":

@@ -250,6 +250,10 @@ def run(job: Job, out: Path, *, tables_dir: Path | None = None,
     q0 = None
     if job.plant["kind"] == "two_link_arm":
         q0 = arm_initial_q(job, np.asarray(reference.r)[0])
+    elif job.plant["kind"] == "urdf":  # the inverse kinematics of the path, refused with its time
+        from lqtrack.job.urdf_job import start_pose
+
+        q0 = start_pose(job, reference)
     from lqtrack.solution.laws import initial_state
 
     x0 = initial_state(job, reference)  # None for the arm

@@ -52,7 +52,7 @@ def initial_state(job: Job, reference: Any) -> np.ndarray | None:
     rest on the reference's first point (start = "on_reference"): the minimum-norm x with
     D x = r_0, as lqtrack.solve's default. None for the arm (it starts on the path itself)."""
     pl = job.plant
-    if pl["kind"] == "two_link_arm":
+    if pl["kind"] in ("two_link_arm", "urdf"):
         return None
     model = model_plant(job)
     J = reference.J
@@ -203,9 +203,15 @@ def stream_tables(job: Job, run: RunSpec, reference: Any) -> TableSource:
         model = model_plant(job)
         sol = solve_stream(model, reference, Q=Q, P=P, S=S, method=run.method,
                            horizon=run.horizon, x0=initial_state(job, reference))
+        urdf_model = None
         if law == "lq":
             tab_law = "lq_continuous" if run.method == "continuous" else "lq_discrete"
             model_params = np.zeros(0)
+        elif job.plant["kind"] == "urdf":  # law 10: the arm and the law's parameters
+            from lqtrack.job.urdf_job import arm_of, law_params, start_pose
+
+            tab_law, urdf_model = "urdf_torque", arm_of(job).values()
+            model_params = law_params(job, run, J, start_pose(job, reference))
         else:
             tab_law, model_params = "computed_torque", arm_model(job)
         p = model.p
@@ -213,6 +219,7 @@ def stream_tables(job: Job, run: RunSpec, reference: Any) -> TableSource:
                            p=p, Ng=sol.Ng, G0=sol.G0, F=np.zeros((J, model.m, p)),
                            Kv=np.zeros((J, model.m, p)), trajectory=True,
                            blocks=_with_r(sol, r, gain=True), model=model_params,
+                           urdf_model=urdf_model,
                            provenance=provenance(job, run, Q=Q, P=P, S=S, method=run.method,
                                                  horizon=run.horizon))
     if law == "two_step":
