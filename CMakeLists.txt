@@ -116,7 +116,7 @@ if(LQTRACK_PYTHON)
     install(TARGETS lqtrack-controller lqtrack-plant DESTINATION "${SKBUILD_SCRIPTS_DIR}")
     # the demo's jobs, kept once in examples/, read with importlib.resources (lqtrack/demo.py)
     install(FILES examples/tr400.toml examples/arm.toml examples/tr400_design.toml
-                  examples/arm_design.toml examples/tr400_estimator.toml
+                  examples/arm_design.toml examples/tr400_estimator.toml examples/ur5.toml
             DESTINATION lqtrack/examples)
   endif()
 endif()

@@ -386,21 +386,21 @@ def _within_optimum_bound(out_dir, name: str) -> tuple[float, float]:
             0.5 * w * t.T * float(np.linalg.norm(r - yo, axis=1).max()))
 
 
-def test_ur5_job_runs_end_to_end_within_the_optimum_bound(tmp_path):
-    """`lqtrack run examples/ur5.toml` (the §5 lines and arc in the UR5's x-z plane) through
-    the compiled controller and `lqtrack report`: the flange follows the tables' optimum y*
-    within 0.5 omega T max|r - y*| over the whole run, corners included."""
+def test_ur5_demo_runs_end_to_end_within_the_optimum_bound(tmp_path):
+    """`lqtrack demo ur5`: examples/ur5.toml (the §5 lines and arc in the UR5's x-z plane)
+    generated, run through the compiled controller and reported. The flange follows the
+    tables' optimum y* within 0.5 omega T max|r - y*| over the whole run, corners included."""
     _ur5()
     from lqtrack import cli
 
     out = tmp_path / "out"
-    assert cli.main(["run", str(ROOT_DIR / "examples" / "ur5.toml"), "-o", str(out)]) == 0
+    assert cli.main(["demo", "ur5", "-o", str(out)]) == 0
     err, tol = _within_optimum_bound(out, "ur5-lq")
     assert err < tol, (err, tol)
     plant = (out / "ur5-lq.plant.toml").read_text()
     assert 'kind = "urdf"' in plant and "axes = 2" in plant
-    assert cli.main(["report", str(out / "ur5-lq.log.csv"), "-o", str(tmp_path / "rep")]) == 0
-    assert (tmp_path / "rep" / "ur5-lq-xy.png").is_file()
+    for name in ("ur5-lq-xy.png", "ur5-lq-axes.png", "metrics.json", "report.html"):
+        assert (out / name).is_file(), name
 
 
 def _joint_job(tmp_path: Path, waypoints: str) -> Path:
@@ -432,8 +432,9 @@ horizon = "infinite"
 
 
 def test_ur5_joint_space_job_stays_within_the_optimum_bound(tmp_path):
-    """A reference of one axis per joint runs law 10 in joint space: every joint follows the
-    optimum of its own move (0.3 rad on each) within the same bound."""
+    """A reference of one axis per joint runs law 10 in joint space (`lqtrack run`, then
+    `lqtrack report`): every joint follows the optimum of its own move (0.3 rad on each)
+    within the same bound."""
     _ur5()
     from lqtrack import cli
 
@@ -442,6 +443,9 @@ def test_ur5_joint_space_job_stays_within_the_optimum_bound(tmp_path):
     assert cli.main(["run", str(job), "-o", str(tmp_path / "out")]) == 0
     err, tol = _within_optimum_bound(tmp_path / "out", "ur5j-lq")
     assert err < tol, (err, tol)
+    assert cli.main(["report", str(tmp_path / "out" / "ur5j-lq.log.csv"), "-o",
+                     str(tmp_path / "rep")]) == 0
+    assert (tmp_path / "rep" / "metrics.json").is_file()
 
 
 def test_a_path_out_of_reach_exits_2_naming_time_and_joint(tmp_path):

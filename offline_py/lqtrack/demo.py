@@ -1,6 +1,7 @@
 """The paper's two experiments end to end, into one folder (`lqtrack demo`): the job files
 examples/tr400.toml and examples/arm.toml (installed into the package as lqtrack/examples/),
-their tables, the controller runs, the metrics and the figures."""
+their tables, the controller runs, the metrics and the figures; `lqtrack demo ur5` the §5 path
+on a UR5 (examples/ur5.toml)."""
 
 from __future__ import annotations
 
@@ -16,6 +17,8 @@ from lqtrack.run.pipeline import load_job, run
 EXPERIMENTS = ("tr400", "arm")
 # Not in "all": the 1 kHz estimator's study (examples/tr400_estimator.toml, 21 compiled runs).
 ESTIMATOR = "estimator"
+# Not in "all" either: §5 on a UR5 (examples/ur5.toml), which needs the `arms` extra.
+ARMS = ("ur5",)
 # a source tree (PYTHONPATH=offline_py) has no installed copy: examples/ of the repository
 _SOURCE_EXAMPLES = Path(__file__).resolve().parents[2] / "examples"
 
@@ -36,8 +39,8 @@ atexit.register(_EXTRACTED.close)
 
 
 def run_demo(experiment: str, out: Path) -> dict[str, Any]:
-    """Generate, run and report `experiment` ("tr400", "arm" or "all") into `out`; returns the
-    metrics document plus the list of files written ("files")."""
+    """Generate, run and report `experiment` ("tr400", "arm", "ur5" or "all") into `out`;
+    returns the metrics document plus the list of files written ("files")."""
     if experiment == ESTIMATOR:
         from lqtrack.report.estimator_study import study
 

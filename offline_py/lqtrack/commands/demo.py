@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 
 from lqtrack.commands import output_dir
-from lqtrack.demo import ESTIMATOR, EXPERIMENTS, run_demo
+from lqtrack.demo import ARMS, ESTIMATOR, EXPERIMENTS, run_demo
 from lqtrack.report.summary import format_table
 
 
@@ -43,10 +43,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                        "paper's experiments (§5 computed torque on a 2-link arm, §6 TR400 "
                        "saw-tooth) into one folder.")
     p.add_argument("experiment", nargs="?", default="all",
-                   choices=(*EXPERIMENTS, "all", "design", ESTIMATOR),
+                   choices=(*EXPERIMENTS, "all", "design", ESTIMATOR, *ARMS),
                    help="which experiment (default: all, the paper's two); design: the design "
                    "to a specification examples (docs/job-format.md, [design]); estimator: the "
-                   "1 kHz estimator's study (neither is part of all)")
+                   "1 kHz estimator's study; ur5: §5 on a UR5 (the arms extra) (none of these "
+                   "is part of all)")
     p.add_argument("-o", "--output", metavar="DIR", default="lqtrack-demo",
                    help="output folder (default ./lqtrack-demo)")
     p.set_defaults(func=run)
