@@ -467,9 +467,20 @@ def test_a_path_out_of_reach_exits_2_naming_time_and_joint(tmp_path):
         assert done.returncode == 2, (cmd, done.stderr)
         line = done.stderr.strip()
         assert "\n" not in line and "Traceback" not in line, line
-        assert re.search(r"\[reference\]: at t = [0-9.]+ s \(sample \d+\) the path leaves the "
-                         r"workspace: .* moves mostly joint \w+", line), line
+        assert re.fullmatch(r"lqtrack \w+: error: \S+far\.toml: \[reference\]: at t = [0-9.]+ s "
+                            r"\(sample \d+\) the path leaves the workspace: .* moves mostly "
+                            r"joint \w+\)", line), line
     assert not (tmp_path / "g").exists() and not (tmp_path / "r").exists()
+    from lqtrack.job.jobs import load_job
+
+    bad = tmp_path / "truth.toml"
+    bad.write_text(text + "\n[truth]\nframe = \"wrist_3_link\"\n")
+    with pytest.raises(InputError, match=r"truth.toml: \[truth\]: not for plant.kind = \"urdf\""):
+        load_job(bad)
+    both = tmp_path / "both.toml"
+    both.write_text(text.replace('robot = "ur5"', 'robot = "ur5"\nurdf = "arm.urdf"'))
+    with pytest.raises(InputError, match=r"both.toml: plant.urdf: give exactly one of"):
+        load_job(both)
     job = _joint_job(tmp_path, "[[0.0, -1.2, 2.9, -1.9, -1.5708, 0.0], "
                                "[0.0, -1.2, 3.3, -1.9, -1.5708, 0.0]]")  # the elbow's is pi
     done = subprocess.run([sys.executable, "-m", "lqtrack.cli", "check", str(job)],

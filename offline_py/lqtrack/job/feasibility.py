@@ -665,6 +665,10 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
     from lqtrack.run.pipeline import build_reference, source_for, tables_for
 
     reference = build_reference(job)
+    if job.plant["kind"] == "urdf":  # the path's inverse kinematics, refused naming its time
+        from lqtrack.job.urdf_job import start_pose
+
+        start_pose(job, reference)
     refs = [reference if rj is job else build_reference(rj) for rj in rjobs]
     lines = [m for r, rj, c, rf, rep in zip(runs, rjobs, counts, refs, reports, strict=True)
              if c is None and (m := check_size(rj, r, rf.N, rf.J, dtype, rep))]

@@ -262,6 +262,9 @@ def truth_keys(kind: str) -> Schema:
 
 def parse_truth(path: Path, raw: Any, kind: str) -> dict[str, Any]:
     """The given [truth] keys, checked; {} when the section is absent."""
+    if kind == "urdf":  # the emulated arm is the job's own URDF: no second machine to describe
+        raise InputError(f"{path}: [truth]: not for plant.kind = \"urdf\" (the emulated arm is "
+                         "the URDF's; give the other arm its own URDF job)")
     body = _section(path, "truth", raw, truth_keys(kind))
     out = {k: v for k, v in body.items() if k in raw}
     if "zeta_2" in out and "omega_2" not in out:

@@ -5,6 +5,7 @@ parameters, and the arm's lines of PLANT.toml and of the plant-model text."""
 
 from __future__ import annotations
 
+import hashlib
 import math
 from typing import Any
 
@@ -14,6 +15,7 @@ from lqtrack.errors import InputError
 
 PLANES = {"xy": (0, 1), "xz": (0, 2), "yz": (1, 2)}
 _ARMS: dict[tuple[str, str], Any] = {}
+_STARTS: dict[tuple[str, str, str], np.ndarray] = {}
 
 
 def arm_of(job: Any) -> Any:
@@ -47,9 +49,16 @@ def start_pose(job: Any, reference: Any) -> np.ndarray:
     inverse kinematics of the whole path from plant.q0 (task space), which refuses -- naming
     the time and the joint -- a path that leaves the workspace, passes a joint limit or comes
     near a singularity."""
-    arm = arm_of(job)
     r = np.asarray(reference.r, float).reshape(reference.N, -1)
     t = reference.t0 + np.arange(reference.N) * reference.T
+    key = (str(job.path), job.hash, hashlib.sha256(r.tobytes() + t.tobytes()).hexdigest())
+    if key not in _STARTS:  # solved once per job and reference (check, then the tables)
+        _STARTS[key] = _solve_start(job, r, t)
+    return _STARTS[key].copy()
+
+
+def _solve_start(job: Any, r: np.ndarray, t: np.ndarray) -> np.ndarray:
+    arm = arm_of(job)
     rows = task_rows(job, r.shape[1])
     where = f"{job.path}: [reference]"
     if rows is None:
