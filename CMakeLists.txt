@@ -33,8 +33,9 @@ if(LQTRACK_WERROR)
   list(APPEND LQTRACK_WARNINGS -Werror)
 endif()
 if(LQTRACK_SANITIZE)
+  # -g1: line tables for the sanitizers' stack traces, a quarter less compile time than -g
   add_compile_options(-fsanitize=address,undefined -fno-sanitize-recover=all -fno-omit-frame-pointer
-                      -O1 -g)
+                      -O1 -g1)
   add_link_options(-fsanitize=address,undefined)
 endif()
 

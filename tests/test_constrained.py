@@ -171,14 +171,15 @@ def test_design_generate_run(tmp_path: Path):
         assert p.returncode == 0, p.stderr
     tab = read_tables(out / "cons-lq.lqt")
     assert tab.law == "constrained" and tab.h is None
-    # lqtrack check's planned size is the file's (no h section in law 7)
+    # lqtrack check's planned size bounds the file's from above by at most the costs' digits
+    # and one alignment (no h section in law 7; the costs are known only once solved)
     from lqtrack.job import feasibility
     from lqtrack.job.jobs import load_job
 
     dj = load_job(designed)
     N, J = feasibility.sample_count(dj)
-    assert (out / "cons-lq.lqt").stat().st_size == feasibility.planned_bytes(
-        dj, dj.run("lq"), N, J)
+    size = (out / "cons-lq.lqt").stat().st_size
+    assert size <= feasibility.planned_bytes(dj, dj.run("lq"), N, J) <= size + 128
     assert np.abs(tab.u_opt).max() <= 0.95
     log = read_log(out / "cons-lq.log.csv")
     n = min(tab.N, log["y0"].size)

@@ -118,6 +118,7 @@ struct Case {
   const char* table;  // the fixture file
   std::string toml;
   std::int64_t fault_tick = -1;  // where the injected fault must latch (-1: not checked)
+  std::int64_t ticks = 0;        // the run's length where not the common one (0)
 };
 
 std::string fixture(const char* name) {
@@ -212,6 +213,7 @@ std::string urdf_plant_toml(int axes) {
 }
 
 void urdf_model_case() {
+  constexpr int kEvaluations = 2000;  // every branch each time; more only costs sanitizer time
   const lqtrack::UrdfModel m = urdf_chain();
   lqtrack::UrdfPlantParams pp;
   pp.model = m;
@@ -234,7 +236,7 @@ void urdf_model_case() {
   lqtrack::UrdfJac J;
   double sum = 0.0;
   const long before = g_allocs.load();
-  for (int k = 0; k < 20000; ++k) {
+  for (int k = 0; k < kEvaluations; ++k) {
     for (int i = 0; i < 7; ++i) q[i] = 0.3 * std::sin(0.001 * k * (i + 1)), qd[i] = std::cos(0.002 * k * (i + 1));
     lqtrack::urdf_pose(m, q, pose);
     lqtrack::urdf_inertia(m, pose, M);
@@ -254,9 +256,10 @@ void urdf_model_case() {
   sum += plant.energy();
   const long after = g_allocs.load();
   char what[160];
-  std::snprintf(what, sizeof what, "urdf model: %ld heap allocations or frees in 20000 evaluations", after - before);
+  std::snprintf(what, sizeof what, "urdf model: %ld heap allocations or frees in %d evaluations", after - before,
+                kEvaluations);
   if (check(after == before && std::isfinite(sum), what)) {
-    std::printf("%-28s %7d evaluations, 0 allocations\n", "urdf_model_7_joints", 20000);
+    std::printf("%-28s %7d evaluations, 0 allocations\n", "urdf_model_7_joints", kEvaluations);
   }
 }
 
@@ -402,10 +405,11 @@ int main() {
                    "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
   // Law 10 (computed torque on the URDF chain, 1 kHz RK4 plant) through the controller: task space
   // (3 axes, the null-space term on the 4 free joints) and joint space (7 axes, the wave).
-  cases.push_back({"urdf_task_space_7_joints", "no_alloc_urdf_task.lqt", urdf_plant_toml(3)});
-  cases.push_back({"urdf_joint_space_7_joints", "no_alloc_urdf_joint.lqt", urdf_plant_toml(7)});
+  // (1000 ticks: each is 10 RK4 sub-steps of the 7-joint dynamics, slow under the sanitizers)
+  cases.push_back({"urdf_task_space_7_joints", "no_alloc_urdf_task.lqt", urdf_plant_toml(3), -1, 1000});
+  cases.push_back({"urdf_joint_space_7_joints", "no_alloc_urdf_joint.lqt", urdf_plant_toml(7), -1, 1000});
   urdf_model_case();
-  for (const Case& c : cases) run_case(c, dir, ticks);
+  for (const Case& c : cases) run_case(c, dir, c.ticks > 0 ? c.ticks : ticks);
   for (const auto& [c, path] : streamed) run_case(c, dir, ticks, path);
   const std::string cmd = "rm -rf " + dir;
   check(std::system(cmd.c_str()) == 0, "the temporary directory is removed");

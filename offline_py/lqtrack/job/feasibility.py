@@ -272,6 +272,16 @@ def _provenance(job: Job, run: RunSpec) -> dict[str, Any]:
         return provenance(job, run, Kp=Kp, Q=Q, P=P, S=S, method=run.method,
                           horizon=run.horizon, model=model)
     Q, P, S = weights(job, run)
+    cons = job.constrained or {}
+    if cons.get("run") == run.name:
+        # law 7 records its optimum's costs, known only once solved: the longest numbers in
+        # their place make the planned size an upper bound
+        longest, axes = -1.2345678901234567e-300, len(cons["u_max"])
+        return provenance(job, run, Q=Q, P=P, S=S, method="discrete", horizon=run.horizon,
+                          u_max=[float(v) for v in cons["u_max"]],
+                          constrained={"cost": [longest] * axes,
+                                       "cost_unconstrained": [longest] * axes,
+                                       "samples_at_limit": 2 ** 40, "windows": 2 ** 40})
     return provenance(job, run, Q=Q, P=P, S=S, method=run.method, horizon=run.horizon)
 
 

@@ -204,8 +204,8 @@ def measurable(log: RunLog, prefixes: tuple[str, ...] = ("t", "r", "ytrue", "u")
     k, c = min(bad)
     out = RunLog({name: col[:k] for name, col in log.items()})
     out.preamble, out.truncated, out.first_line = log.preamble, log.truncated, log.first_line
-    out.non_finite = (f"line {k + log.first_line}: column {c} is {log[c][k]!r}; the rows from "
-                      "there on are left out")
+    out.non_finite = (f"line {k + log.first_line}: column {c} is {float(log[c][k])!r}; the "
+                      "rows from there on are left out")
     return out
 
 
