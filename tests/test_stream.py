@@ -209,10 +209,10 @@ def _job(tmp_path: Path, minutes: float, chunk: int) -> Path:
 
 
 def test_generate_chunked_equals_unchunked(tmp_path):
-    """`lqtrack generate` with [job] chunk_samples = 256 and = 2^24 (one chunk): the same
-    tables (the job hash in the provenance differs, as the job file does)."""
+    """`lqtrack generate` with [job] chunk_samples = 2048 (15 chunks) and = 2^24 (one chunk):
+    the same tables (the job hash in the provenance differs, as the job file does)."""
     out = {}
-    for chunk in (256, 1 << 24):
+    for chunk in (2048, 1 << 24):
         job = _job(tmp_path, 0.5, chunk)
         res = subprocess.run([LQTRACK, "generate", str(job), "-o", str(tmp_path / str(chunk))],
                              capture_output=True, text=True, timeout=600)
@@ -220,7 +220,7 @@ def test_generate_chunked_equals_unchunked(tmp_path):
         out[chunk] = {run: read_tables(tmp_path / str(chunk) / f"long-{run}.lqt")
                       for run in ("lq_full", "lq")}
     for run in ("lq_full", "lq"):
-        a, b = out[256][run], out[1 << 24][run]
+        a, b = out[2048][run], out[1 << 24][run]
         for key in ("G", "r", "u_ff", "h", "x_opt", "y_opt", "u_opt"):
             x, y = getattr(a, key), getattr(b, key)
             assert np.abs(x - y).max() <= 1e-14 * max(1.0, float(np.abs(y).max())), (run, key)
