@@ -12,14 +12,12 @@ already listening (its start is not timed).
 from __future__ import annotations
 
 import argparse
-import statistics
-import subprocess
 import sys
 import tempfile
-import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+from bench_io_link import timed  # the same median of whole-command wall times
 from io_link_support import PlantProcess
 from lqtrack.demo import job_path
 from lqtrack.job.jobs import load_job
@@ -27,17 +25,6 @@ from lqtrack.run.pipeline import run
 from lqtrack.run.runner import find_controller
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def timed(cmd: list[str], repeats: int) -> float:
-    samples = []
-    for _ in range(repeats):
-        t0 = time.perf_counter()
-        proc = subprocess.run(cmd, capture_output=True, text=True)
-        samples.append(time.perf_counter() - t0)
-        if proc.returncode != 0:
-            raise SystemExit(proc.stderr)
-    return statistics.median(samples)
 
 
 def main() -> None:

@@ -238,12 +238,10 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
     never gets there), or None when the formula does not apply (the caller then iterates the
     exact step instead).
     """
-    N = pb.r.shape[0]
-    J, n, _ = pb.A.shape
+    N, J = pb.r.shape[0], pb.A.shape[0]
     Sig = pb.B @ np.linalg.solve(pb.P, tr(pb.B))
     Ac = pb.A - Sig @ R_inf
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
-    scale = np.abs(R_inf).max(axis=(1, 2))
     alpha = float(np.linalg.eigvals(Ac).real.max())
     if not alpha < 0.0:
         return None
@@ -252,7 +250,23 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
         W_inf = np.array([solve_continuous_lyapunov(Ac[j], -Sig[j]) for j in range(J)])
     Phi = expm(Ac * pb.T)
     L = min(N - 1, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * alpha * pb.T))) + 16)
-    eye = np.eye(n)
+    out = terminal_correction(Phi, W_inf, X0, R_inf, L, N - 1)
+    if out is None:
+        return None
+    R, i_conv = out
+    R[0] = tr(pb.D) @ pb.S @ pb.D  # (16) exactly
+    return R, i_conv
+
+
+def terminal_correction(Phi: np.ndarray, W_inf: np.ndarray, X0: np.ndarray, R_inf: np.ndarray,
+                        L: int, L_max: int) -> tuple[np.ndarray, np.ndarray] | None:
+    """R_inf + X_i, X_i = (Phi^T)^i X0 (I + W_i X0)^-1 Phi^i, W_i = W_inf - Phi^i W_inf (Phi^T)^i,
+    for i = 0..L, the window L doubled (up to L_max) until every axis has converged within it:
+    the closed form of the continuous (15)-(16) and of the discrete Riccati difference equation
+    alike. Returns (R (L+1, J, n, n), i_conv (J,), -1 where an axis never converges), or None
+    where the formula breaks down (a singular I + W X0, a non-finite R)."""
+    scale = np.abs(R_inf).max(axis=(1, 2))
+    eye = np.eye(Phi.shape[-1])
     while True:
         E = _powers(Phi, L)
         W = W_inf - E @ W_inf @ tr(E)
@@ -265,14 +279,12 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
         small = np.abs(X).max(axis=(2, 3)) <= _CONVERGED * scale  # (L+1, J)
         # first i from which every later sample has converged, per axis
         last_big = np.where(~small, np.arange(L + 1)[:, None], -1).max(axis=0)
-        if np.all(last_big < L) or L == N - 1:
+        if np.all(last_big < L) or L == L_max:
             break
-        L = min(N - 1, 2 * L)
+        L = min(L_max, 2 * L)
     if not np.all(np.isfinite(R)):
         return None
-    i_conv = np.where(last_big < L, last_big + 1, -1)
-    R[0] = tr(pb.D) @ pb.S @ pb.D  # (16) exactly
-    return R, i_conv
+    return R, np.where(last_big < L, last_big + 1, -1)
 
 
 def riccati_finite(pb: Problem, R_inf: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:

@@ -21,7 +21,7 @@ from scipy.linalg import expm, solve_discrete_are
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, steady_state_solvable
 from lqtrack.solution import doubling, scan
-from lqtrack.solution.continuous import Problem, mv, tr
+from lqtrack.solution.continuous import Problem, mv, terminal_correction, tr
 
 _CONVERGED = 1e-13
 
@@ -179,10 +179,7 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
     Returns (R (L+1, J, n, n), i_conv (J,): from i_conv on, the axis is within _CONVERGED of
     R_inf, -1 if never), or None where it does not apply (the caller then sweeps).
     """
-    from lqtrack.solution.continuous import _powers
-
-    N = pb.r.shape[0]
-    J, n, _ = Ad.shape
+    N, J = pb.r.shape[0], Ad.shape[0]
     G_inf, _ = gains(pb, Ad, Bd, R_inf)
     Ac = Ad + Bd @ G_inf
     W = pb.T * pb.P + tr(Bd) @ R_inf @ Bd
@@ -196,27 +193,13 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
 
         L_inf = np.array([solve_discrete_lyapunov(Ac[j], Sg[j]) for j in range(J)])
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
-    scale = np.abs(R_inf).max(axis=(1, 2))
     L = min(N, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * np.log(rho)))) + 16)
-    eye = np.eye(n)
-    while True:
-        E = _powers(Ac, L)  # Ac^0..Ac^L
-        Li = L_inf - E @ L_inf @ tr(E)
-        try:
-            Z = np.linalg.solve(eye + Li @ X0, E)
-        except np.linalg.LinAlgError:
-            return None
-        X = tr(E) @ X0 @ Z
-        R = R_inf + 0.5 * (X + tr(X))
-        small = np.abs(X).max(axis=(2, 3)) <= _CONVERGED * scale  # (L+1, J)
-        last_big = np.where(~small, np.arange(L + 1)[:, None], -1).max(axis=0)
-        if np.all(last_big < L) or L == N:
-            break
-        L = min(N, 2 * L)
-    if not np.all(np.isfinite(R)):
+    out = terminal_correction(Ac, L_inf, X0, R_inf, L, N)
+    if out is None:
         return None
+    R, i_conv = out
     R[0] = tr(pb.D) @ pb.S @ pb.D  # R_N exactly
-    return R, np.where(last_big < L, last_big + 1, -1)
+    return R, i_conv
 
 
 def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
