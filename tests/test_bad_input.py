@@ -9,8 +9,9 @@ files written into a fresh directory and asserts the guarantee of docs/reliabili
 - nothing new appeared in the case directory (no output file, no temporary file), and no file
   there changed.
 
-All cases of the module run concurrently in one fixture (each `lqtrack` start costs about a
-second of CPU, mostly imports), and the parametrized tests then check one outcome each.
+All cases of the module run concurrently in one fixture, and the parametrized tests then check
+one outcome each. An `lqtrack` start costs about a second of CPU (mostly imports), so after the
+first case of each command the `lqtrack` cases share two processes (tests/cli_batch.py).
 """
 
 from __future__ import annotations
@@ -633,18 +634,51 @@ def check_refused(o: Outcome) -> None:
     assert not new and not changed, f"{c.id}: left behind {new}, changed {changed}"
 
 
+def execute_batch(cases: list[Case], root: Path, name: str) -> list[Outcome]:
+    """The `lqtrack` cases in one Python process (tests/cli_batch.py): the same cli.main as the
+    installed executable, without a start-up per case."""
+    jobs, before = [], []
+    for c in cases:
+        d = root / c.id
+        argv = prepare(c, d)[1:]
+        before.append(snapshot(d))
+        jobs.append({"argv": argv, "cwd": str(d), "out": str(root / f"{c.id}.out"),
+                     "err": str(root / f"{c.id}.err")})
+    spec, res = root / f"{name}.json", root / f"{name}.status.json"
+    spec.write_text(json.dumps(jobs))
+    subprocess.run([sys.executable, str(Path(__file__).with_name("cli_batch.py")), str(spec),
+                    str(res)], check=True, timeout=TIMEOUT * 4, stdin=subprocess.DEVNULL)
+    status = json.loads(res.read_text())
+    read = lambda p: Path(p).read_text(errors="replace")  # noqa: E731
+    return [Outcome(c, root / c.id, rc, read(j["err"]), read(j["out"]), b, snapshot(root / c.id))
+            for c, j, rc, b in zip(cases, jobs, status, before, strict=True)]
+
+
 @pytest.fixture(scope="module")
 def outcomes(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, Outcome]:
-    """Run every selected case of this module at once, four processes at a time."""
+    """Run every selected case of this module at once. The first `lqtrack` case of each
+    command runs the installed executable; the other `lqtrack` cases run in two batch
+    processes (their outcomes equal an own process's: same main, own directory and
+    descriptors), beside the `lqtrack-controller` cases, four processes at a time."""
     wanted = {item.callspec.params["case"].id for item in request.session.items
               if getattr(item, "callspec", None) and isinstance(
                   item.callspec.params.get("case"), Case)}
     root = tmp_path_factory.mktemp("bad_input")
     todo = [c for c in CASES if c.id in wanted]
+    own, batched, seen = [], [], set()
+    for c in todo:
+        key = (c.tool, c.args[0])
+        (own if c.tool != "lqtrack" or key not in seen else batched).append(c)
+        seen.add(key)
+    halves = [batched[0::2], batched[1::2]]
     with ThreadPoolExecutor(max_workers=4) as pool:
-        done = pool.map(lambda c: execute(c, root / c.id), todo)
-        return {o.case.id: o for o in done}
+        batches = [pool.submit(execute_batch, h, root, f"batch{i}")
+                   for i, h in enumerate(halves) if h]
+        done = list(pool.map(lambda c: execute(c, root / c.id), own))
+        for b in batches:
+            done += b.result()
+    return {o.case.id: o for o in done}
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)
