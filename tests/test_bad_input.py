@@ -29,6 +29,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_batch import run_many
 from conftest import SANITIZER_ENV
 from lqtrack.tables import Tables, encode_tables
 from runtime_support import sawtooth_job
@@ -634,33 +635,25 @@ def check_refused(o: Outcome) -> None:
     assert not new and not changed, f"{c.id}: left behind {new}, changed {changed}"
 
 
-def execute_batch(cases: list[Case], root: Path, name: str) -> list[Outcome]:
-    """The `lqtrack` cases in one Python process (tests/cli_batch.py): the same cli.main as the
-    installed executable, without a start-up per case."""
-    jobs, before = [], []
+def execute_batch(cases: list[Case], root: Path) -> list[Outcome]:
+    """The `lqtrack` cases through cli_batch.run_many: the same cli.main as the installed
+    executable, without a start-up per case."""
+    commands, before = [], []
     for c in cases:
-        d = root / c.id
-        argv = prepare(c, d)[1:]
-        before.append(snapshot(d))
-        jobs.append({"argv": argv, "cwd": str(d), "out": str(root / f"{c.id}.out"),
-                     "err": str(root / f"{c.id}.err")})
-    spec, res = root / f"{name}.json", root / f"{name}.status.json"
-    spec.write_text(json.dumps(jobs))
-    subprocess.run([sys.executable, str(Path(__file__).with_name("cli_batch.py")), str(spec),
-                    str(res)], check=True, timeout=TIMEOUT * 4, stdin=subprocess.DEVNULL)
-    status = json.loads(res.read_text())
-    read = lambda p: Path(p).read_text(errors="replace")  # noqa: E731
-    return [Outcome(c, root / c.id, rc, read(j["err"]), read(j["out"]), b, snapshot(root / c.id))
-            for c, j, rc, b in zip(cases, jobs, status, before, strict=True)]
+        commands.append((prepare(c, root / c.id)[1:], root / c.id))
+        before.append(snapshot(root / c.id))
+    procs = run_many(commands, root / "batch")
+    return [Outcome(c, root / c.id, p.returncode, p.stderr, p.stdout, b, snapshot(root / c.id))
+            for c, p, b in zip(cases, procs, before, strict=True)]
 
 
 @pytest.fixture(scope="module")
 def outcomes(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFactory
              ) -> dict[str, Outcome]:
     """Run every selected case of this module at once. The first `lqtrack` case of each
-    command runs the installed executable; the other `lqtrack` cases run in two batch
-    processes (their outcomes equal an own process's: same main, own directory and
-    descriptors), beside the `lqtrack-controller` cases, four processes at a time."""
+    command runs the installed executable; the other `lqtrack` cases share two processes
+    (cli_batch.run_many: the same main, each case with its own directory and descriptors),
+    beside the `lqtrack-controller` cases."""
     wanted = {item.callspec.params["case"].id for item in request.session.items
               if getattr(item, "callspec", None) and isinstance(
                   item.callspec.params.get("case"), Case)}
@@ -671,14 +664,10 @@ def outcomes(request: pytest.FixtureRequest, tmp_path_factory: pytest.TempPathFa
         key = (c.tool, c.args[0])
         (own if c.tool != "lqtrack" or key not in seen else batched).append(c)
         seen.add(key)
-    halves = [batched[0::2], batched[1::2]]
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        batches = [pool.submit(execute_batch, h, root, f"batch{i}")
-                   for i, h in enumerate(halves) if h]
+    with ThreadPoolExecutor(max_workers=3) as pool:
+        batch = pool.submit(execute_batch, batched, root)
         done = list(pool.map(lambda c: execute(c, root / c.id), own))
-        for b in batches:
-            done += b.result()
-    return {o.case.id: o for o in done}
+    return {o.case.id: o for o in done + batch.result()}
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)

@@ -1,11 +1,12 @@
 """Messages a user can act on (issue 11, section E), through the installed `lqtrack` CLI.
 
-Each case writes a job (and a CSV) into a fresh directory, runs `lqtrack generate` on it as a
-subprocess and asserts: exit status 2; exactly one line on stderr, without a traceback and
-without a raw control character; the words that make it actionable (the suggestion, the
-delimiter found, the line and column); that the file name appears once (no repeated prefix);
-and that nothing appeared in the directory. Two more tests show that a UTF-8 BOM, in a job and
-in a CSV with CRLF lines, is accepted.
+Each case writes a job (and a CSV) into a fresh directory, runs `lqtrack generate` on it (the
+CLI's own main, the cases sharing two interpreters: cli_batch.run_many) and asserts: exit
+status 2; exactly one line on stderr, without a traceback and without a raw control
+character; the words that make it actionable (the suggestion, the delimiter found, the line
+and column); that the file name appears once (no repeated prefix); and that nothing appeared
+in the directory. Two more tests show that a UTF-8 BOM, in a job and in a CSV with CRLF
+lines, is accepted.
 """
 
 from __future__ import annotations
@@ -19,6 +20,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from cli_batch import run_many
 from lqtrack.tables import read_tables
 from runtime_support import sawtooth_job
 
@@ -146,24 +148,27 @@ class Outcome:
     after: set[str]
 
 
-def execute(case: Case, d: Path) -> Outcome:
-    d.mkdir(parents=True)
-    for name, data in case.files.items():
-        (d / name).write_bytes(data)
-    before = {str(p.relative_to(d)) for p in d.rglob("*")}
-    proc = subprocess.run([LQTRACK, "generate", str(d / "job.toml"), "-o", str(d / "out"),
-                           *case.extra], capture_output=True, text=True, errors="replace",
-                          timeout=TIMEOUT, cwd=d, stdin=subprocess.DEVNULL)
-    return Outcome(proc.returncode, proc.stderr.replace(str(d), "<dir>"), before,
-                   {str(p.relative_to(d)) for p in d.rglob("*")})
+def _listing(d: Path) -> set[str]:
+    return {str(p.relative_to(d)) for p in d.rglob("*")}
 
 
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, Outcome]:
+    """Every case's `lqtrack generate` through cli_batch.run_many (lqtrack's own main, one
+    start-up per worker), each in its own directory."""
     root = tmp_path_factory.mktemp("messages")
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(zip((c.id for c in CASES),
-                        pool.map(lambda c: execute(c, root / c.id), CASES), strict=True))
+    commands, before = [], []
+    for c in CASES:
+        d = root / c.id
+        d.mkdir(parents=True)
+        for name, data in c.files.items():
+            (d / name).write_bytes(data)
+        before.append(_listing(d))
+        commands.append((["generate", str(d / "job.toml"), "-o", str(d / "out"), *c.extra], d))
+    procs = run_many(commands, root / "batch")
+    return {c.id: Outcome(p.returncode, p.stderr.replace(str(root / c.id), "<dir>"), b,
+                          _listing(root / c.id))
+            for c, p, b in zip(CASES, procs, before, strict=True)}
 
 
 @pytest.mark.parametrize("case", CASES, ids=lambda c: c.id)

@@ -2,19 +2,19 @@
 
 Each case is one edit of a valid job; `lqtrack generate` must exit 2 with exactly one line on
 stderr naming the key, no traceback, and create nothing (its output directory stays absent).
-The cases run concurrently in one fixture; a refusal costs one interpreter start, as the
-numbers are checked before scipy is imported.
+The cases run in one fixture, sharing two interpreters (cli_batch.run_many); the base job
+runs the installed executable.
 """
 
 from __future__ import annotations
 
 import subprocess
 import sys
-from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
 
+from cli_batch import run_many
 from runtime_support import sawtooth_job
 
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
@@ -83,20 +83,27 @@ CASES: dict[str, tuple[str, tuple[str, ...], tuple[str, ...]]] = {
 }
 
 
-def _run(case_dir: Path, text: str) -> subprocess.CompletedProcess:
+GENERATE = ["generate", "job.toml", "-o", "out"]
+
+
+def _write(case_dir: Path, text: str) -> Path:
     case_dir.mkdir()
     (case_dir / "job.toml").write_text(text, encoding="utf-8")
-    return subprocess.run([LQTRACK, "generate", "job.toml", "-o", "out"], cwd=case_dir,
-                          capture_output=True, text=True, timeout=120)
+    return case_dir
+
+
+def _run(case_dir: Path, text: str) -> subprocess.CompletedProcess:
+    return subprocess.run([LQTRACK, *GENERATE], cwd=_write(case_dir, text), capture_output=True,
+                          text=True, timeout=120)
 
 
 @pytest.fixture(scope="module")
 def outcomes(tmp_path_factory: pytest.TempPathFactory) -> dict[str, tuple[Path, object]]:
+    """Every case through cli_batch.run_many (lqtrack's own main, one start-up per worker)."""
     root = tmp_path_factory.mktemp("numbers")
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        futures = {name: pool.submit(_run, root / name, text)
-                   for name, (text, _, _) in CASES.items()}
-        return {name: (root / name, f.result()) for name, f in futures.items()}
+    dirs = {name: _write(root / name, text) for name, (text, _, _) in CASES.items()}
+    procs = run_many([(GENERATE, d) for d in dirs.values()], root / "batch")
+    return {name: (d, p) for (name, d), p in zip(dirs.items(), procs, strict=True)}
 
 
 def test_base_job_is_accepted(tmp_path):

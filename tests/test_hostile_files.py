@@ -23,6 +23,8 @@ from pathlib import Path
 
 import pytest
 
+from cli_batch import run_many
+
 LQTRACK = str(Path(sys.executable).parent / "lqtrack")
 QUICK = 90  # s: a refusal that hangs fails here (each is a second or two of CPU: imports)
 
@@ -150,25 +152,25 @@ OUTPUT_CASES = [
 ]
 
 
-def execute(case: Case, base: Path, root: Path) -> tuple[subprocess.CompletedProcess, dict,
-                                                         dict, Path]:
-    d = root / f"c{OUTPUT_CASES.index(case)}"  # short: a socket's path has at most 107 bytes
-    d.mkdir()
-    shutil.copy(base / "job.toml", d / "job.toml")
-    shutil.copytree(base / "in", d / "in")
-    (d / "out").mkdir()
-    KINDS[case.kind][0](d / case.target)
-    before = snapshot(d)
-    p = lqtrack(*case.args, cwd=d)
-    return p, before, snapshot(d), d
-
-
 @pytest.fixture(scope="module")
 def output_outcomes(base: Path, tmp_path_factory: pytest.TempPathFactory) -> dict:
+    """Every output case through cli_batch.run_many (lqtrack's own main, each case with its
+    own directory and descriptors, the cases sharing two interpreters)."""
     root = tmp_path_factory.mktemp("hostile_out")
-    with ThreadPoolExecutor(max_workers=4) as pool:
-        return dict(zip((c.id for c in OUTPUT_CASES),
-                        pool.map(lambda c: execute(c, base, root), OUTPUT_CASES), strict=True))
+    dirs, before = [], []
+    for i, case in enumerate(OUTPUT_CASES):
+        d = root / f"c{i}"  # short: a socket's path has at most 107 bytes
+        d.mkdir()
+        shutil.copy(base / "job.toml", d / "job.toml")
+        shutil.copytree(base / "in", d / "in")
+        (d / "out").mkdir()
+        KINDS[case.kind][0](d / case.target)
+        dirs.append(d)
+        before.append(snapshot(d))
+    procs = run_many([(list(c.args), d) for c, d in zip(OUTPUT_CASES, dirs, strict=True)],
+                     root / "batch", timeout=QUICK)
+    return {c.id: (p, b, snapshot(d), d)
+            for c, p, b, d in zip(OUTPUT_CASES, procs, before, dirs, strict=True)}
 
 
 def one_line(p: subprocess.CompletedProcess) -> str:
