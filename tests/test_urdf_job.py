@@ -14,6 +14,7 @@ import pytest
 
 from lqtrack.errors import InputError, TableError
 from lqtrack.tables import SECTION_IDS, Tables, decode_table_file, encode_tables, replace, reseal
+from urdf_support import within_optimum_bound as _within_optimum_bound
 
 
 def _chain(nv: int) -> np.ndarray:
@@ -368,22 +369,6 @@ def test_ur5_against_mujoco_is_the_emulated_run_to_integration_roundoff(tmp_path
 # Jobs: [plant] kind = "urdf" through `lqtrack run` (examples/ur5.toml)
 
 ROOT_DIR = Path(__file__).resolve().parents[1]
-
-
-def _within_optimum_bound(out_dir, name: str) -> tuple[float, float]:
-    """The compiled run's largest |y - y*| over the log (y the true frame position or joint
-    angles, y* the table's predicted optimum) and the bound 0.5 omega T max|r - y*|."""
-    from lqtrack.run.runner import read_log
-    from lqtrack.tables import read_tables
-
-    t = read_tables(out_dir / f"{name}.lqt")
-    log = read_log(out_dir / f"{name}.log.csv")
-    n, J = len(log["tick"]), t.J
-    y = np.stack([log[f"ytrue{j}"] for j in range(J)], -1)
-    yo, r = t.y_opt[:n, :, 0], t.r[:n, :, 0]
-    w = (1.0e4 / 1.0) ** 0.25
-    return (float(np.linalg.norm(y - yo, axis=1).max()),
-            0.5 * w * t.T * float(np.linalg.norm(r - yo, axis=1).max()))
 
 
 def test_ur5_demo_runs_end_to_end_within_the_optimum_bound(tmp_path):

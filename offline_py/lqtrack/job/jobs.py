@@ -224,7 +224,7 @@ PLANT_KEYS: dict[str, Schema] = {
         "urdf": (_str(), None), "robot": (_str(("ur5", "panda")), None),
         "frame": (_str(), None), "locked": (_names, None),
         "q0": (_numbers, None),  # rad (m): the pose the inverse kinematics starts from
-        "plane": (_str(("xy", "xz", "yz")), "xz"),  # the base plane a 2-axis path lies in
+        "plane": (_str(("xy", "xz", "yz")), None),  # the base plane of a 2-axis path ("xz")
         "manipulability_min": (_POS, 1e-3),
         "null_kp": (_NONNEG, None), "null_kd": (_NONNEG, None),  # the null-space term
         "coulomb_velocity": (_POS, None),

@@ -1,5 +1,6 @@
 """A job's [plant] kind = "urdf" (docs/job-format.md): the arm read from its URDF, the space the
-law runs in (one axis per joint, or the frame's position in a coordinate plane of the base),
+law runs in (one axis per joint, the frame's position in a coordinate plane of the base, or
+its full position x, y, z in the base),
 the start pose and the off-line inverse kinematics of the whole reference, the law 10
 parameters, and the arm's lines of PLANT.toml and of the plant-model text."""
 
@@ -33,15 +34,30 @@ def arm_of(job: Any) -> Any:
 
 def task_rows(job: Any, J: int) -> tuple[int, ...] | None:
     """The frame-origin components the axes are (task space), None for joint space: one axis
-    per joint is joint space, two axes are the plane's coordinates."""
+    per joint is joint space, two axes are the coordinates of plant.plane (default "xz"), three
+    the frame's full position (x, y, z), where a plane key would contradict the axes."""
     nv = arm_of(job).nv
+    plane = job.plant["plane"]
     if J == nv:
         return None
+    if J == 3 and nv > 3:
+        if plane is not None:
+            raise InputError(f"{job.path}: plant.plane = {plane!r}: a reference of 3 axes is the "
+                             f"frame's full position (x, y, z) in the base, with no plane; remove "
+                             f"plant.plane or give 2 axes")
+        return (0, 1, 2)
     if J != 2:
         raise InputError(f"{job.path}: [reference]: {J} axes on a {nv}-joint arm, expected "
-                         f"{nv} (one per joint) or 2 (the frame in plant.plane = "
-                         f"{job.plant['plane']!r})")
-    return PLANES[job.plant["plane"]]
+                         f"{nv} (one per joint), 2 (the frame in plant.plane = "
+                         f"{plane or 'xz'!r})" + (" or 3 (its x, y, z)" if nv > 3 else ""))
+    return PLANES[plane or "xz"]
+
+
+def coordinate_names(job: Any, J: int) -> list[str]:
+    """The names of the axes' coordinates: "x", "y", "z" of the frame in the base for task
+    space (a plane's two letters for 2 axes), the URDF's joint names for joint space."""
+    rows = task_rows(job, J)
+    return arm_of(job).joint_names[:J] if rows is None else ["xyz"[i] for i in rows]
 
 
 def start_pose(job: Any, reference: Any) -> np.ndarray:

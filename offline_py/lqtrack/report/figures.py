@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from lqtrack.job.jobs import Job, RunSpec
+from lqtrack.report.axes import axis_labels
 from lqtrack.run.pipeline import arm_initial_q
 
 
@@ -151,7 +152,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
     from lqtrack.report.summary import motion_start
 
     arm = job.plant["kind"] == "two_link_arm"
-    names = axis_names(J)
+    names = axis_labels(job, J)
     t_move = motion_start(reference)
     figs = []
     if arm:
@@ -180,7 +181,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
         dist = v.path.distance(y)
         planes = [(0, 1)] + ([(0, 2)] if J >= 3 else [])
         for a, b in planes:
-            suffix = "-xy" if (a, b) == (0, 1) else f"-{names[a]}{names[b]}"
+            suffix = "-xy" if (a, b) == (0, 1) else f"-{axis_names(J)[a]}{axis_names(J)[b]}"
             proj = f" (projection on {names[a]}-{names[b]})" if J >= 3 else ""
             figs.append(plots.xy_tracked(
                 out / f"{base}{suffix}.png", r[:, [a, b]], y[:, [a, b]], t,
@@ -291,7 +292,7 @@ def job_figures(job: Job, reference: Any, views: Sequence[RunView], out: Path) -
         corner = path.corners[k].point[:2]
         dev = max(v.metrics["contour_error"]["corners"][k]["deviation"] or 0.0 for v in views)
         zoom = _zoom(r[:, :2], dev)
-    names = axis_names(reference.J)
+    names = axis_labels(job, reference.J)
     proj = f" (projection on {names[0]}-{names[1]})" if reference.J >= 3 else ""
     return [*figs, plots.xy_compare(
         out / f"{job.name}-compare-xy.png",
