@@ -137,7 +137,7 @@ def test_corner_contour_error_is_the_optimum_s(ur5_3d):
     """At the 90° corner (in the plane normal to (-0.6, -0.64, 0.48), no coordinate plane) the
     report's 3-D contour error is the closed-form optimum's distance to the path there, within
     the bound above (the distance to a fixed path moves by no more than the frame does); the
-    tables' own prediction (metrics' predicted.corner_contour) likewise."""
+    tables' own prediction (metrics' predicted.corner_contour) is the closed form's."""
     ref = ur5_3d["job"]["reference"]
     W = np.array(ref["waypoints"], float)
     d1, d2 = W[1] - W[0], W[2] - W[1]
@@ -154,7 +154,9 @@ def test_corner_contour_error_is_the_optimum_s(ur5_3d):
     np.testing.assert_allclose(corner["point"], W[1], atol=1e-12)
     _, tol = within_optimum_bound(ur5_3d["run"], "ur5_3d-lq")
     assert abs(corner["deviation"] - predicted) < tol, (corner["deviation"], predicted, tol)
-    assert abs(ur5_3d["m"]["predicted"]["corner_contour"][0] - predicted) < tol
+    # The tables' optimum starts at rest at t = 0, where the closed form's (an infinite past)
+    # is off by |dv| h(0.5 s) = 0.12 mm; the difference decays as e^(-a t): 2e-8 m at the corner.
+    assert abs(ur5_3d["m"]["predicted"]["corner_contour"][0] - predicted) < 1e-6
 
 
 def test_path_figures_are_projections_labelled_x_y_z(ur5_3d):
