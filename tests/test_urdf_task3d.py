@@ -192,6 +192,16 @@ def test_a_plane_key_with_three_axes_exits_2(tmp_path, capsys):
                         r"3 axes is the frame's full position \(x, y, z\) .*", line), line
 
 
+def test_another_axis_count_exits_2_listing_the_choices(tmp_path, capsys):
+    """4 axes on the 6-joint UR5 are neither joint nor task space: the line lists both."""
+    _ur5()
+    text = re.sub(r"(\[0\.\d+, 0\.\d+, 0\.\d+)\]", r"\1, 0.0]", EXAMPLE.read_text())
+    assert len(tomllib.loads(text)["reference"]["waypoints"][0]) == 4
+    line = _check(tmp_path, capsys, text)
+    assert line.endswith("j.toml: [reference]: 4 axes on a 6-joint arm, expected 6 (one per "
+                         "joint) or 2 (the frame in plant.plane = 'xz') or 3 (its x, y, z)"), line
+
+
 def test_an_unreachable_point_exits_2_naming_the_time(tmp_path, capsys):
     """A last leg to x = 1.3 m leaves the UR5's reach: refused at the first sample the inverse
     kinematics cannot reach, a time on that leg no later than where the path leaves the ball

@@ -47,9 +47,10 @@ def task_rows(job: Any, J: int) -> tuple[int, ...] | None:
                              f"plant.plane or give 2 axes")
         return (0, 1, 2)
     if J != 2:
+        task = [f"2 (the frame in plant.plane = {plane or 'xz'!r})"] * (nv > 2)
+        task += ["3 (its x, y, z)"] * (nv > 3)
         raise InputError(f"{job.path}: [reference]: {J} axes on a {nv}-joint arm, expected "
-                         f"{nv} (one per joint), 2 (the frame in plant.plane = "
-                         f"{plane or 'xz'!r})" + (" or 3 (its x, y, z)" if nv > 3 else ""))
+                         + " or ".join([f"{nv} (one per joint)", *task]))
     return PLANES[plane or "xz"]
 
 
