@@ -134,29 +134,35 @@ def test_each_axis_stays_within_the_optimum_bound_away_from_corners(ur5_3d):
 
 
 def test_corner_contour_error_is_the_optimum_s(ur5_3d):
-    """At the 90° corner (in the plane normal to (-0.6, -0.64, 0.48), no coordinate plane) the
-    report's 3-D contour error is the closed-form optimum's distance to the path there, within
-    the bound above (the distance to a fixed path moves by no more than the frame does); the
-    tables' own prediction (metrics' predicted.corner_contour) is the closed form's."""
+    """At each corner (the 90° one in the plane normal to (-0.6, -0.64, 0.48), no coordinate
+    plane; then 119°) the report's 3-D contour error is the closed-form optimum's distance to
+    the path there, within the bound above (the distance to a fixed path moves by no more than
+    the frame does); the tables' own prediction (metrics' predicted.corner_contour) is the
+    closed form's."""
     ref = ur5_3d["job"]["reference"]
     W = np.array(ref["waypoints"], float)
-    d1, d2 = W[1] - W[0], W[2] - W[1]
-    normal = np.cross(d1, d2) / np.linalg.norm(np.cross(d1, d2))
+    d = np.diff(W, axis=0)
+    normal = np.cross(d[0], d[1]) / np.linalg.norm(np.cross(d[0], d[1]))
     assert np.abs(normal).min() > 0.4  # not in a coordinate plane
-    assert math.degrees(math.acos(d1 @ d2 / np.linalg.norm(d1) / np.linalg.norm(d2))) == (
-        pytest.approx(90.0))
-    T = 0.01
-    tc = ref["t_start"] + np.linalg.norm(d1) / ref["speed"]
-    t = np.arange(round((tc - 0.25) / T), round((tc + 0.25) / T) + 1) * T
-    predicted = float(_distance(_optimum(t, ref), W).max())
-    corner = ur5_3d["m"]["contour_error"]["corners"][0]
-    assert corner["turn"] == pytest.approx(90.0) and corner["t"] == pytest.approx(tc)
-    np.testing.assert_allclose(corner["point"], W[1], atol=1e-12)
+    L = np.linalg.norm(d, axis=1)
+    turns = [math.degrees(math.acos(d[i] @ d[i + 1] / L[i] / L[i + 1])) for i in (0, 1)]
+    assert turns[0] == pytest.approx(90.0)
     _, tol = within_optimum_bound(ur5_3d["run"], "ur5_3d-lq")
-    assert abs(corner["deviation"] - predicted) < tol, (corner["deviation"], predicted, tol)
-    # The tables' optimum starts at rest at t = 0, where the closed form's (an infinite past)
-    # is off by |dv| h(0.5 s) = 0.12 mm; the difference decays as e^(-a t): 2e-8 m at the corner.
-    assert abs(ur5_3d["m"]["predicted"]["corner_contour"][0] - predicted) < 1e-6
+    T = 0.01
+    corners = ur5_3d["m"]["contour_error"]["corners"]
+    assert len(corners) == 2
+    for i, corner in enumerate(corners):
+        tc = ref["t_start"] + L[: i + 1].sum() / ref["speed"]
+        # the report's window: half-way to the neighbouring corner or end, >= 0.25 s each side
+        t = np.arange(round((tc - 0.25) / T), round((tc + 0.25) / T) + 1) * T
+        predicted = float(_distance(_optimum(t, ref), W).max())
+        assert corner["turn"] == pytest.approx(turns[i]) and corner["t"] == pytest.approx(tc)
+        np.testing.assert_allclose(corner["point"], W[i + 1], atol=1e-12)
+        assert abs(corner["deviation"] - predicted) < tol, (i, corner["deviation"], predicted)
+        # The tables' optimum starts at rest at t = 0, where the closed form's (an infinite
+        # past) is off by |dv| h(0.5 s) = 0.12 mm; the difference decays as e^(-a t): 2e-8 m at
+        # the first corner.
+        assert abs(ur5_3d["m"]["predicted"]["corner_contour"][i] - predicted) < 1e-6
 
 
 def test_path_figures_are_projections_labelled_x_y_z(ur5_3d):
