@@ -1,7 +1,7 @@
 """The paper's two experiments end to end, into one folder (`lqtrack demo`): the job files
 examples/tr400.toml and examples/arm.toml (installed into the package as lqtrack/examples/),
 their tables, the controller runs, the metrics and the figures; `lqtrack demo ur5` the §5 path
-on a UR5 (examples/ur5.toml)."""
+on a UR5 (examples/ur5.toml), against the emulator and against MuJoCo (lqtrack.demo_mujoco)."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ from importlib import resources
 from pathlib import Path
 from typing import Any
 
+from lqtrack.job.jobs import Job
 from lqtrack.report.summary import report
 from lqtrack.run.pipeline import load_job, run
 
@@ -48,6 +49,10 @@ def run_demo(experiment: str, out: Path) -> dict[str, Any]:
         doc = study(load_job(job_path("tr400_estimator")), out)
         doc["files"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
         return doc
+    if experiment in ARMS:
+        doc = arm_demo(load_job(job_path(experiment)), out)
+        doc["files"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+        return doc
     names = EXPERIMENTS if experiment == "all" else (experiment,)
     logs = []
     mismatch = None
@@ -63,4 +68,18 @@ def run_demo(experiment: str, out: Path) -> dict[str, Any]:
     if mismatch is not None:
         doc["mismatch"] = mismatch["limits"]
     doc["files"] = sorted(p.name for p in out.iterdir() if not p.name.startswith("."))
+    return doc
+
+
+def arm_demo(job: Job, out: Path) -> dict[str, Any]:
+    """A URDF arm's job (examples/ur5.toml) generated, run on the emulator and reported, then
+    its tables run against MuJoCo when it is installed (lqtrack.demo_mujoco): the metrics
+    document with "mujoco", the comparison, or {"skipped": why}."""
+    from lqtrack import demo_mujoco
+
+    ran = run(job, out)
+    doc = report(list(ran.values()), out)
+    missing = demo_mujoco.mujoco_missing()
+    doc["mujoco"] = ({"skipped": missing} if missing else
+                     demo_mujoco.against_mujoco(job, ran, doc, out))
     return doc

@@ -24,9 +24,20 @@ def run(args: argparse.Namespace) -> int:
         print(f"{len(doc['files'])} files in {args.output}: the study's metrics (*.json) and "
               "figures (*.png)")
         return 0
-    print(format_table(list(doc["runs"].values())))
+    mj = doc.get("mujoco")
+    if mj is not None and "skipped" not in mj:
+        from lqtrack.demo_mujoco import summary_lines, table_rows
+
+        print(format_table(table_rows(doc, mj)))
+        print("\n".join(summary_lines(mj)))
+    else:
+        print(format_table(list(doc["runs"].values())))
+        if mj is not None:
+            print(mj["skipped"])
     print(f"{len(doc['files'])} files in {args.output}: tables (*.lqt), logs (*.log.csv), "
-          "metrics.json, figures (*.png)")
+          "metrics.json, figures (*.png)" + ("; the run against MuJoCo in mujoco/, both "
+                                             "compared in README.md" if mj and "skipped" not in
+                                             mj else ""))
     return 0
 
 
@@ -49,8 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    choices=(*EXPERIMENTS, "all", "design", ESTIMATOR, *ARMS),
                    help="which experiment (default: all, the paper's two); design: the design "
                    "to a specification examples (docs/job-format.md, [design]); estimator: the "
-                   "1 kHz estimator's study; ur5: §5 on a UR5 (the arms extra) (none of these "
-                   "is part of all)")
+                   "1 kHz estimator's study; ur5: §5 on a UR5 (the arms extra), against the "
+                   "emulator and against MuJoCo (none of these is part of all)")
     p.add_argument("-o", "--output", metavar="DIR", default="lqtrack-demo",
                    help="output folder (default ./lqtrack-demo)")
     p.set_defaults(func=run)

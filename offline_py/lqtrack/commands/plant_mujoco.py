@@ -7,30 +7,57 @@ from __future__ import annotations
 import argparse
 import signal
 import sys
+from pathlib import Path
 
 import numpy as np
 
+from lqtrack.errors import InputError
 from lqtrack.plant.card import PlantFile, read_plant_file
 from lqtrack.plant.mujoco_plant import INTEGRATORS
 
 
 class _Arm:
-    """The MuJoCo arm with PLANT.toml's initial state and torque limits."""
+    """The MuJoCo arm with PLANT.toml's initial state and torque limits; with a state log, the
+    joint positions and velocities of every tick's sample, written when the session is over."""
 
-    def __init__(self, arm, pf: PlantFile):
+    def __init__(self, arm, pf: PlantFile, state_log: str | None = None):
         self.arm, self.pf = arm, pf
+        self.state_log = state_log
+        self.T = 0.0
+        self.rows: list[tuple[int, np.ndarray]] = []  # (periods stepped, q and q')
+        self.steps = 0
 
     def set_period(self, T: float) -> None:
         self.arm.set_period(T)
+        self.T = T
 
     def reset(self) -> None:
+        self.write_state_log()  # the session before this one
         self.arm.reset(self.pf.q0, self.pf.qd0)
+        self.steps = 0
 
     def step(self, u: np.ndarray) -> None:
         self.arm.step(np.clip(u, -self.pf.tau_max, self.pf.tau_max))
+        self.steps += 1
 
     def sense(self) -> np.ndarray:
-        return self.arm.sense()
+        s = self.arm.sense()
+        if self.state_log is not None:
+            self.rows.append((self.steps, s.copy()))
+        return s
+
+    def write_state_log(self) -> None:
+        """`t,q0..,qd0..` per sample, %.17g, written atomically (one file, the last session)."""
+        if self.state_log is None or not self.rows:
+            return
+        from lqtrack import files
+
+        n = len(self.rows[0][1]) // 2
+        head = ",".join(["t", *(f"q{i}" for i in range(n)), *(f"qd{i}" for i in range(n))])
+        lines = [head] + [",".join([f"{k * self.T:.17g}", *(f"{v:.17g}" for v in row)])
+                          for k, row in self.rows]
+        files.write_text(self.state_log, "\n".join(lines) + "\n", "state log")
+        self.rows = []
 
     def true_outputs(self) -> np.ndarray:
         return self.arm.true_outputs()
@@ -41,12 +68,15 @@ def serve(args: argparse.Namespace) -> int:
     from lqtrack.plant.mujoco_plant import MujocoArm, load_model, set_options
 
     pf = read_plant_file(args.plant)
+    if args.state_log is not None and not Path(args.state_log).resolve().parent.is_dir():
+        raise InputError(f"{args.state_log}: --state-log: no such directory to write it in")
     model = load_model(mjcf=args.mjcf, urdf=args.urdf)
     set_options(model, args.timestep, args.integrator)
     arm = MujocoArm(model, args.frame, joints=pf.outputs, truth=pf.truth)
     arm.set_period(1.0 / pf.rate_hz)  # refused here, before listening, if the steps misfit
     sock = bind(args.listen, args.allow_remote)
-    link = PlantLink(sock, _Arm(arm, pf), pf.card, outputs=pf.outputs, inputs=pf.inputs,
+    plant = _Arm(arm, pf, args.state_log)
+    link = PlantLink(sock, plant, pf.card, outputs=pf.outputs, inputs=pf.inputs,
                      dropout_limit=pf.dropout_limit, realtime=args.realtime)
     host, port = sock.getsockname()
     print(f"listening on udp://{host}:{port}", flush=True)
@@ -60,6 +90,7 @@ def serve(args: argparse.Namespace) -> int:
             signal.signal(s, h)
         sock.close()
         print(link.counters_line(), file=sys.stderr, flush=True)
+        plant.write_state_log()
     return 0
 
 
@@ -102,4 +133,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--realtime", action="store_true",
                    help="pace at real time by the plant's own monotonic clock (default: "
                    "lockstep)")
+    p.add_argument("--state-log", metavar="FILE",
+                   help="write MuJoCo's joint positions and velocities at every tick's sample "
+                   "as CSV (t,q0..,qd0..), once a session has ended (the last session's)")
     p.set_defaults(func=serve)

@@ -70,6 +70,20 @@ def axis_names(J: int) -> list[str]:
     return ["x", "y", "z"][:J] if J <= 3 else [f"axis {j}" for j in range(J)]
 
 
+def axis_labels(job: Job, J: int | None = None) -> list[str]:
+    """The names of the job's J axes wherever the report draws them: a URDF arm's task-space
+    coordinates are those of its plant.plane (an "xz" path: x, z), its joint-space axes the
+    joints q1..qn; any other job's x, y, z (axis j beyond three). A URDF job is in joint space
+    when it has one axis per joint: a task-space path needs plant.q0, one angle per joint."""
+    pl = job.plant
+    if pl["kind"] == "urdf":
+        q0 = pl.get("q0")
+        if J is not None and (q0 is None or J == len(q0)):
+            return [f"q{i + 1}" for i in range(J)]
+        return list(pl["plane"])
+    return axis_names(J if J is not None else 2)
+
+
 def sharp_corner(reference: Any) -> np.ndarray | None:
     """The first corner where the path turns (a velocity jump between two moving segments)."""
     from lqtrack.solution.baseline import blend_events
@@ -151,7 +165,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
     from lqtrack.report.summary import motion_start
 
     arm = job.plant["kind"] == "two_link_arm"
-    names = axis_names(J)
+    names = axis_labels(job, J)
     t_move = motion_start(reference)
     figs = []
     if arm:
@@ -291,7 +305,7 @@ def job_figures(job: Job, reference: Any, views: Sequence[RunView], out: Path) -
         corner = path.corners[k].point[:2]
         dev = max(v.metrics["contour_error"]["corners"][k]["deviation"] or 0.0 for v in views)
         zoom = _zoom(r[:, :2], dev)
-    names = axis_names(reference.J)
+    names = axis_labels(job, reference.J)
     proj = f" (projection on {names[0]}-{names[1]})" if reference.J >= 3 else ""
     return [*figs, plots.xy_compare(
         out / f"{job.name}-compare-xy.png",
