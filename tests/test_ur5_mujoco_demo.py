@@ -155,3 +155,37 @@ def test_axis_labels_come_from_plant_plane(demo):
     assert axis_labels(joint, 6) == ["q1", "q2", "q3", "q4", "q5", "q6"]
     arm = load_job(job_path("arm"))
     assert axis_labels(arm, 2) == ["x", "y"]
+
+
+def test_a_plant_that_fails_is_one_line_naming_it(demo, tmp_path):
+    from lqtrack.errors import RuntimeFault
+    from lqtrack.plant.mujoco_session import run_against_mujoco
+
+    out = demo["out"]
+    with pytest.raises(RuntimeFault) as exc:
+        run_against_mujoco(out / "ur5-lq.lqt", out / "ur5-lq.plant.toml", tmp_path / "x.csv",
+                           model=["--urdf", str(tmp_path / "absent.urdf")], frame="tool0",
+                           duration=1.0)
+    msg = str(exc.value)
+    assert "\n" not in msg
+    assert msg.startswith("lqtrack plant-mujoco exited with status 2 before listening: ")
+    assert "absent.urdf: --urdf: no such file" in msg
+    assert not (tmp_path / "x.csv").exists()
+
+
+def test_without_mujoco_the_demo_says_so_in_one_line(demo, monkeypatch, capsys):
+    import argparse
+
+    from lqtrack import demo_mujoco
+    from lqtrack.commands import demo as command
+
+    monkeypatch.setitem(__import__("sys").modules, "mujoco", None)  # import mujoco fails
+    line = demo_mujoco.mujoco_missing()
+    assert line is not None and "\n" not in line and "pip install mujoco" in line
+    doc = {**demo["doc"], "mujoco": {"skipped": line}, "files": []}
+    monkeypatch.setattr(command, "run_demo", lambda _e, _o: doc)
+    assert command.run(argparse.Namespace(experiment="ur5", output=str(demo["out"]))) == 0
+    printed = capsys.readouterr().out.splitlines()
+    assert line in printed
+    assert printed[0].startswith("run ") and any(p.startswith("ur5/lq ") for p in printed)
+    assert not any("on MuJoCo" in p for p in printed)

@@ -176,9 +176,11 @@ def readme(job: Job, doc: Mapping[str, Any], result: Mapping[str, Any]) -> str:
                      for name, r in result["runs"].items())
     return f"""# {job.name}: one table on two plants
 
-{job.description or job.name} ({job.path.name}). The tables were generated once and run by
-the compiled controller twice: against the {emu_label} in process, and in lockstep over
-UDP against MuJoCo's own model of the same URDF:
+{job.description or job.name} ({job.path.name}).
+
+The tables were generated once and run by the compiled controller twice: against the
+{emu_label} in process, and in lockstep over UDP against MuJoCo's own model of the
+same URDF:
 
     lqtrack plant-mujoco --plant PLANT.toml --urdf {Path(result['model']).name} \\
         --frame {result['frame']} --integrator {result['integrator']} \\

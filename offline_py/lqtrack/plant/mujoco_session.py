@@ -62,9 +62,9 @@ def _address(proc: subprocess.Popen[str]) -> str:
         return m.group(1)
     if not ready:
         raise RuntimeFault(f"{PLANT} did not start listening within {STARTUP_S:g} s")
-    _stop(proc)
+    err = _stop(proc)
     raise RuntimeFault(f"{PLANT} exited with status {proc.returncode} before listening: "
-                       f"{_last_line(proc.stderr.read() if proc.stderr else '')}")
+                       f"{_last_line(err)}")
 
 
 def _stop(proc: subprocess.Popen[str]) -> str:
