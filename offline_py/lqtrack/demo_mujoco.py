@@ -7,7 +7,6 @@ plants.json and README.md."""
 from __future__ import annotations
 
 import json
-import shutil
 from collections.abc import Mapping
 from pathlib import Path
 from typing import Any
@@ -68,7 +67,8 @@ def against_mujoco(job: Job, logs: Mapping[str, Path], doc: Mapping[str, Any],
         stem = log.name.removesuffix(".log.csv")
         there[name] = mdir / log.name
         states[name] = mdir / f"{stem}.state.csv"
-        shutil.copyfile(log.with_name(f"{stem}.run.json"), mdir / f"{stem}.run.json")
+        side = log.with_name(f"{stem}.run.json")  # `lqtrack report` finds the job through it
+        files.write_bytes(mdir / side.name, side.read_bytes(), "run side file")
         links[name] = run_against_mujoco(
             out / f"{stem}.lqt", out / f"{stem}.plant.toml", there[name], model=model,
             frame=arm.frame, duration=job.duration, state_log=states[name], options=options)
