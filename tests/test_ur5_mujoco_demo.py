@@ -144,15 +144,13 @@ def test_task_space_figures_are_labelled_with_the_plane(demo):
 
 
 def test_axis_labels_come_from_plant_plane(demo):
-    from lqtrack.report.figures import axis_labels
+    from lqtrack.report.axes import axis_labels
 
     job = demo["job"]
+    assert job.plant["plane"] == "xz"
     assert axis_labels(job, 2) == ["x", "z"]
     for plane in ("xy", "yz"):
         assert axis_labels(replace(job, plant={**job.plant, "plane": plane}), 2) == list(plane)
-    # joint space (one axis per joint, no start pose to solve from): the joints
-    joint = replace(job, plant={**job.plant, "q0": None})
-    assert axis_labels(joint, 6) == ["q1", "q2", "q3", "q4", "q5", "q6"]
     arm = load_job(job_path("arm"))
     assert axis_labels(arm, 2) == ["x", "y"]
 

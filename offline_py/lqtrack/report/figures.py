@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from lqtrack.job.jobs import Job, RunSpec
+from lqtrack.report.axes import axis_labels
 from lqtrack.run.pipeline import arm_initial_q
 
 
@@ -68,20 +69,6 @@ def milli(unit: str) -> tuple[float, str]:
 
 def axis_names(J: int) -> list[str]:
     return ["x", "y", "z"][:J] if J <= 3 else [f"axis {j}" for j in range(J)]
-
-
-def axis_labels(job: Job, J: int | None = None) -> list[str]:
-    """The names of the job's J axes wherever the report draws them: a URDF arm's task-space
-    coordinates are those of its plant.plane (an "xz" path: x, z), its joint-space axes the
-    joints q1..qn; any other job's x, y, z (axis j beyond three). A URDF job is in joint space
-    when it has one axis per joint: a task-space path needs plant.q0, one angle per joint."""
-    pl = job.plant
-    if pl["kind"] == "urdf":
-        q0 = pl.get("q0")
-        if J is not None and (q0 is None or J == len(q0)):
-            return [f"q{i + 1}" for i in range(J)]
-        return list(pl["plane"])
-    return axis_names(J if J is not None else 2)
 
 
 def sharp_corner(reference: Any) -> np.ndarray | None:
@@ -194,7 +181,7 @@ def run_figures(v: RunView, out: Path) -> list[Path]:
         dist = v.path.distance(y)
         planes = [(0, 1)] + ([(0, 2)] if J >= 3 else [])
         for a, b in planes:
-            suffix = "-xy" if (a, b) == (0, 1) else f"-{names[a]}{names[b]}"
+            suffix = "-xy" if (a, b) == (0, 1) else f"-{axis_names(J)[a]}{axis_names(J)[b]}"
             proj = f" (projection on {names[a]}-{names[b]})" if J >= 3 else ""
             figs.append(plots.xy_tracked(
                 out / f"{base}{suffix}.png", r[:, [a, b]], y[:, [a, b]], t,

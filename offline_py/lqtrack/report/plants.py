@@ -12,7 +12,8 @@ from typing import Any
 import numpy as np
 
 from lqtrack.job.jobs import Job
-from lqtrack.report.figures import aligned, axis_labels, milli, plots
+from lqtrack.report.axes import axis_labels
+from lqtrack.report.figures import aligned, milli, plots
 from lqtrack.report.summary import geometric_path
 
 
