@@ -45,11 +45,11 @@ def _last_line(text: str) -> str:
 
 
 def _start(cmd: list[str]) -> subprocess.Popen[str]:
-    from lqtrack.run.runner import _child_setup
+    from lqtrack.run.runner import child_setup
 
     parent = os.getpid()
     return subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                            preexec_fn=lambda: _child_setup(parent))
+                            preexec_fn=lambda: child_setup(parent))
 
 
 def _address(proc: subprocess.Popen[str]) -> str:

@@ -66,7 +66,7 @@ def _reason(stderr: str, returncode: int) -> str:
     return last[len(prefix):] if last.startswith(prefix) else last
 
 
-def _child_setup(parent: int) -> None:
+def child_setup(parent: int) -> None:
     """In the forked child before exec: die with the parent (Linux), and if the parent is
     already gone (it died between fork and prctl), do not start at all."""
     if _LIBC is not None:
@@ -100,7 +100,7 @@ def _run_child(cmd: list[str]) -> tuple[subprocess.CompletedProcess[str], int]:
                 previous[sig] = signal.signal(sig, forward)
         parent = os.getpid()
         proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-                                preexec_fn=lambda: _child_setup(parent))
+                                preexec_fn=lambda: child_setup(parent))
         if received:  # a signal between installing the handlers and the child's start
             proc.send_signal(received[0])
         out, err = proc.communicate()
