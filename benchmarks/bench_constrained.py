@@ -14,7 +14,7 @@ periods of 8 s): OSQP's time with a limit that never binds (2 V) and with the 0.
 against the unconstrained discrete tracker's solve (lqtrack.solve with the predicted
 trajectory) on the same reference, in the same run.
 
-    PYTHONPATH=offline_py python benchmarks/bench_constrained.py [--runs 3] [--long 100000]
+    python benchmarks/bench_constrained.py [--runs 3] [--long 100000]   (the installed lqtrack)
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ Then the peers side by side at 201, 10^4 and 10^6 samples (benchmarks/bench_peer
 FiniteHorizonLinearQuadraticRegulator continuous and discrete when pydrake is installed, the
 numpy loop, a steady gain plus lfilter by hand; --no-peers skips them).
 
-    PYTHONPATH=offline_py python benchmarks/bench_solver.py [--runs 5] [--no-peers]
+    python benchmarks/bench_solver.py [--runs 5] [--no-peers]   (the installed lqtrack)
 """
 
 from __future__ import annotations

@@ -1,5 +1,5 @@
-"""The solver's fast paths against independent references: the chunked modal
-recursions of lqtrack.solution.scan against plain loops, the early stop of the discrete
+"""The solver's fast paths against independent references: the compiled recursions of
+lqtrack.solution.scan over many samples against plain loops, the early stop of the discrete
 Riccati sweep against the full recursion."""
 
 import numpy as np
@@ -27,8 +27,8 @@ def _stable(rng, J, n):
     return Phi / (1.02 * np.abs(np.linalg.eigvals(Phi)).max(axis=-1)[:, None, None])
 
 
-def test_chunked_modal_recursions_equal_plain_loops():
-    # 20001 steps: several chunks of scan.CHUNK samples, two axes, a real mode and a pair
+def test_long_recursions_equal_plain_loops():
+    # 20001 steps, two axes
     rng = np.random.default_rng(7)
     J, n, L = 2, 3, 20000
     Phi = _stable(rng, J, n)

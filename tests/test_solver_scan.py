@@ -1,4 +1,4 @@
-"""The blocked recursion of lqtrack.solution.scan equals the plain loop it replaces."""
+"""The recursions of lqtrack.solution.scan equal the plain loop."""
 
 import numpy as np
 import pytest
@@ -39,8 +39,8 @@ def test_apply_is_the_per_axis_product():
     np.testing.assert_allclose(scan.apply(M, x), np.einsum("jab,kjb->kja", M, x), rtol=1e-14)
 
 
-def test_long_recursion_uses_nested_blocks_and_stays_exact():
-    # 70001 steps: the chain of 265 block ends is itself solved in blocks
+def test_long_recursion_stays_exact():
+    # 70001 steps of a lightly damped rotation
     rng = np.random.default_rng(5)
     Phi = np.array([[[0.999, 0.02], [-0.02, 0.999]]])
     c = rng.normal(size=(70001, 1, 2))

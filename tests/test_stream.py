@@ -62,8 +62,9 @@ def joined(st, chunk: int) -> dict[str, np.ndarray]:
 
 @pytest.mark.parametrize("name, plant, kw", CASES, ids=[c[0] for c in CASES])
 def test_chunked_equals_one_chunk(name, plant, kw):
-    """Chunks of 300, 4096 and 1000 + odd ends give the numbers of one chunk (the modal filter
-    states are carried, not re-projected): within 1e-14 of each array's largest value."""
+    """Chunks of 300, 4096 and 1000 + odd ends give the numbers of one chunk (each chunk's
+    recursions start from the last state of the one before): within 1e-14 of each array's
+    largest value."""
     ref = reference()
     st = solve_stream(plant, ref, **kw)
     whole = joined(st, ref.N)

@@ -77,11 +77,11 @@ def gains(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_next: np.ndarray):
     return G, Kff
 
 
-def h_constant(pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray) -> np.ndarray:
-    """h_0..h_{k_end} from h_{k_end}: h_k = Ac^T h_{k+1} - T D^T Q r_k."""
+def h_constant(pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray,
+               out: np.ndarray | None = None) -> np.ndarray:
+    """h_0..h_{k_end} from h_{k_end}: h_k = Ac^T h_{k+1} - T D^T Q r_k (into `out`)."""
     DQT = pb.T * tr(pb.D) @ pb.Q
-    c = -np.einsum("jap,kjp->kja", DQT, pb.r[:k_end])
-    return scan.backward(tr(Ac), c, h_end)
+    return scan.backward_terms(tr(Ac), [(-DQT, pb.r[:k_end])], h_end, out)
 
 
 def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
@@ -155,17 +155,14 @@ def simulate(
     G (1, ...) is one gain for all samples; G (N, ...) is constant for k < k_switch[j] on
     axis j (the converged part), time-varying after.
     """
-    N, J, _ = uff.shape
+    N = uff.shape[0]
     x = np.empty((N, *x0.shape))
-    for j in range(J):
-        ks = N - 1 if G.shape[0] == 1 else int(k_switch[j])
-        Gc = G[0, j]
-        c = uff[:ks, j] @ Bd[j].T
-        x[: ks + 1, j] = scan.forward((Ad[j] + Bd[j] @ Gc)[None], c[:, None], x0[j : j + 1])[:, 0]
-        if ks < N - 1:  # the time-varying part: one batched doubling pass, not a step each
-            A_k = Ad[j] + Bd[j] @ G[ks : N - 1, j]
-            c_k = uff[ks : N - 1, j] @ Bd[j].T
-            x[ks:, j] = scan.tv_forward(A_k[:, None], c_k[:, None], x[ks, j][None])[:, 0]
+    # every axis at its constant gain up to the first switch, then each with its G_k (which
+    # repeats G_0 up to the axis's own switch): one compiled pass each
+    lo = N - 1 if G.shape[0] == 1 else min(N - 1, int(k_switch.min()))
+    scan.forward_terms(Ad + Bd @ G[0], [(Bd, uff[:lo])], x0, out=x[: lo + 1])
+    if lo < N - 1:
+        scan.forward_terms(Ad + Bd @ G[lo : N - 1], [(Bd, uff[lo : N - 1])], x[lo], out=x[lo:])
     return x
 
 

@@ -195,7 +195,10 @@ def _solve(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, t
         if arr is not None:
             finite(name, arr)
     y = None if x is None else scan.apply(pb.D, x)
-    u = None if x is None else _law(G, x, k_const) + u_ff
+    u = None
+    if x is not None:
+        u = _law(G, x, k_const)
+        u += u_ff
     return Solution(
         t=reference.t,
         T=T,
@@ -371,8 +374,8 @@ def _law(G: np.ndarray, x: np.ndarray, k_const: int = 0) -> np.ndarray:
         return scan.apply(G[0], x)
     out = np.empty((x.shape[0], *G.shape[1:3]))
     if k_const:
-        out[:k_const] = scan.apply(G[0], x[:k_const])
-    out[k_const:] = np.einsum("kjmn,kjn->kjm", G[k_const:], x[k_const:])
+        scan.apply(G[0], x[:k_const], out=out[:k_const])
+    scan.apply(G[k_const:], x[k_const:], out=out[k_const:])
     return out
 
 
@@ -407,13 +410,13 @@ def _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, termina
         for j in range(J):
             if ks[j] > 0:
                 Ac = Ad[j : j + 1] + Bd[j : j + 1] @ G[0, j : j + 1]
-                hj = dt.h_constant(work.axis(j), Ac, ks[j], hfull[ks[j], j : j + 1])
-                hfull[: ks[j] + 1, j] = hj[:, 0]
-        # before lo every axis has its constant gains: one product there, einsum after
+                dt.h_constant(work.axis(j), Ac, ks[j], hfull[ks[j], j : j + 1].copy(),
+                              out=hfull[: ks[j] + 1, j : j + 1])
+        # before lo every axis has its constant gains: one product there, per sample after
         lo = int(ks.min())
         u_ff = np.empty((N, J, Kff.shape[2]))
-        u_ff[:lo] = scan.apply(Kff[0], hfull[1 : lo + 1])
-        u_ff[lo:] = np.einsum("kjmn,kjn->kjm", Kff[lo:], hfull[lo + 1 :])
+        scan.apply(Kff[0], hfull[1 : lo + 1], out=u_ff[:lo])
+        scan.apply(Kff[lo:], hfull[lo + 1 :], out=u_ff[lo:])
         R = RiccatiTable(N, lo, Rf[lo:N], Rf[0]) if lo > 0 else Rf[:N]
     h = hfull[:N]
     if accel_ff:

@@ -19,7 +19,6 @@ Without a stabilizing steady state, and for the stiff continuous case (sub-sampl
 
 from __future__ import annotations
 
-import copy
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass, replace
 from typing import Any
@@ -121,9 +120,9 @@ class _Tail:
 class _Segment:
     """Constant gain G0 on rows [0, K) (K = N without a tail), then the tail.
 
-    back(k0, e, h_e, carry) -> h_k0..h_e; uff(hseg, L) -> u_ff of the segment's first L
-    rows; fwd(k0, L, x_k0, hseg, useg, carry) -> x_k0..x_{k0+L} (carry: scan's). h is known
-    at E (h_E), x is stepped up to sample X (the last row, or K when a tail follows)."""
+    back(k0, e, h_e) -> h_k0..h_e; uff(hseg, L) -> u_ff of the segment's first L rows;
+    fwd(k0, L, x_k0, hseg, useg) -> x_k0..x_{k0+L}. h is known at E (h_E), x is stepped up
+    to sample X (the last row, or K when a tail follows)."""
 
     pb: Any
     G0: np.ndarray  # (J, m, n)
@@ -141,38 +140,33 @@ class _Segment:
         N = pb.r.shape[0]
         X = K if self.tail is not None else N - 1
         starts = list(range(0, K, chunk))
-        # checkpoints: h and the modal filter states (lqtrack.solution.scan's carry) at each
-        # chunk's first sample, so that a chunk run again gives the numbers of the first run
-        ck: dict[int, tuple[np.ndarray, dict]] = {}
+        # checkpoints: h at each chunk's first sample; scan's recursions are the plain loop,
+        # so a chunk run again from its checkpoint gives the numbers of the first run
+        ck: dict[int, np.ndarray] = {}
         first = None
 
-        def start_at(e: int) -> tuple[np.ndarray, dict]:
-            if e == E:
-                return self.h_E, {}
-            h_e, carry = ck[e]
-            return h_e, copy.deepcopy(carry)
+        def start_at(e: int) -> np.ndarray:
+            return self.h_E if e == E else ck[e]
 
         for k0 in reversed(starts):  # 1. backward: the checkpoints
             e = min(k0 + chunk, E)
-            h_e, carry = start_at(e)
-            hseg = self.back(k0, e, h_e, carry)
-            ck[k0] = (hseg[0].copy(), carry)
+            hseg = self.back(k0, e, start_at(e))
+            ck[k0] = hseg[0].copy()
             if k0 == 0:
                 first = hseg
             del hseg
         x = x0
-        xcarry: dict = {}
         for k0 in starts:  # 2. forward
             k1 = min(k0 + chunk, K)
             e = min(k1, E)
-            hseg = first if k0 == 0 else self.back(k0, e, *start_at(e))
+            hseg = first if k0 == 0 else self.back(k0, e, start_at(e))
             first = None
             ck.pop(k0, None)
             useg = self.uff(hseg, k1 - k0)
             b = {"h": hseg[: k1 - k0], "u_ff": useg}
             if x is not None:
                 L = min(k1, X) - k0
-                xseg = self.fwd(k0, L, x, hseg, useg, xcarry)
+                xseg = self.fwd(k0, L, x, hseg, useg)
                 xs = xseg[: k1 - k0]
                 b.update(_outputs(pb, self.G0, xs, useg))
                 x = xseg[k1 - k0] if L == k1 - k0 else None
@@ -254,15 +248,15 @@ def _continuous(pb: Any, horizon: str, G_fixed: np.ndarray | None, terminal: str
     PhiX, Fh, F0, F1 = ct.forward_steps(pb, Ac)
     r = pb.r
 
-    def back(k0, e, h_e, carry):
-        return scan.backward_affine(Phi, E1, E0, r[k0:e + 1], h_e, carry=carry)
+    def back(k0, e, h_e):
+        return scan.backward_affine(Phi, E1, E0, r[k0:e + 1], h_e)
 
     def uff(hseg, L):
         return scan.apply(Kff, hseg[:L])
 
-    def fwd(k0, L, x_k0, hseg, useg, carry):
+    def fwd(k0, L, x_k0, hseg, useg):
         terms = [(Fh, hseg[:L]), (F0, r[k0:k0 + L]), (F1, r[k0 + 1:k0 + L + 1])]
-        return scan.forward_terms(PhiX, terms, x_k0, carry=carry)
+        return scan.forward_terms(PhiX, terms, x_k0)
 
     return _Segment(pb, G, K, E, h_E, back, uff, fwd, tail)
 
@@ -327,14 +321,13 @@ def _discrete(pb: Any, horizon: str, G_fixed: np.ndarray | None, terminal: str):
     DQT = pb.T * tr(pb.D) @ pb.Q
     r = pb.r
 
-    def back(k0, e, h_e, carry):
-        c = -np.einsum("jap,kjp->kja", DQT, r[k0:e])
-        return scan.backward(AcT, c, h_e, carry=carry)
+    def back(k0, e, h_e):
+        return scan.backward_terms(AcT, [(-DQT, r[k0:e])], h_e)
 
     def uff(hseg, L):
         return scan.apply(Kff, hseg[1:L + 1])
 
-    def fwd(k0, L, x_k0, hseg, useg, carry):
-        return scan.forward(Ac, scan.apply(Bd, useg[:L]), x_k0, carry=carry)
+    def fwd(k0, L, x_k0, hseg, useg):
+        return scan.forward_terms(Ac, [(Bd, useg[:L])], x_k0)
 
     return _Segment(pb, G, K, E, h_E, back, uff, fwd, tail)

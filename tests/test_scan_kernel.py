@@ -1,0 +1,124 @@
+"""The compiled recursion kernels (bindings/scan.cpp, through lqtrack.solution.scan) against a
+plain numpy loop of one step per sample, for n = 1..8 (the unrolled sizes) and beyond, J = 1..6
+axes: forward, backward, the affine backward of the adjoint, input terms, time-varying
+matrices and the per-axis product; and a recursion run in pieces, each from the last state of
+the one before, bit for bit equal to one run."""
+
+from itertools import pairwise
+
+import numpy as np
+import pytest
+
+from lqtrack.solution import scan
+
+L = 300  # more than two of the kernel's blocks of inputs, with a partial last block
+RTOL = 1e-13
+
+
+def _stable(rng, shape, n):
+    Phi = rng.normal(size=(*shape, n, n))
+    return Phi / (1.05 * np.abs(np.linalg.eigvals(Phi)).max(axis=-1)[..., None, None])
+
+
+def _loop(A_at, u_at, x0, steps):
+    """x_{k+1} = A_at(k)[j] x_k[j] + u_at(k)[j], one numpy step per sample and axis."""
+    x = np.empty((steps + 1, *x0.shape))
+    x[0] = x0
+    for k in range(steps):
+        A, u = A_at(k), u_at(k)
+        for j in range(x0.shape[0]):
+            x[k + 1, j] = A[j] @ x[k, j] + u[j]
+    return x
+
+
+def _close(got, ref):
+    np.testing.assert_allclose(got, ref, rtol=0, atol=RTOL * np.abs(ref).max())
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 4, 5, 6, 7, 8, 9])
+@pytest.mark.parametrize("J", [1, 2, 6])
+def test_constant_recursions_equal_the_loop(J, n):
+    rng = np.random.default_rng(100 * J + n)
+    Phi = _stable(rng, (J,), n)
+    c = rng.normal(size=(L, J, n))
+    x0 = rng.normal(size=(J, n))
+    _close(scan.forward(Phi, c, x0), _loop(lambda k: Phi, lambda k: c[k], x0, L))
+    back = _loop(lambda k: Phi, lambda k: c[L - 1 - k], x0, L)[::-1]
+    _close(scan.backward(Phi, c, x0), back)
+    # the adjoint's form, h_k = Phi h_{k+1} + E1 r_{k+1} + E0 r_k, with p = 2 outputs
+    E1, E0 = rng.normal(size=(J, n, 2)), rng.normal(size=(J, n, 2))
+    r = np.cumsum(rng.normal(size=(L + 1, J, 2)), axis=0)
+    ref = _loop(lambda k: Phi, lambda k: np.einsum("jab,jb->ja", E1, r[L - k])
+                + np.einsum("jab,jb->ja", E0, r[L - 1 - k]), x0, L)[::-1]
+    _close(scan.backward_affine(Phi, E1, E0, r, x0), ref)
+    # forwards with several input terms of different widths
+    F1, F2 = rng.normal(size=(J, n, n)), rng.normal(size=(J, n, 1))
+    X1, X2 = rng.normal(size=(L, J, n)), rng.normal(size=(L, J, 1))
+    ref = _loop(lambda k: Phi, lambda k: np.einsum("jab,jb->ja", F1, X1[k])
+                + np.einsum("jab,jb->ja", F2, X2[k]), x0, L)
+    _close(scan.forward_terms(Phi, [(F1, X1), (F2, X2)], x0), ref)
+    M = rng.normal(size=(J, 3, n))
+    x = ref
+    _close(scan.apply(M, x), np.einsum("jab,kjb->kja", M, x))
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 8, 9])
+@pytest.mark.parametrize("J", [1, 3, 6])
+def test_time_varying_recursions_equal_the_loop(J, n):
+    rng = np.random.default_rng(1000 + 10 * J + n)
+    A = _stable(rng, (L, J), n)
+    c = rng.normal(size=(L, J, n))
+    x0 = rng.normal(size=(J, n))
+    _close(scan.tv_forward(A, c, x0), _loop(lambda k: A[k], lambda k: c[k], x0, L))
+    ref = _loop(lambda k: A[L - 1 - k], lambda k: c[L - 1 - k], x0, L)[::-1]
+    _close(scan.tv_backward(A, c, x0), ref)
+    # per-sample matrices in a product and in an input term
+    M = rng.normal(size=(L, J, 2, n))
+    _close(scan.apply(M, c), np.einsum("kjab,kjb->kja", M, c))
+    B = rng.normal(size=(J, n, 1))
+    u = rng.normal(size=(L, J, 1))
+    ref = _loop(lambda k: A[k], lambda k: np.einsum("jab,jb->ja", B, u[k]), x0, L)
+    _close(scan.forward_terms(A, [(B, u)], x0), ref)
+
+
+def test_views_with_strides_and_a_buffered_output():
+    """Inputs that are views (reversed, every other axis, broadcast) are read in place; an
+    output whose last axis is not contiguous is written through a buffer."""
+    rng = np.random.default_rng(3)
+    J, n = 4, 3
+    Phi = _stable(rng, (J,), n)
+    c_big = rng.normal(size=(L, 2 * J, n))
+    c = c_big[:, ::2]
+    x0 = rng.normal(size=(J, n))
+    ref = _loop(lambda k: Phi, lambda k: c[k], x0, L)
+    _close(scan.forward(Phi, c[::-1][::-1], x0), ref)
+    out = np.empty((L + 1, J, 2 * n))[:, :, ::2]
+    scan.forward(Phi, c, x0, out=out)
+    _close(out, ref)
+    A = np.broadcast_to(Phi, (L, J, n, n))
+    _close(scan.tv_forward(A, c, x0), ref)
+
+
+@pytest.mark.parametrize("n", [2, 4, 9])
+def test_pieces_from_the_last_state_are_bit_identical_to_one_run(n):
+    rng = np.random.default_rng(n)
+    J, N = 3, 1000
+    Phi = _stable(rng, (J,), n)
+    E1, E0 = rng.normal(size=(J, n, 1)), rng.normal(size=(J, n, 1))
+    r = np.cumsum(rng.normal(size=(N + 1, J, 1)), axis=0)
+    hN = rng.normal(size=(J, n))
+    whole = scan.backward_affine(Phi, E1, E0, r, hN)
+    pieces = np.empty_like(whole)
+    pieces[N] = hN
+    cuts = [N, 777, 500, 129, 128, 1, 0]  # pieces of 223, 277, 371, 1, 127, 1 samples
+    for hi, lo in pairwise(cuts):
+        scan.backward_affine(Phi, E1, E0, r[lo : hi + 1], pieces[hi].copy(),
+                             out=pieces[lo : hi + 1])
+    assert np.array_equal(pieces, whole)
+    F = rng.normal(size=(J, n, n))
+    x0 = rng.normal(size=(J, n))
+    whole = scan.forward_terms(Phi, [(F, whole[:N])], x0)
+    xs = [x0[None]]
+    for lo, hi in pairwise(cuts[::-1]):
+        xs.append(scan.forward_terms(Phi, [(F, pieces[lo:hi])], xs[-1][-1])[1:])
+    assert np.array_equal(np.concatenate(xs), whole)
