@@ -121,8 +121,7 @@ void dispatch_term(double* u, const Term& t, py::ssize_t k0, py::ssize_t kb, py:
 
 // x_{k+1} = A_k x_k + sum_t M_t,k X_t,k for k = 0..L-1 on every axis, x_0 already in out.
 // Block by block: first the inputs (independent of the state, so they run at full throughput),
-// then the steps, whose chain of dependent products is all that remains sequential; the axes
-// of a sample are stepped together so that their chains overlap.
+// then the steps, whose chain of dependent products is all that remains sequential.
 template <int N>
 void recur(const Strided& A, const std::vector<Term>& terms, const Strided& out, py::ssize_t L,
            py::ssize_t J, py::ssize_t n_rt) {
@@ -132,44 +131,35 @@ void recur(const Strided& A, const std::vector<Term>& terms, const Strided& out,
     const py::ssize_t kb = std::min(kBlock, L - k0);
     std::fill(input.begin(), input.begin() + kb * J * n, 0.0);
     for (const Term& t : terms) dispatch_term<N, 1>(input.data(), t, k0, kb, J, n);
-    const double* u = input.data();
     if constexpr (N > 0) {
-      if (J == 1) {  // one axis: the state stays in registers from step to step
+      // axis by axis through the block, the state in registers from step to step (the block's
+      // rows of every axis stay in cache meanwhile)
+      for (py::ssize_t j = 0; j < J; ++j) {
+        const double* u = input.data() + j * N;
+        const double* x0 = out.p + k0 * out.stride[0] + j * out.stride[1];
         double x[N];
-        for (int r = 0; r < N; ++r) x[r] = out.p[k0 * out.stride[0] + r];
-        for (py::ssize_t i = 0; i < kb; ++i, u += N) {
-          const double* a = A.p + (k0 + i) * A.stride[0];
+        for (int r = 0; r < N; ++r) x[r] = x0[r];
+        for (py::ssize_t i = 0; i < kb; ++i, u += J * N) {
+          const double* a = A.p + (k0 + i) * A.stride[0] + j * A.stride[1];
           double y[N];
           for (int r = 0; r < N; ++r) {
             double s = a[r * N] * x[0];
             for (int c = 1; c < N; ++c) s += a[r * N + c] * x[c];
             y[r] = s + u[r];
           }
-          double* dst = out.p + (k0 + i + 1) * out.stride[0];
+          double* dst = out.p + (k0 + i + 1) * out.stride[0] + j * out.stride[1];
           for (int r = 0; r < N; ++r) dst[r] = x[r] = y[r];
         }
-        continue;
       }
-    }
-    for (py::ssize_t i = 0; i < kb; ++i) {
-      const py::ssize_t k = k0 + i;
-      const double* xk = out.p + k * out.stride[0];
-      double* yk = out.p + (k + 1) * out.stride[0];
-      const double* ak = A.p + k * A.stride[0];
-      for (py::ssize_t j = 0; j < J; ++j, u += n) {
-        const double* x = xk + j * out.stride[1];
-        const double* a = ak + j * A.stride[1];
-        double* dst = yk + j * out.stride[1];
-        if constexpr (N > 0) {
-          double y[N];
-          for (int r = 0; r < N; ++r) {
-            double s = a[r * N] * x[0];
-            for (int c = 1; c < N; ++c) s += a[r * N + c] * x[c];
-            y[r] = s + u[r];
-          }
-          for (int r = 0; r < N; ++r) dst[r] = y[r];
-        } else {
-          // n > 8: the products straight into the output row (the next row is not read yet)
+    } else {
+      // n > 8: the products straight into the output row (the next row is not read yet)
+      const double* u = input.data();
+      for (py::ssize_t i = 0; i < kb; ++i) {
+        const py::ssize_t k = k0 + i;
+        for (py::ssize_t j = 0; j < J; ++j, u += n) {
+          const double* x = out.p + k * out.stride[0] + j * out.stride[1];
+          const double* a = A.p + k * A.stride[0] + j * A.stride[1];
+          double* dst = out.p + (k + 1) * out.stride[0] + j * out.stride[1];
           for (py::ssize_t r = 0; r < n; ++r) {
             double s = a[r * n] * x[0];
             for (py::ssize_t c = 1; c < n; ++c) s += a[r * n + c] * x[c];
