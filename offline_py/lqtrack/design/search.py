@@ -159,10 +159,28 @@ def predict(job: Job, spec: Spec, run: RunSpec, b: float, reference: Reference,
     sig["v"], sig["a"] = np.abs(v), np.abs(a)
     if tables.law == "computed_torque" and any(lim.signal == "tau" for lim in spec.limits):
         sig["tau"] = np.abs(fz.arm_torques(job, tables, x, u))
+    if tables.law == "urdf_torque":  # joint torques and speeds, when a limit first asks
+        sig = _JointSignals(sig, lambda: fz.urdf_signals(job, tables, x, u))
     ref_n = (replace(reference, r=np.asarray(reference.r)[:n], rdot=None, rddot=None)
              if n < reference.N else reference)
     return Prediction(b, True, rho, reference, y=y, dev=deviation(ref_n, y), signals=sig,
                       u=u[:, :, 0])
+
+
+class _JointSignals(dict):
+    """The signals of a URDF arm's prediction: 'tau' and 'qd' (the inverse kinematics and
+    dynamics along the predicted path) computed on first use, as most candidates of the
+    search are judged by their deviation alone."""
+
+    def __init__(self, given: dict[str, np.ndarray], joints: Any) -> None:
+        super().__init__(given)
+        self._joints = joints
+
+    def __missing__(self, key: str) -> np.ndarray:
+        if key not in ("tau", "qd"):
+            raise KeyError(key)
+        self.update({k: np.abs(v) for k, v in self._joints().items()})
+        return self[key]
 
 
 def bandwidth_range(job: Job, spec: Spec) -> tuple[float, float]:
@@ -322,8 +340,9 @@ def _limit_refusals(job: Job, spec: Spec, p: Prediction) -> list[str]:
         m = f" with margin {100 * spec.margin:g} %" if spec.margin else ""
         out.append(f"{job.path}: {lim.key} = {lim.values[j]:g} {lim.unit} (held to "
                    f"{lim.values[j] * (1 - spec.margin):.4g}{m}) cannot be met with timing = "
-                   f"'keep': the predicted |{lim.signal}| is {s[j]:.4g} {lim.unit} on axis {j} at "
-                   f"{_where(job, p, k)}, {100.0 * (r[k] - 1.0):.1f} % over, at the bandwidth "
+                   f"'keep': the predicted |{lim.signal}| is {s[j]:.4g} {lim.unit} on "
+                   f"{lim.where(j)} at {_where(job, p, k)}, {100.0 * (r[k] - 1.0):.1f} % over, "
+                   f"at the bandwidth "
                    f"{_fmt_b(spec.family, p.b)} the tolerance needs: slow the reference "
                    "(timing = 'slow_where_needed') or raise the limit")
     return out
@@ -596,7 +615,7 @@ def spec_rows(d: Design) -> list[dict[str, Any]]:
         s = p.signals[lim.signal]
         for j in range(s.shape[1]):
             k = int(np.argmax(s[:, j]))
-            rows.append({"what": f"{lim.key} axis {j}", "t": float(t[k]),
+            rows.append({"what": f"{lim.key} {lim.where(j)}", "t": float(t[k]),
                          "predicted": float(s[k, j]), "limit": float(lim.values[j]),
                          "held": float(lim.values[j] * (1 - spec.margin)), "unit": lim.unit})
     return rows

@@ -62,14 +62,19 @@ class Family:
 @dataclass(frozen=True)
 class Limit:
     """One limit: `key` names it, `signal` is u (the control), tau (the arm's joint torques), v
-    or a (the output's velocity, acceleration); `values` per axis; `power`: the signal scales
-    about as (path speed)^power under time scaling."""
+    or a (the output's velocity, acceleration), qd (a URDF arm's joint speeds); `values` per
+    axis (per joint for tau and qd); `power`: the signal scales about as (path speed)^power
+    under time scaling; `names`: the joints' names, where the values are per joint."""
 
     key: str
     signal: str
     values: tuple[float, ...]
     power: float
     unit: str
+    names: tuple[str, ...] = ()
+
+    def where(self, j: int) -> str:
+        return f"joint {self.names[j]}" if self.names else f"axis {j}"
 
 
 @dataclass(frozen=True)
@@ -123,7 +128,7 @@ def family(job: Job, run: RunSpec) -> Family:
         return Family("servo", K=K)
     Qg = run.Q if run.Q is not None else job.weights["Q"]
     _, P, _ = weights(job, replace(run, Q=1.0))
-    if pl["kind"] in ("double_integrator", "two_link_arm"):
+    if pl["kind"] in ("double_integrator", "two_link_arm", "urdf"):  # computed torque: (3)-(4)
         return Family("omega", P=P, double=True)
     if Qg is not None and Qg > 0.0:
         return Family("scale", K=K, Q=float(Qg), P=P)
@@ -150,7 +155,7 @@ def read_spec(job: Job, J: int, name: str | None = None) -> Spec:
     if d.get("u_max") is not None:
         limits.append(Limit("design.u_max", "u", _per_axis(job, "u_max", d["u_max"], J), 1.0,
                             job.u_unit))
-    else:
+    elif job.plant["kind"] != "urdf":  # a URDF arm's D/A carries torques: limited below
         given = [(hw[k], k) for k in U_LIMITS if hw.get(k) is not None and math.isfinite(hw[k])]
         if given:
             lim, key = min(given, key=lambda g: g[0])  # on a tie the first of U_LIMITS
@@ -158,6 +163,8 @@ def read_spec(job: Job, J: int, name: str | None = None) -> Spec:
         tau = hw.get("torque_limit")
         if tau is not None and math.isfinite(tau):
             limits.append(Limit("hardware.torque_limit", "tau", (tau,) * 2, 2.0, "N m"))
+    if job.plant["kind"] == "urdf":  # joint torques (power 2) and speeds (power 1)
+        limits += urdf_limits(job, hw)
     for key, sig, power, u in (("v_max", "v", 1.0, f"{unit}/s"), ("a_max", "a", 2.0,
                                                                     f"{unit}/s²")):
         if d.get(key) is not None:
@@ -165,3 +172,14 @@ def read_spec(job: Job, J: int, name: str | None = None) -> Spec:
     return Spec(run=run, family=family(job, run), tolerance=float(d["tolerance"]),
                 limits=tuple(limits), timing=d.get("timing", "slow_where_needed"),
                 margin=float(d.get("margin", 0.05)))
+
+
+def urdf_limits(job: Job, hw: dict[str, Any]) -> list[Limit]:
+    """A URDF arm's joint torque and speed limits (lqtrack.job.urdf_limits.joint_limits) as
+    design limits, one value per joint; an unlimited joint is held to inf."""
+    from lqtrack.job.urdf_job import arm_of
+    from lqtrack.job.urdf_limits import joint_limits
+
+    names = tuple(arm_of(job).joint_names)
+    return [Limit(w.key, w.signal, w.values, 2.0 if w.signal == "tau" else 1.0, w.unit, names)
+            for w in joint_limits(job, hw)]

@@ -61,6 +61,7 @@ class RunReport:
     rho: float | None = None            # largest closed-loop eigenvalue modulus
     bound: str = ""                     # the sampled stability bound, where one is known
     peak: list[tuple[str, float, float, float, int]] = field(default_factory=list)
+    joints: list[str] = field(default_factory=list)  # a URDF arm's peaks (job.urdf_limits)
     tables: Any = None  # the run's TableSource (lqtrack.table_stream)
     watch: Any = None  # its LimitWatch
 
@@ -540,7 +541,7 @@ class ClosedLoop:
 
             J = src.J
             self.x = np.zeros((J, self.Ad.shape[1]))
-            if src.law == "computed_torque":  # at rest on the path's first point
+            if src.law in ("computed_torque", "urdf_torque"):  # at rest on the path's start
                 self.x[:, 0] = r[0, :, 0]
             else:
                 self.x[:, : self.n] = initial_state(self.job, _Grid(r))
@@ -595,6 +596,15 @@ def arm_torques(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray) -> np.nd
     return np.stack([tau1, tau2], -1)
 
 
+def urdf_signals(job: Job, tables: Tables, x: np.ndarray, u: np.ndarray
+                 ) -> dict[str, np.ndarray]:
+    """A URDF arm's joint torques 'tau' and speeds 'qd' (N, nv) of law 10 along the predicted
+    trajectory (lqtrack.job.urdf_limits.JointMotion: pinocchio's rnea)."""
+    from lqtrack.job.urdf_limits import JointMotion
+
+    return JointMotion(job, tables)(0, x, u)
+
+
 def check_limits(job: Job, run: RunSpec, tables: Tables, report: RunReport) -> list[str]:
     from lqtrack.table_stream import from_tables
 
@@ -614,17 +624,27 @@ class LimitWatch:
         hw = job.run_hardware(run)
         keys = ("valve_limit", "dac_limit", "output_limit", "torque_limit")
         self.job, self.run, self.src = job, run, src
-        self.limits = [(k, hw[k]) for k in keys if hw.get(k) is not None]
-        self.loop = ClosedLoop(job, run, src) if self.limits else None
         # the runtime runs job.duration, not the whole table
         self.rows = src.N if job.duration is None else max(
             1, min(src.N, math.floor(job.duration / src.T + 1e-9)))
+        self.urdf = None
+        if src.law == "urdf_torque":  # per-joint torques and speeds (lqtrack.job.urdf_limits)
+            from lqtrack.job.urdf_limits import UrdfWatch
+
+            self.urdf = UrdfWatch(job, run, src, self.rows)
+            self.limits: list[Any] = self.urdf.limits
+        else:
+            self.limits = [(k, hw[k]) for k in keys if hw.get(k) is not None]
+        self.loop = ClosedLoop(job, run, src) if self.limits else None
         self.best: tuple[float, float, int, int] | None = None  # |v|, v, k, j
 
     def __call__(self, k0: int, block: dict[str, np.ndarray]) -> None:
         if self.loop is None or k0 >= self.rows:
             return
         x, u = self.loop.step(block)
+        if self.urdf is not None:
+            self.urdf(k0, x, u)
+            return
         if self.src.law == "computed_torque":
             v = arm_torques(self.job, self.src, x, u)
         else:
@@ -636,6 +656,8 @@ class LimitWatch:
             self.best = (float(a[k, j]), float(v[k, j]), int(k0 + k), int(j))
 
     def finish(self, report: RunReport) -> list[str]:
+        if self.urdf is not None:
+            return self.urdf.finish(report)
         if self.best is None:
             return []
         peak, value, k, j = self.best
@@ -748,5 +770,6 @@ def describe(job: Job, rep: RunReport) -> str:
         limits = ", ".join(f"{key} = {lim:g}" for key, _p, lim, _t, _j in rep.peak)
         parts.append(f"peak |u| = {peak:.4g} {job.u_unit} at t = {t:.3f} s on axis {j} "
                      f"({limits})")
+    parts += rep.joints
     return "; ".join(parts)
 

@@ -647,6 +647,11 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                              f"{exc.strerror or exc}") from None
     whole = {"job": job, "plant": plant, "hardware": hardware, "reference": reference,
              "weights": weights, "servo": servo, "runs": [_hashed(r.__dict__) for r in runs]}
+    urdf_sha = None
+    if plant["kind"] == "urdf":  # the arm's file, as a CSV reference's bytes
+        from lqtrack.job.urdf_job import urdf_sha256
+
+        urdf_sha = whole["urdf_sha256"] = urdf_sha256(path, plant)
     # only when given: the hashes of jobs without them stay as they were
     for key, value in (("design", design), ("time_scaling", scaling),
                        ("constrained", constrained)):
@@ -666,6 +671,8 @@ def parse_job(data: dict[str, Any], path: Path) -> Job:
                "plant": plant, "reference": reference, "weights": weights, "servo": servo,
                "csv_sha256": (hashlib.sha256(csv_bytes).hexdigest()
                               if reference["kind"] == "csv" else None)}
+    if urdf_sha is not None:
+        depends["urdf_sha256"] = urdf_sha
     for key, value in (("design", design), ("time_scaling", scaling),
                        ("constrained", constrained)):
         if value is not None:  # what the run's reference and weights are made from

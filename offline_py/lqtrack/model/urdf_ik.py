@@ -51,15 +51,18 @@ def _lost_joint(arm: UrdfArm, J: np.ndarray) -> str:
 
 def solve_path(arm: UrdfArm, t: np.ndarray, p: np.ndarray, q_start: np.ndarray, *,
                rows: tuple[int, ...] = (0, 1, 2), manipulability_min: float = 1e-3,
-               tol: float = 1e-10, where: str = "reference") -> JointPath:
+               tol: float = 1e-10, where: str = "reference", rates: bool = True,
+               q_from: np.ndarray | None = None) -> JointPath:
     """Joint angles along the frame positions p (N, len(rows)) in base coordinates (the
-    components `rows` of the frame origin) at times t, from q_start."""
+    components `rows` of the frame origin) at times t, nearest q_start; `rates`: refuse speeds
+    and torques beyond the URDF's limits too; `q_from`: the first sample's Newton start (a
+    path continued from an earlier piece), else q_start."""
     pin = _pinocchio()
     m = arm.model
     data = m.createData()
     rows_a = np.asarray(rows)
     lower, upper = np.asarray(m.lowerPositionLimit), np.asarray(m.upperPositionLimit)
-    q = np.array(q_start, dtype=float)
+    q = np.array(q_start if q_from is None else q_from, dtype=float)
     qs = np.array(q_start, dtype=float)
     out = np.empty((len(t), m.nv))
     w = np.empty(len(t))
@@ -97,7 +100,8 @@ def solve_path(arm: UrdfArm, t: np.ndarray, p: np.ndarray, q_start: np.ndarray, 
     qd = np.gradient(out, T, axis=0) if len(t) > 2 else np.zeros_like(out)
     qdd = np.gradient(qd, T, axis=0) if len(t) > 2 else np.zeros_like(out)
     path = JointPath(q=out, qd=qd, qdd=qdd, manipulability=w)
-    _check_rates(arm, t, path, where)
+    if rates:
+        _check_rates(arm, t, path, where)
     return path
 
 
