@@ -202,3 +202,43 @@ def test_an_edited_urdf_changes_the_hashes_and_makes_the_tables_stale(tmp_path, 
     assert len(err) == 1 and "Traceback" not in stderr
     assert (f"with run hash {before.run_hashes['lq'][:12]}, but in {job_file} that run now "
             f"hashes to {after.run_hashes['lq'][:12]}") in err[0], err[0]
+
+
+def test_task_space_joint_motion_is_the_laws(tmp_path):
+    """A UR5's flange on a smooth 0.1 m move in the x-z plane: the joint motion the design and
+    the check take for a task-space prediction puts the flange on the path (forward
+    kinematics), moves it at the path's velocity (J qd) and acceleration (pinocchio's classical
+    frame acceleration at q, qd, qdd), with the null-space part of qdd the law's term
+    (I - J+ J)(-k_d qd - k_p (q - q_rest)); and its torques, through pinocchio's forward
+    dynamics (aba, not the rnea they come from), give back qdd."""
+    from lqtrack.model.urdf import load_arm
+    from lqtrack.model.urdf_motion import LawParams, joint_motion, joint_torques
+
+    arm = load_arm(robot="ur5")
+    m, fid = arm.model, arm.frame_id
+    data = m.createData()
+    q_rest = np.array([0.0, -1.2, 1.6, -1.9, -1.5708, 0.0])
+    pin.forwardKinematics(m, data, q_rest)
+    p0 = np.asarray(pin.updateFramePlacement(m, data, fid).translation)[[0, 2]]
+    t = np.arange(60) * 0.01
+    s = 0.5 * (1.0 - np.cos(np.pi * t / t[-1]))  # 0 -> 1, at rest at both ends
+    w = np.pi / t[-1]
+    d = np.array([-0.06, 0.08])
+    x = np.stack([p0 + s[:, None] * d, (0.5 * w * np.sin(w * t))[:, None] * d], -1)
+    u = (0.5 * w * w * np.cos(w * t))[:, None] * d
+    law = LawParams((0, 2), 100.0, 14.1, 0.01, q_rest)
+    q, qd, qdd = joint_motion(arm, law, t, x, u)
+    tau = joint_torques(arm, law, q, qd, qdd)
+    world = pin.LOCAL_WORLD_ALIGNED
+    for k in range(t.size):
+        pin.forwardKinematics(m, data, q[k], qd[k], qdd[k])
+        pos = np.asarray(pin.updateFramePlacement(m, data, fid).translation)[[0, 2]]
+        acc = np.asarray(pin.getFrameClassicalAcceleration(m, data, fid, world).linear)[[0, 2]]
+        J = np.asarray(pin.computeFrameJacobian(m, data, q[k], fid, world))[[0, 2]]
+        N = np.eye(m.nv) - np.linalg.pinv(J) @ J
+        z = -14.1 * qd[k] - 100.0 * (q[k] - q_rest)
+        assert np.allclose(pos, x[k, :, 0], atol=1e-9)
+        assert np.allclose(J @ qd[k], x[k, :, 1], atol=1e-9)
+        assert np.allclose(acc, u[k], atol=1e-9)
+        assert np.allclose(N @ qdd[k], N @ z, atol=1e-9)
+        assert np.allclose(pin.aba(m, data, q[k], qd[k], tau[k]), qdd[k], atol=1e-8)
