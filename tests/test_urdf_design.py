@@ -10,6 +10,7 @@ neither goes through lqtrack's own torque code."""
 from __future__ import annotations
 
 import re
+import tomllib
 from pathlib import Path
 
 import numpy as np
@@ -170,14 +171,25 @@ def test_keep_refuses_naming_the_joint_the_time_and_by_how_much(tmp_path, capsys
                      r"on joint q[12] at t = [0-9.]+ s .*, [0-9.]+ % over", err[0]), err[0]
 
 
-def test_a_limit_that_does_not_bind_keeps_the_timing(tmp_path):
-    """The URDF's own effort (1000 N m): the design chooses the bandwidth only; the designed
-    tables' torques (pinocchio's rnea) are well inside it."""
-    d = design(load_job(_job(tmp_path, 1000.0)), confirm=False)
-    assert d.windows == [] and d.job.time_scaling is None and d.cycle == d.cycle0
-    rows = [r for r in d.rows if r["what"].startswith("the URDF's effort joint")]
-    assert [r["what"][-2:] for r in rows] == ["q1", "q2"]
-    assert all(r["predicted"] < 0.5 * r["held"] for r in rows)
+def test_a_limit_that_does_not_bind_keeps_the_timing(tmp_path, capsys):
+    """The URDF's own effort (1000 N m): the design chooses the bandwidth only, and the
+    designed job (`lqtrack design -o`, its URDF named by its full path) has no time scaling;
+    its tables' torques (pinocchio's rnea) stay within a third of the effort."""
+    job_file = _job(tmp_path, 1000.0)
+    code, err = _cli(capsys, "design", str(job_file), "-o", str(tmp_path / "d"))
+    assert code == 0, err
+    designed = tmp_path / "d" / "arm2u.designed.toml"
+    raw = tomllib.loads(designed.read_text())
+    assert "time_scaling" not in raw and "design" not in raw
+    assert raw["plant"]["urdf"] == str((tmp_path / "arm.urdf").resolve())
+    assert _cli(capsys, "generate", str(designed), "-o", str(tmp_path / "t"))[0] == 0
+    tau = _rnea_of_tables(tmp_path / "arm.urdf", tmp_path / "t" / "arm2u-lq.lqt", 300)
+    assert np.abs(tau).max() < 1000.0 / 3.0
+    reference = read_tables(tmp_path / "t" / "arm2u-lq.lqt").r[:, :, 0]
+    # the reference as given: 3.5 s at T = 0.01 s, the motion over at 0.5 s + |B - A| / 2 rad/s
+    assert reference.shape[0] == 351
+    k = round((0.5 + np.linalg.norm(B - A) / 2.0) / 0.01) + 1
+    assert np.allclose(reference[k], B) and not np.allclose(reference[k - 2], B)
 
 
 def test_an_edited_urdf_changes_the_hashes_and_makes_the_tables_stale(tmp_path, capsys):

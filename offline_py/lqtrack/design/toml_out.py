@@ -68,6 +68,8 @@ def designed_toml(d: Design, text: str) -> str:
     ref = raw["reference"]
     if ref.get("kind") == "csv":  # the designed file lives elsewhere: the CSV by its full path
         ref["path"] = str(d.original.csv_path().resolve())
+    if raw["plant"].get("urdf") is not None:  # and a URDF arm's file
+        raw["plant"]["urdf"] = str((d.original.path.parent / raw["plant"]["urdf"]).resolve())
     if d.job.duration is not None:
         raw["job"]["duration"] = d.job.duration
     if d.windows:
