@@ -31,23 +31,6 @@ def arm_of(job: Any) -> Any:
     return _ARMS[key]
 
 
-def urdf_sha256(path: Any, plant: dict[str, Any]) -> str:
-    """SHA-256 (hex) of the bytes of the URDF a job at `path` reads (plant.urdf, relative to
-    the job file; or plant.robot's in example-robot-data): the job and run hashes include it, so
-    an edited URDF makes the tables and logs made from it stale."""
-    from lqtrack import files
-    from lqtrack.model.urdf import robot_urdf
-
-    try:
-        urdf = (path.parent / plant["urdf"] if plant["urdf"] is not None
-                else robot_urdf(plant["robot"]))
-        data = files.read_input(urdf, "URDF", files.MAX_JOB_BYTES)
-    except InputError as exc:
-        key = "urdf" if plant["urdf"] is not None else "robot"
-        raise InputError(f"{path}: plant.{key}: {exc}") from None
-    return hashlib.sha256(data).hexdigest()
-
-
 def task_rows(job: Any, J: int) -> tuple[int, ...] | None:
     """The frame-origin components the axes are (task space), None for joint space: one axis
     per joint is joint space, two axes are the plane's coordinates."""
@@ -96,10 +79,12 @@ def _solve_start(job: Any, r: np.ndarray, t: np.ndarray) -> np.ndarray:
                          f"inverse kinematics, an array of {arm.nv} joint angles "
                          f"({', '.join(arm.joint_names)}), got {job.plant['q0']!r}")
     q0 = np.array(job.plant["q0"], dtype=float)
-    # speeds and torques: on the predicted run, not the reference (lqtrack.job.urdf_limits)
+    # speeds and torques of the reference itself, unless a design chose its timing: that judges
+    # them on the predicted run (lqtrack.job.urdf_limits), as `check` does for every job too
+    designed = job.design is not None or job.time_scaling is not None
     path = solve_path(arm, t, r, q0, rows=rows,
                       manipulability_min=job.plant["manipulability_min"], where=where,
-                      rates=False)
+                      rates=not designed)
     return np.asarray(path.q)[0].copy()
 
 
@@ -150,3 +135,20 @@ def plant_toml_lines(job: Any, hw: dict[str, Any], axes: int, q0: Any) -> list[s
     if job.plant["coulomb_velocity"] is not None:
         lines.append(f"coulomb_velocity = {toml(job.plant['coulomb_velocity'])}")
     return lines
+
+
+def urdf_sha256(path: Any, plant: dict[str, Any]) -> str:
+    """SHA-256 (hex) of the bytes of the URDF a job at `path` reads (plant.urdf, relative to
+    the job file; or plant.robot's in example-robot-data): the job and run hashes include it, so
+    an edited URDF makes the tables and logs made from it stale."""
+    from lqtrack import files
+    from lqtrack.model.urdf import robot_urdf
+
+    try:
+        urdf = (path.parent / plant["urdf"] if plant["urdf"] is not None
+                else robot_urdf(plant["robot"]))
+        data = files.read_input(urdf, "URDF", files.MAX_JOB_BYTES)
+    except InputError as exc:
+        key = "urdf" if plant["urdf"] is not None else "robot"
+        raise InputError(f"{path}: plant.{key}: {exc}") from None
+    return hashlib.sha256(data).hexdigest()

@@ -61,8 +61,10 @@ def _csv_named_in(raw: bytes, path: Path) -> Path | None:
 
 
 def job_inputs(job: Job) -> list[Path]:
-    """The files a job reads: the job file and its reference CSV."""
-    return [job.path, *([job.csv_path()] if job.csv_path() is not None else [])]
+    """The files a job reads: the job file, its reference CSV and its URDF."""
+    urdf = job.plant.get("urdf") if job.plant["kind"] == "urdf" else None
+    return [job.path, *([job.csv_path()] if job.csv_path() is not None else []),
+            *([job.path.parent / urdf] if urdf is not None else [])]
 
 
 def reference_as_given(job: Job) -> references.Reference:
