@@ -40,9 +40,10 @@ def _urdf(tmp: Path, effort: float, mass2: float = 6.0) -> Path:
 
 
 def _job(tmp: Path, effort: float, timing: str = "slow_where_needed", speed: float = 2.0,
-         tol: float = 0.005) -> Path:
+         tol: float = 0.005, velocity: float = 10.0) -> Path:
     """A joint-space job (one axis per joint): both joints 0.8 rad about the hanging pose."""
-    _urdf(tmp, effort)
+    urdf = _urdf(tmp, effort)
+    urdf.write_text(urdf.read_text().replace('velocity="10"', f'velocity="{velocity:g}"'))
     path = tmp / "arm2u.toml"
     path.write_text(f"""[job]
 name = "arm2u"
@@ -190,6 +191,18 @@ def test_a_limit_that_does_not_bind_keeps_the_timing(tmp_path, capsys):
     assert reference.shape[0] == 351
     k = round((0.5 + np.linalg.norm(B - A) / 2.0) / 0.01) + 1
     assert np.allclose(reference[k], B) and not np.allclose(reference[k - 2], B)
+
+
+def test_velocity_limit_slows_the_path_close_to_uniform(tmp_path):
+    """The URDF's joint speed limit lowered to 1 rad/s: along the 45-degree joint-space line at
+    2 rad/s each joint moves at 2 / sqrt(2) rad/s, so no program holds 0.95 rad/s (5 % margin)
+    on the line faster than a uniform slow-down by 0.95 sqrt(2) / 2; the designed motion is
+    within 10 % of that, and its predicted joint speeds within the held limit."""
+    d = design(load_job(_job(tmp_path, 1000.0, velocity=1.0)), confirm=False)
+    uniform = d.cycle0 / (0.95 * np.sqrt(2.0) / 2.0)
+    assert d.windows and uniform <= d.cycle <= 1.10 * uniform
+    rows = [r for r in d.rows if r["what"].startswith("the URDF's velocity joint")]
+    assert len(rows) == 2 and all(r["predicted"] <= r["held"] for r in rows)
 
 
 def test_an_edited_urdf_changes_the_hashes_and_makes_the_tables_stale(tmp_path, capsys):
