@@ -306,6 +306,10 @@ int main() {
     cases.push_back({"lq_discrete_state_feedback", s,
                      "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
                      "at_end = \"hold\"\n[faults]\nwatchdog_limit = 10.0\n"});
+    // Without the watchdog: the lanes tick of 3-state axes (the P cases take the 1-state one).
+    cases.push_back({"lq_discrete_lanes_tick", s,
+                     "[plant]\nkind = \"hydraulic\"\naxes = 3\nsense = \"state\"\n[controller]\nrate_hz = 100\n"
+                     "at_end = \"hold\"\n"});
   }
   // Computed torque on the 2-link arm (1 kHz RK4 plant), payload mismatch, stopping at the end
   // (G = [-100 -14.1], F = 100, Kv = 14.1, a circle of radius 0.2 about (1.2, 0.6)).

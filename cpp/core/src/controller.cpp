@@ -40,12 +40,41 @@ void single_output(const MatN<kMaxOutputs, kMaxFeedback>& D, const VecN<kMaxFeed
   }
 }
 
+// u_j = u_ff_j + G_j x_j + F_j r_j + Kv_j (r_j - r_{j-1}) / T for one-input, one-output axes,
+// the sums of law_fixed in its order (so the same bits), with x_j read in place from the card's
+// channels j NF .. j NF + NF - 1. Every array behind its own pointer: the compiler vectorises
+// over the axes without alias checks.
+template <class Elem, int NF, bool ConstG>
+void law_axes(int axes, TypedRow<Elem> G, TypedRow<Elem> r, TypedRow<Elem> rp, TypedRow<Elem> uff,
+              const double* __restrict Gc, const double* __restrict F, const double* __restrict Kv,
+              double T, const double* __restrict x, double* __restrict u, double* __restrict out,
+              double* __restrict uff_used, double* __restrict r_used) {
+  for (int j = 0; j < axes; ++j) {
+    const double ff = uff[j];
+    double s = ff;
+    for (int c = 0; c < NF; ++c) {
+      if constexpr (ConstG) {
+        s += Gc[j * NF + c] * x[j * NF + c];
+      } else {
+        s += G[j * NF + c] * x[j * NF + c];
+      }
+    }
+    const double rj = r[j];
+    s += F[j] * rj + Kv[j] * ((rj - rp[j]) / T);
+    u[j] = s;
+    out[j] = s;
+    uff_used[j] = ff;
+    r_used[j] = rj;
+  }
+}
+
 }  // namespace
 
 Status Controller::configure(const ControllerOptions& opt, const Table& table, IoCard& card,
                              Error& err) {
   table_ = nullptr;
   card_ = nullptr;
+  tick_fn_ = nullptr;
   if (!table.loaded()) return err.set(Status::kNotLoaded, "controller: no table loaded");
   // Only what the core needs to index the table, the card and its options safely. Whether a
   // table suits a configuration, with the reason, is the host's one check (check_table and the
@@ -139,8 +168,10 @@ Status Controller::configure(const ControllerOptions& opt, const Table& table, I
   for (double& v : uff_used_) v = 0.0;
   for (double& v : pending_) v = 0.0;
   for (double& v : out_) v = 0.0;
+  for (double& v : y_) v = 0.0;  // the channels past nin stay 0: tick_lanes checks them against 0
   for (int i = 0; i < kMaxChannels; ++i) {
     sensor_ok_[i] = i < nin ? std::fmin(opt.sensor_limit[i], std::numeric_limits<double>::max()) : 0.0;
+    out_ok_[i] = i < nout ? std::fmin(opt.u_max[i], std::numeric_limits<double>::max()) : 0.0;
   }
   if (arm) terms_ = arm_terms(model_);
   choose_law_kernel(table);
@@ -175,16 +206,30 @@ void Controller::choose_law_kernel(const Table& tb) {
                       tb.r(last).bytes() == r_base_ + last * r_step_ &&
                       tb.u_ff(last).bytes() == uff_base_ + last * uff_step_;
   if (!affine || m_ != 1 || p_ != 1) return;
+  // The lanes tick where the rest of the tick is the plain one: the outputs are the axes' u, the
+  // feedback the card's channels, no estimator, watchdog or streamed reference.
+  const bool lanes = !arm_ && !urdf_ && !est_on_ && !opt_.watchdog && stream_ == nullptr;
   using Kernel = void (Controller::*)(const Row&);
-  auto pick = [&](auto nf) -> Kernel {
+  using Tick = void (Controller::*)();
+  auto pick = [&](auto nf) {
     constexpr int NF = decltype(nf)::value;
-    if (f32) return const_g ? &Controller::law_fixed<float, NF, 1, 1, true> : &Controller::law_fixed<float, NF, 1, 1, false>;
-    return const_g ? &Controller::law_fixed<double, NF, 1, 1, true> : &Controller::law_fixed<double, NF, 1, 1, false>;
+    if (f32) {
+      law_fn_ = const_g ? Kernel(&Controller::law_fixed<float, NF, 1, 1, true>)
+                        : Kernel(&Controller::law_fixed<float, NF, 1, 1, false>);
+      tick_fn_ = const_g ? Tick(&Controller::tick_lanes<float, NF, true>)
+                         : Tick(&Controller::tick_lanes<float, NF, false>);
+    } else {
+      law_fn_ = const_g ? Kernel(&Controller::law_fixed<double, NF, 1, 1, true>)
+                        : Kernel(&Controller::law_fixed<double, NF, 1, 1, false>);
+      tick_fn_ = const_g ? Tick(&Controller::tick_lanes<double, NF, true>)
+                         : Tick(&Controller::tick_lanes<double, NF, false>);
+    }
+    if (!lanes) tick_fn_ = nullptr;
   };
   switch (nf_) {
-    case 1: law_fn_ = pick(std::integral_constant<int, 1>{}); break;  // P laws
-    case 2: law_fn_ = pick(std::integral_constant<int, 2>{}); break;  // computed torque, 2-state plants
-    case 3: law_fn_ = pick(std::integral_constant<int, 3>{}); break;  // full state of a hydraulic joint
+    case 1: pick(std::integral_constant<int, 1>{}); break;  // P laws
+    case 2: pick(std::integral_constant<int, 2>{}); break;  // computed torque, 2-state plants
+    case 3: pick(std::integral_constant<int, 3>{}); break;  // full state of a hydraulic joint
     default: break;
   }
 }
@@ -319,8 +364,7 @@ void Controller::latch_pending_overrun() {
   overrun_pending_ = 0;
 }
 
-bool Controller::sample_and_check() {
-  const bool fresh = card_->read(y_);
+bool Controller::sample_and_check(bool fresh) {
   st_.fresh = fresh;
   if (!fresh) {
     ++st_.stale_run;
@@ -572,7 +616,10 @@ void Controller::limit_and_check() {
     if (copy_u) u_axis_[c] = o;
   }
   const bool saturated = sat_channel < nout_;
-  if (!saturated) sat_channel = -1;
+  count_saturation(saturated, saturated ? sat_channel : -1);
+}
+
+void Controller::count_saturation(bool saturated, int sat_channel) {
   st_.saturated = saturated;
   st_.saturated_run = saturated ? st_.saturated_run + 1 : 0;
   if (opt_.saturation_check && st_.fault == Status::kOk &&
@@ -625,14 +672,25 @@ void Controller::sub_sample() {
 
 void Controller::tick() {
   if (table_ == nullptr) return;
+  if (tick_fn_ != nullptr) {
+    (this->*tick_fn_)();
+    return;
+  }
+  const std::int64_t k = begin_tick();
+  finish_tick(k, sample_and_check(card_->read(y_)));
+}
+
+std::int64_t Controller::begin_tick() {
   const std::int64_t k = next_;
   computed_ = false;
   st_.tick = k;
   st_.t = t0_ + static_cast<double>(k) * T_;
   // A deadline missed after the previous tick: this tick is the first in the safe state.
   latch_pending_overrun();
+  return k;
+}
 
-  const bool meas_ok = sample_and_check();
+void Controller::finish_tick(std::int64_t k, bool meas_ok) {
   const Row rw = stream_ != nullptr ? stream_row(k) : table_row(k);
   watchdog(rw.row, meas_ok);
   const bool normal = st_.reaction == Reaction::kNone;
@@ -647,6 +705,66 @@ void Controller::tick() {
   limit_and_check();
   write_outputs(k, normal);
   if (stream_ != nullptr) stream_->release_before(k);  // tick k + 1 reads from sample k on
+  next_ = k + 1;
+}
+
+// The steps of tick() for a normal tick, each over kMaxAxes lanes (NF kMaxAxes input channels)
+// with a trip count known at compile time; the lanes past the axes hold 0 and are never read.
+template <class Elem, int NF, bool ConstG>
+void Controller::tick_lanes() {
+  const std::int64_t k = begin_tick();
+  const bool fresh = card_->read(y_);
+  // One mask for the whole tick: a fresh sample, every channel within its limit (so finite),
+  // no fault latched, a row to read. Anything else: the general steps from the sample on.
+  bool ok = fresh && st_.fault == Status::kOk && (k < N_ || opt_.at_end == AtEnd::kRepeat);
+  for (int i = 0; i < kMaxAxes * NF; ++i) ok &= std::fabs(y_[i]) <= sensor_ok_[i];
+  if (!ok) {
+    finish_tick(k, sample_and_check(fresh));
+    return;
+  }
+  st_.fresh = true;
+  st_.stale_run = 0;
+  // y = D x as form_feedback() forms it: a copy for D = I, else the sum from 0.0 in its order.
+  if (NF == 1 && identity_map_) {
+    for (int i = 0; i < kMaxAxes; ++i) y_meas_[i] = y_[i];
+  } else {
+    double d[NF];
+    for (int c = 0; c < NF; ++c) d[c] = D_(0, c);
+    for (int j = 0; j < kMaxAxes; ++j) {
+      double s = 0.0;
+      for (int c = 0; c < NF; ++c) s += d[c] * y_[j * NF + c];
+      y_meas_[j] = s;
+    }
+  }
+  for (int i = 0; i < kMaxAxes; ++i) last_good_[i] = y_meas_[i];
+  good_tick_ = k;
+
+  const Row rw = table_row(k);
+  law_axes<Elem, NF, ConstG>(J_, TypedRow<Elem>(G_base_ + rw.row * G_step_),
+                             TypedRow<Elem>(r_base_ + rw.row * r_step_),
+                             TypedRow<Elem>(r_base_ + rw.prev * r_step_),
+                             TypedRow<Elem>(uff_base_ + rw.row * uff_step_), G_const_, F_const_,
+                             Kv_const_, T_, y_, u_axis_, out_, uff_used_, r_used_);
+  computed_ = closed_ = true;
+
+  // The outputs' mask: all finite and inside u_max leaves nothing to limit or latch.
+  bool inside = true;
+  for (int c = 0; c < kMaxAxes; ++c) inside &= std::fabs(out_[c]) <= out_ok_[c];
+  if (inside) {
+    count_saturation(false, -1);
+  } else {
+    limit_and_check();
+  }
+  if (opt_.delay) {
+    write_outputs(k, true);
+  } else {
+    for (int i = 0; i < kMaxAxes; ++i) {
+      r_prev2_[i] = r_prev_[i];
+      r_prev_[i] = r_used_[i];
+    }
+    computed_ = false;
+    card_->write(out_);
+  }
   next_ = k + 1;
 }
 

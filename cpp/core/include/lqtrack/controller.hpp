@@ -106,13 +106,23 @@ class Controller {
     std::int64_t row, prev;
   };
 
+  // The general tick in three parts: tick k's time and a pending overrun (begin_tick); the
+  // card's sample checked and the feedback formed (sample_and_check); from the table row on.
+  std::int64_t begin_tick();
+  void finish_tick(std::int64_t k, bool meas_ok);
+  // The tick of one-input, one-output axes with NF feedback values (the P laws, full-state
+  // LQ), over kMaxAxes padded lanes; chosen in configure() (choose_law_kernel). It runs the
+  // normal tick alone and hands anything else (a stale or bad sample, a fault, the end of the
+  // table, an output at or past its limit) to the general steps at the point it is found.
+  template <class Elem, int NF, bool ConstG>
+  void tick_lanes();
   void latch(Status s, Reaction r, int channel, double value, double limit);
   // The safe state's target where the axis is: the last valid fresh measurement when it is at
   // most one tick old, else the first one to come (the outputs stay 0 until then).
   void target_from_position();
 
   // The steps of one tick, in order.
-  bool sample_and_check();               // read the card; dropout and sensor checks
+  bool sample_and_check(bool fresh);     // the card's sample: dropout and sensor checks
   void form_feedback();
   bool measurement_ok(int& bad) const;
   Row table_row(std::int64_t k);         // row index, end of table / repeat / stop
@@ -137,6 +147,7 @@ class Controller {
   bool safe_state(bool meas_ok);         // zero / hold / stop; true if the outputs are forced to 0
   void output_channels_from_law(bool force_zero);  // per-axis u, or computed torque
   void limit_and_check();                // finiteness, u_max, saturation check
+  void count_saturation(bool saturated, int channel);  // the run at the limit and its fault
   void write_outputs(std::int64_t k, bool normal);  // commit the history; write (or delay)
   void estimator_sample(bool usable);    // correct with the card's sample (laws 8, 9)
   void estimator_written(const double* u);  // predict over what the card was given
@@ -148,6 +159,8 @@ class Controller {
   double ref_scratch_[kMaxAxes * kMaxOutputs] = {};
   // The law's kernel for this table (law_as or a law_fixed), set in configure().
   void (Controller::*law_fn_)(const Row&) = nullptr;
+  // The whole tick when a tick_lanes suits the table and options, else nullptr (set in configure()).
+  void (Controller::*tick_fn_)() = nullptr;
   // The sections the law reads each tick, as first row and row stride in bytes (the table's
   // rows are contiguous, docs/table-format.md; configure checks the accessors agree), and the
   // constant gains widened once to double (exact for float32).
@@ -161,6 +174,9 @@ class Controller {
   // Sensor limits clipped to the largest double, so one compare |y| <= limit also refuses a
   // non-finite y.
   double sensor_ok_[kMaxChannels] = {};
+  // The same for the output limits: |u| <= out_ok_ is a finite output inside u_max (0 past the
+  // last channel, whose outputs stay 0).
+  double out_ok_[kMaxChannels] = {};
   ArmTerms terms_{};  // the model's constant products (computed torque)
   ArmTrig trig_{};    // sin/cos of this tick's q, formed once in form_feedback()
   ControllerOptions opt_;
