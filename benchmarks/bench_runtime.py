@@ -170,13 +170,19 @@ def main() -> int:
             (d / f"p{i}.toml").write_text(plant)
             hils[name] = (d / f"t{i}.lqt", d / f"p{i}.toml")
 
-        print(f"controller tick alone, median of {reps} x {n} ticks")
+        print(f"controller tick alone, median of {reps} x {n} ticks, the cases in turn")
         tick_ns = {}
+        runs = {}
         for name, (tpath, ppath) in hils.items():
-            h = _runtime.Hil(tpath, ppath)
-            h.step(1)  # one real sample on the card
-            s = median(lambda h=h: h.step_controller(n), reps)
-            tick_ns[name] = s / n * 1e9
+            runs[name] = _runtime.Hil(tpath, ppath)
+            runs[name].step(1)  # one real sample on the card
+        # Round-robin, so that a burst of load on the shared machine falls on every case alike.
+        samples: dict[str, list[float]] = {name: [] for name in runs}
+        for _ in range(reps):
+            for name, h in runs.items():
+                samples[name].append(median(lambda h=h: h.step_controller(n), 1))
+        for name in runs:
+            tick_ns[name] = statistics.median(samples[name]) / n * 1e9
             print(f"  {name:38s} {tick_ns[name]:8.1f} ns/tick")
         np_ticks = max(1000, n // 50)
         for name, nf in (("P law, 6 joints", 1), ("lq_discrete, 6 joints, full state", 3)):

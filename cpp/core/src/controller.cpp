@@ -387,7 +387,7 @@ bool Controller::sample_and_check(bool fresh) {
   return meas_ok;
 }
 
-Controller::Row Controller::table_row(std::int64_t k) {
+inline Controller::Row Controller::table_row(std::int64_t k) {
   Row rw{k, k > 0 ? k - 1 : 0};
   const std::int64_t cycle_row = cycle_row_;  // k mod N, kept without a division per tick
   cycle_row_ = cycle_row + 1 == N_ ? 0 : cycle_row + 1;
@@ -619,7 +619,7 @@ void Controller::limit_and_check() {
   count_saturation(saturated, saturated ? sat_channel : -1);
 }
 
-void Controller::count_saturation(bool saturated, int sat_channel) {
+inline void Controller::count_saturation(bool saturated, int sat_channel) {
   st_.saturated = saturated;
   st_.saturated_run = saturated ? st_.saturated_run + 1 : 0;
   if (opt_.saturation_check && st_.fault == Status::kOk &&
@@ -680,7 +680,7 @@ void Controller::tick() {
   finish_tick(k, sample_and_check(card_->read(y_)));
 }
 
-std::int64_t Controller::begin_tick() {
+inline std::int64_t Controller::begin_tick() {
   const std::int64_t k = next_;
   computed_ = false;
   st_.tick = k;
