@@ -10,6 +10,7 @@ void bind_plants(py::module_& m);
 void bind_runtime(py::module_& m);
 void bind_urdf(py::module_& m);
 void bind_io_frame(py::module_& m);
+void bind_small_solve(py::module_& m);
 }  // namespace lqtrack::bindings
 
 PYBIND11_MODULE(_runtime, m) {
@@ -20,4 +21,5 @@ PYBIND11_MODULE(_runtime, m) {
   lqtrack::bindings::bind_runtime(m);
   lqtrack::bindings::bind_urdf(m);
   lqtrack::bindings::bind_io_frame(m);
+  lqtrack::bindings::bind_small_solve(m);
 }

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
 
+from lqtrack import _runtime
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, steady_state_solvable, symmetric
 from lqtrack.solution import doubling, scan
@@ -62,7 +63,7 @@ class Problem:
 
 
 def tr(M: np.ndarray) -> np.ndarray:
-    return np.swapaxes(M, -1, -2)
+    return M.swapaxes(-1, -2)
 
 
 def mv(M: np.ndarray, x: np.ndarray) -> np.ndarray:
@@ -101,9 +102,17 @@ def are(pb: Problem, check: bool) -> np.ndarray | None:
     return np.array(out)
 
 
+def solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
+    """A^-1 B for equally stacked A (..., n, n), B (..., n, k) (compiled: numpy's per-matrix
+    dispatch was the cost on thousands of small systems); broadcasting ones by numpy."""
+    if A.shape[:-2] == B.shape[:-2]:
+        return _runtime.solve_stack(A, B)
+    return np.linalg.solve(A, B)
+
+
 def gain(pb: Problem, R: np.ndarray) -> np.ndarray:
     """G = -P^-1 B^T R (14); R (..., J, n, n) -> (..., J, m, n)."""
-    return -np.linalg.solve(pb.P, tr(pb.B) @ R)
+    return -solve(pb.P, tr(pb.B)) @ R
 
 
 def adjoint_steps(pb: Problem, Ac: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -173,12 +182,13 @@ def x_constant(
 def substeps(pb: Problem) -> int:
     """Sub-samples per sample so that the Hamiltonian's growing modes stay below e^2 per step
     (beyond that the one-step exponentials lose digits to cancellation)."""
-    J = pb.A.shape[0]
-    worst = 0.0
-    for j in range(J):
-        Sig = pb.B[j] @ np.linalg.solve(pb.P[j], pb.B[j].T)
-        H = np.block([[pb.A[j], -Sig], [-pb.D[j].T @ pb.Q[j] @ pb.D[j], -pb.A[j].T]])
-        worst = max(worst, float(np.abs(np.linalg.eigvals(H).real).max()))
+    J, n, _ = pb.A.shape
+    H = np.empty((J, 2 * n, 2 * n))
+    H[:, :n, :n] = pb.A
+    H[:, :n, n:] = -(pb.B @ solve(pb.P, tr(pb.B)))
+    H[:, n:, :n] = -(tr(pb.D) @ pb.Q @ pb.D)
+    H[:, n:, n:] = -tr(pb.A)
+    worst = float(np.abs(np.linalg.eigvals(H).real).max())
     return max(1, int(np.ceil(worst * pb.T / 2.0)))
 
 
@@ -212,19 +222,8 @@ def _mobius(Psi: np.ndarray, R_next: np.ndarray, n: int) -> tuple[np.ndarray, np
     returns (R_k, M_k = Psi11 + Psi12 R_{k+1}). Works on any leading batch axes."""
     M = Psi[..., :n, :n] + Psi[..., :n, n : 2 * n] @ R_next
     Nn = Psi[..., n : 2 * n, :n] + Psi[..., n : 2 * n, n : 2 * n] @ R_next
-    R = tr(np.linalg.solve(tr(M), tr(Nn)))
+    R = tr(solve(tr(M), tr(Nn)))
     return 0.5 * (R + tr(R)), M
-
-
-def _powers(Phi: np.ndarray, L: int) -> np.ndarray:
-    """Phi^0..Phi^L (L+1, J, n, n) by doubling (log2 L batched products)."""
-    J, n, _ = Phi.shape
-    E = np.broadcast_to(np.eye(n), (1, J, n, n)).copy()
-    top = Phi.copy()  # Phi^(len(E))
-    while E.shape[0] < L + 1:
-        E = np.concatenate([E, np.matmul(E, top)], axis=0)
-        top = np.matmul(top, top)
-    return E[: L + 1]
 
 
 def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
@@ -264,27 +263,11 @@ def terminal_correction(Phi: np.ndarray, W_inf: np.ndarray, X0: np.ndarray, R_in
     for i = 0..L, the window L doubled (up to L_max) until every axis has converged within it:
     the closed form of the continuous (15)-(16) and of the discrete Riccati difference equation
     alike. Returns (R (L+1, J, n, n), i_conv (J,), -1 where an axis never converges), or None
-    where the formula breaks down (a singular I + W X0, a non-finite R)."""
-    scale = np.abs(R_inf).max(axis=(1, 2))
-    eye = np.eye(Phi.shape[-1])
-    while True:
-        E = _powers(Phi, L)
-        W = W_inf - E @ W_inf @ tr(E)
-        try:
-            Z = np.linalg.solve(eye + W @ X0, E)
-        except np.linalg.LinAlgError:
-            return None
-        X = tr(E) @ X0 @ Z
-        R = R_inf + 0.5 * (X + tr(X))
-        small = np.abs(X).max(axis=(2, 3)) <= _CONVERGED * scale  # (L+1, J)
-        # first i from which every later sample has converged, per axis
-        last_big = np.where(~small, np.arange(L + 1)[:, None], -1).max(axis=0)
-        if np.all(last_big < L) or L == L_max:
-            break
-        L = min(L_max, 2 * L)
-    if not np.all(np.isfinite(R)):
-        return None
-    return R, np.where(last_big < L, last_big + 1, -1)
+    where the formula breaks down (a singular I + W X0, a non-finite R)
+    (the powers Phi^i by doubling: Phi^(k + 2^d) = Phi^k Phi^(2^d)). Compiled
+    (bindings/small_solve.cpp): a few (n, n) products per sample and axis."""
+    return _runtime.small_terminal_correction(Phi, W_inf, X0, R_inf, int(L), int(L_max),
+                                              _CONVERGED)
 
 
 def riccati_finite(pb: Problem, R_inf: np.ndarray | None) -> tuple[np.ndarray, int, np.ndarray]:
@@ -337,15 +320,12 @@ def riccati_finite(pb: Problem, R_inf: np.ndarray | None) -> tuple[np.ndarray, i
 
 def _tv_terms(pb: Problem, k_lo: int):
     n = pb.A.shape[1]
-    p = pb.D.shape[1]
     Psi = _hamiltonian_step(pb)
-    P1r, P1d = Psi[:, :n, 2 * n : 2 * n + p], Psi[:, :n, 2 * n + p :]
-    P2r, P2d = Psi[:, n : 2 * n, 2 * n : 2 * n + p], Psi[:, n : 2 * n, 2 * n + p :]
     r1 = pb.r[k_lo + 1 :]
     d = (r1 - pb.r[k_lo:-1]) / pb.T
-    w = mv(P1r, r1) + mv(P1d, d)  # (L, J, n)
-    v = mv(P2r, r1) + mv(P2d, d)
-    return Psi, w, v
+    # w = Psi1r r_{k+1} + Psi1d d_k, v = Psi2r r_{k+1} + Psi2d d_k (L, J, n): one product
+    wv = scan.apply(Psi[:, : 2 * n, 2 * n :], np.concatenate([r1, d], axis=-1))
+    return Psi, wv[..., :n], wv[..., n:]
 
 
 def time_varying_h(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray) -> None:
@@ -373,15 +353,26 @@ def time_varying_x(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray, x: n
     if k_lo >= N - 1:
         return
     Psi, w, _ = _tv_terms(pb, k_lo)
-    _, M = _mobius(Psi, tail[1:], n)  # M_k from R_{k+1}
-    Minv = np.linalg.inv(M)
+    M = Psi[:, :n, :n] + Psi[:, :n, n : 2 * n] @ tail[1:]  # M_k from R_{k+1}
     c = mv(Psi[:, :n, n : 2 * n], h[k_lo + 1 :]) + w
-    x[k_lo:] = scan.tv_forward(Minv, -mv(Minv, c), x[k_lo])
+    rhs = np.empty((*M.shape[:-1], n + 1))  # M_k^-1 [I, c_k] in one solve
+    rhs[..., :n] = np.eye(n)
+    rhs[..., n] = c
+    sol = solve(M, rhs)
+    x[k_lo:] = scan.tv_forward(sol[..., :n], -sol[..., n], x[k_lo])
 
 
 def weights_checked(pb: Problem) -> None:
-    """Symmetrise the weights in place (validation of definiteness is done by the caller)."""
-    for j in range(pb.Q.shape[0]):
-        pb.Q[j] = symmetric(pb.Q[j], "Q", j)
-        pb.P[j] = symmetric(pb.P[j], "P", j)
-        pb.S[j] = symmetric(pb.S[j], "S", j)
+    """Symmetrise the weights in place, all axes at once; an axis that is not symmetric to
+    rounding is refused by job.validate.symmetric (validation of definiteness is done by the
+    caller)."""
+    for name in ("Q", "P", "S"):
+        M = getattr(pb, name)
+        if M.shape[-1] == 1:  # 1 x 1: symmetric as it is
+            continue
+        Mt = tr(M)
+        scale = np.maximum(1.0, np.abs(M).max(axis=(1, 2)))
+        bad = np.flatnonzero(np.abs(M - Mt).max(axis=(1, 2)) > 1e-10 * scale)
+        if bad.size:
+            symmetric(M[bad[0]], name, int(bad[0]))
+        M[...] = 0.5 * (M + Mt)

@@ -21,7 +21,7 @@ from scipy.linalg import expm, solve_discrete_are
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, steady_state_solvable
 from lqtrack.solution import doubling, scan
-from lqtrack.solution.continuous import Problem, mv, terminal_correction, tr
+from lqtrack.solution.continuous import Problem, mv, solve, terminal_correction, tr
 
 _CONVERGED = 1e-13
 
@@ -71,10 +71,12 @@ def dare(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, check: bool) -> np.ndarray
 
 def gains(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_next: np.ndarray):
     """G_k and the feedforward map Kff_k = -W_k^-1 Bd^T from R_{k+1}."""
-    W = pb.T * pb.P + tr(Bd) @ R_next @ Bd
-    G = -np.linalg.solve(W, tr(Bd) @ R_next @ Ad)
-    Kff = -np.linalg.solve(W, tr(Bd))
-    return G, Kff
+    BtR = tr(Bd) @ R_next
+    W = pb.T * pb.P + BtR @ Bd
+    n = Ad.shape[-1]
+    rhs = np.concatenate(np.broadcast_arrays(BtR @ Ad, tr(Bd)), axis=-1)
+    GK = -solve(W, rhs)  # both from one factorisation of W
+    return GK[..., :n], GK[..., n:]
 
 
 def h_constant(pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray) -> np.ndarray:

@@ -15,19 +15,14 @@ from typing import Any
 import numpy as np
 
 from lqtrack.errors import InputError
-from lqtrack.job.validate import (
-    finite,
-    positive_definite,
-    positive_semidefinite,
-    stable_closed_loop,
-)
+from lqtrack.job.validate import finite, stable_closed_loop
 from lqtrack.model.plants import Plant, is_double_integrator
 from lqtrack.model.references import Reference
 from lqtrack.solution import continuous as ct
 from lqtrack.solution import discrete as dt
 from lqtrack.solution import scan
 from lqtrack.solution.threads import one_blas_thread
-from lqtrack.solution.weights import per_axis
+from lqtrack.solution.weights import definite, per_axis
 
 
 class RiccatiTable:
@@ -252,10 +247,7 @@ def prepare(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, 
         T=T,
     )
     ct.weights_checked(pb)
-    for j in range(J):
-        positive_definite(pb.P[j], "P", j)
-        positive_semidefinite(pb.Q[j], "Q", j)
-        positive_semidefinite(pb.S[j], "S", j)
+    definite(pb.Q, pb.P, pb.S)
 
     G_fixed = None
     if feedback is not None:
@@ -277,7 +269,7 @@ def prepare(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, 
         x_ref = np.stack([r[:, :, 0], np.asarray(reference.rdot, dtype=np.float64)], -1)
 
     if x0 is None:
-        x_start = np.einsum("jnp,jp->jn", np.linalg.pinv(pb.D), r[0])
+        x_start = _at_rest(pb.D, r[0])
         if x_ref is not None:
             x_start = x_ref[0].copy()
     else:
@@ -288,6 +280,16 @@ def prepare(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, 
             raise InputError(f"solve: x0 must be finite, ({n},) or ({J}, {n}), got {x_start.shape}")
 
     return pb, plants, G_fixed, x_ref, x_start
+
+
+def _at_rest(D: np.ndarray, r0: np.ndarray) -> np.ndarray:
+    """Minimum-norm x with D x = r0 per axis: for one output (D a row d) x = d r0 / (d . d),
+    without the pseudo-inverse's SVD (the same when d != 0, its one singular value)."""
+    if D.shape[1] == 1:
+        dd = np.einsum("jn,jn->j", D[:, 0], D[:, 0])
+        if np.all(dd > 0.0):
+            return D[:, 0] * (r0[:, 0] / dd)[:, None]
+    return np.einsum("jnp,jp->jn", np.linalg.pinv(D), r0)
 
 
 def _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal):

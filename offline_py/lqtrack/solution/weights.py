@@ -7,7 +7,7 @@ from typing import Any
 import numpy as np
 
 from lqtrack.errors import InputError
-from lqtrack.job.validate import computable
+from lqtrack.job.validate import computable, positive_definite, positive_semidefinite
 from lqtrack.model.plants import Plant, is_double_integrator
 
 
@@ -17,14 +17,16 @@ def per_axis(value: Any, J: int, size: int, name: str) -> np.ndarray:
     Accepted: a scalar (times identity, every axis); a (size, size) matrix (every axis); a
     sequence of J scalars; a (J, size, size) array or a sequence of J matrices.
     """
+    if type(value) in (int, float) and abs(value) < 1e300:
+        return _scalar(float(value), J, size, name)
     try:
         arr = np.array(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:
         raise InputError(f"weight {name}: not numeric ({exc})") from None
     eye = np.eye(size)
     if arr.ndim == 0:
-        out = np.broadcast_to(arr * eye, (J, size, size))
-    elif arr.ndim == 1:
+        return _scalar(float(arr), J, size, name)
+    if arr.ndim == 1:
         if arr.shape[0] != J:
             raise InputError(
                 f"weight {name}: a 1-D sequence must hold one scalar per axis ({J}), "
@@ -46,12 +48,40 @@ def per_axis(value: Any, J: int, size: int, name: str) -> np.ndarray:
     out = np.array(out, dtype=np.float64)
     if not np.all(np.isfinite(out)):
         raise InputError(f"weight {name}: contains NaN or Inf")
-    big = float(np.abs(out).max()) if out.size else 0.0
+    _in_range(float(np.abs(out).max()) if out.size else 0.0, name)
+    return out
+
+
+def definite(Q: np.ndarray, P: np.ndarray, S: np.ndarray) -> None:
+    """Refuse P (J, m, m) not positive definite, Q or S (J, p, p) not positive semidefinite:
+    the eigenvalues of every axis in one call per weight, the refusal (naming the axis) by
+    job.validate's per-matrix check of the first axis that fails."""
+    for M, name, strict in ((P, "P", True), (Q, "Q", False), (S, "S", False)):
+        w = M[:, :, 0] if M.shape[-1] == 1 else np.linalg.eigvalsh(M)  # 1 x 1: the entry
+        tol = 1e-12 * np.maximum(1.0, np.abs(w).max(axis=1))
+        low = w.min(axis=1)
+        bad = np.flatnonzero(low <= tol if strict else low < -tol)
+        if bad.size:
+            check = positive_definite if strict else positive_semidefinite
+            check(M[bad[0]], name, int(bad[0]))
+
+
+def _scalar(v: float, J: int, size: int, name: str) -> np.ndarray:
+    """v times the identity on every axis (the common case, without the general path's
+    array round trips)."""
+    if not np.isfinite(v):
+        raise InputError(f"weight {name}: contains NaN or Inf")
+    _in_range(abs(v), name)
+    out = np.zeros((J, size, size))
+    out.reshape(J, size * size)[:, :: size + 1] = v
+    return out
+
+
+def _in_range(big: float, name: str) -> None:
     msg = computable(big, "its largest entry", f"weight {name}",
                      f"{'lower' if big > 1.0 else 'raise'} {name}")
     if msg:  # the Riccati recursion squares it: 1e300 would overflow to inf
         raise InputError(msg)
-    return out
 
 
 def bandwidth_to_weights(plant: Plant, omega: float, P: float = 1.0) -> tuple[float, float]:

@@ -1,0 +1,192 @@
+"""The compiled small-problem path of lqtrack.solve (bindings/small_solve.cpp: the doubling ARE,
+Lyapunov and Stein solvers, the closed-form terminal correction, stacked solves) against
+independent references: scipy's solve_continuous_are / solve_discrete_are, and per-step loops
+written here from the equations (scipy's expm for the exact steps), on random stable and
+marginal plants of 1-6 states, several axes each."""
+
+import numpy as np
+import pytest
+from scipy.linalg import expm, solve_continuous_are, solve_discrete_are
+
+import lqtrack
+from lqtrack import _runtime
+from lqtrack.model import plants
+from lqtrack.model import references as refs
+
+TOL = 1e-10
+J = 3
+
+
+def _close(got, want, what):
+    err = np.abs(got - want).max() / np.abs(want).max()
+    assert err <= TOL, f"{what}: relative error {err:.3g}"
+
+
+def _plant(rng, n, m, kind):
+    """A stable (eigenvalues in -[0.5, 3]) or marginal (integrator chain, or an undamped
+    oscillator, eigenvalues on the imaginary axis) plant with random B, D."""
+    if kind == "stable":
+        V = rng.normal(size=(n, n)) + 2.0 * np.eye(n)
+        A = V @ np.diag(-rng.uniform(0.5, 3.0, n)) @ np.linalg.inv(V)
+    elif n >= 2 and rng.uniform() < 0.5:
+        w = rng.uniform(0.5, 3.0)
+        A = np.zeros((n, n))
+        A[:2, :2] = [[0.0, w], [-w, 0.0]]
+        A[2:, 2:] = np.diag(np.ones(n - 3), 1) if n > 3 else 0.0
+    else:
+        A = np.diag(np.ones(n - 1), 1) if n > 1 else np.zeros((1, 1))
+    return plants.lti(A, rng.normal(size=(n, m)), rng.normal(size=(1, n)))
+
+
+def _problems():
+    rng = np.random.default_rng(20261221)
+    for n in range(1, 7):
+        for kind in ("stable", "marginal"):
+            m = 1 + (n + (kind == "marginal")) % 2
+            yield (f"n{n}-{kind}", [_plant(rng, n, m, kind) for _ in range(J)],
+                   10.0 ** rng.uniform(0, 3, J), rng.uniform(0.5, 2.0, J), rng.uniform(0, 3, J),
+                   rng.normal(size=(J, n)), int(rng.integers(150, 400)), rng)
+
+
+PROBLEMS = list(_problems())
+
+
+def _reference(N, T, rng):
+    t = np.arange(N) * T
+    return refs.samples(np.sin(rng.uniform(0.5, 2.0, J) * t[:, None] + rng.uniform(0, 6, J)), T)
+
+
+def _weights(q, p, s, n, m):
+    return [qi * np.eye(1) for qi in q], [pi * np.eye(m) for pi in p], [si * np.eye(1) for si in s]
+
+
+def _loop_continuous(pl, q, p, s, r, x0, T):
+    """Backwards: R_k, h_k by the exact step Psi = expm(-Z T) of [x; lam; r; d] (lam = R x + h,
+    r affine between samples); forwards: x_{k+1} from expm(Z T) [x_k; lam_k; r_k; d_k]."""
+    A, B, D = pl.A, pl.B, pl.D
+    n, m = B.shape
+    Pm = p * np.eye(m)
+    Z = np.zeros((2 * n + 2, 2 * n + 2))
+    Z[:n, :n], Z[:n, n : 2 * n] = A, -B @ np.linalg.solve(Pm, B.T)
+    Z[n : 2 * n, :n], Z[n : 2 * n, n : 2 * n] = -q * D.T @ D, -A.T
+    Z[n : 2 * n, 2 * n] = q * D[0]
+    Z[2 * n, 2 * n + 1] = 1.0
+    Psi, Fwd = expm(-Z * T), expm(Z * T)
+    N = r.size
+    R = np.empty((N, n, n))
+    h = np.empty((N, n))
+    R[-1], h[-1] = s * D.T @ D, -s * D[0] * r[-1]  # (16), (18)
+    for k in range(N - 2, -1, -1):
+        z = np.array([r[k + 1], (r[k + 1] - r[k]) / T])
+        Mk = Psi[:n, :n] + Psi[:n, n : 2 * n] @ R[k + 1]
+        Nk = Psi[n : 2 * n, :n] + Psi[n : 2 * n, n : 2 * n] @ R[k + 1]
+        R[k] = np.linalg.solve(Mk.T, Nk.T).T
+        R[k] = 0.5 * (R[k] + R[k].T)
+        # with x_{k+1} = 0: x_k = Psi12 h_{k+1} + w_k, lam_k = Psi22 h_{k+1} + v_k = R_k x_k + h_k
+        xk = Psi[:n, n : 2 * n] @ h[k + 1] + Psi[:n, 2 * n :] @ z
+        lk = Psi[n : 2 * n, n : 2 * n] @ h[k + 1] + Psi[n : 2 * n, 2 * n :] @ z
+        h[k] = lk - R[k] @ xk
+    x = np.empty((N, n))
+    x[0] = x0
+    for k in range(N - 1):
+        z = np.array([r[k], (r[k + 1] - r[k]) / T])
+        x[k + 1] = Fwd[:n, :n] @ x[k] + Fwd[:n, n : 2 * n] @ (R[k] @ x[k] + h[k]) + \
+            Fwd[:n, 2 * n :] @ z
+    G = -np.linalg.solve(Pm, B.T @ R)
+    return G, h, -np.linalg.solve(Pm, B.T @ h.T).T, x
+
+
+def _loop_discrete(pl, q, p, s, r, x0, T):
+    """The Riccati difference equation and the adjoint of lqtrack.solution.discrete's
+    docstring, one step per sample, on the ZOH plant from scipy's expm."""
+    A, B, D = pl.A, pl.B, pl.D
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n], M[:n, n:] = A, B
+    E = expm(M * T)
+    Ad, Bd = E[:n, :n], E[:n, n:]
+    N = r.size
+    R = s * D.T @ D
+    h = -s * D[0] * r[-1]
+    G = np.empty((N, m, n))
+    uff = np.empty((N, m))
+    hs = np.empty((N + 1, n))
+    hs[N] = h
+    for k in range(N - 1, -1, -1):
+        W = T * p * np.eye(m) + Bd.T @ R @ Bd
+        G[k] = -np.linalg.solve(W, Bd.T @ R @ Ad)
+        uff[k] = -np.linalg.solve(W, Bd.T @ hs[k + 1])
+        Ac = Ad + Bd @ G[k]
+        R = T * q * D.T @ D + Ac.T @ R @ Ac + G[k].T @ (T * p * np.eye(m)) @ G[k]
+        R = 0.5 * (R + R.T)
+        hs[k] = Ac.T @ hs[k + 1] - T * q * D[0] * r[k]
+    x = np.empty((N, n))
+    x[0] = x0
+    for k in range(N - 1):
+        x[k + 1] = Ad @ x[k] + Bd @ (G[k] @ x[k] + uff[k])
+    return G, hs[:N], uff, x
+
+
+@pytest.mark.parametrize("case", PROBLEMS, ids=[c[0] for c in PROBLEMS])
+@pytest.mark.parametrize("method", ["continuous", "discrete"])
+def test_finite_horizon_equals_per_step_loops(case, method):
+    _, pls, q, p, s, x0, N, rng = case
+    T = 0.01
+    n, m = pls[0].n, pls[0].m
+    ref = _reference(N, T, rng)
+    Q, P, S = _weights(q, p, s, n, m)
+    sol = lqtrack.solve(pls, ref, Q=Q, P=P, S=S, method=method, x0=x0)
+    loop = _loop_continuous if method == "continuous" else _loop_discrete
+    for j in range(J):
+        G, h, uff, x = loop(pls[j], q[j], p[j], s[j], np.asarray(ref.r)[:, j], x0[j], T)
+        _close(sol.G[:, j], G, f"G axis {j}")
+        _close(sol.h[:, j], h, f"h axis {j}")
+        _close(sol.u_ff[:, j], uff, f"u_ff axis {j}")
+        _close(sol.x_opt[:, j], x, f"x_opt axis {j}")
+
+
+@pytest.mark.parametrize("case", PROBLEMS, ids=[c[0] for c in PROBLEMS])
+def test_steady_solutions_equal_scipy(case):
+    _, pls, q, p, _, _, _, rng = case
+    T = 0.01
+    n, m = pls[0].n, pls[0].m
+    ref = _reference(20, T, rng)
+    Q, P, _ = _weights(q, p, np.zeros(J), n, m)
+    for method in ("continuous", "discrete"):
+        sol = lqtrack.solve(pls, ref, Q=Q, P=P, method=method, horizon="infinite")
+        for j, pl in enumerate(pls):
+            DQD = q[j] * pl.D.T @ pl.D
+            if method == "continuous":
+                want = solve_continuous_are(pl.A, pl.B, DQD, P[j])
+            else:
+                M = np.zeros((n + m, n + m))
+                M[:n, :n], M[:n, n:] = pl.A, pl.B
+                E = expm(M * T)
+                want = solve_discrete_are(E[:n, :n], E[:n, n:], T * DQD, T * P[j])
+            _close(sol.R[0, j], want, f"{method} R axis {j}")
+
+
+def test_doubling_kernels_batched_equal_scipy():
+    """Several axes of different plants in one call: each axis as scipy solves it alone."""
+    rng = np.random.default_rng(5)
+    for n in range(1, 7):
+        A = rng.normal(size=(4, n, n))
+        B = rng.normal(size=(4, n, 2))
+        C = rng.normal(size=(4, n, n))
+        Q = C @ np.swapaxes(C, 1, 2) + 0.1 * np.eye(n)
+        R = np.broadcast_to(np.eye(2), (4, 2, 2)) * rng.uniform(0.5, 2.0, (4, 1, 1))
+        X = _runtime.small_care(A, B, Q, R)
+        for j in range(4):
+            _close(X[j], solve_continuous_are(A[j], B[j], Q[j], R[j]), f"care n={n} axis {j}")
+        Ad = A / (1.1 * np.abs(np.linalg.eigvals(A)).max(axis=1))[:, None, None]
+        Xd = _runtime.small_dare(Ad, B, Q, R)
+        for j in range(4):
+            _close(Xd[j], solve_discrete_are(Ad[j], B[j], Q[j], R[j]), f"dare n={n} axis {j}")
+
+
+def test_stacked_solve_equals_numpy():
+    rng = np.random.default_rng(9)
+    for n, k in ((1, 1), (2, 3), (6, 1), (10, 4)):  # 10: beyond the stack-allocated size
+        A = rng.normal(size=(50, 3, n, n)) + 3.0 * np.eye(n)
+        B = rng.normal(size=(50, 3, n, k))
+        _close(_runtime.solve_stack(A, B), np.linalg.solve(A, B), f"solve_stack n={n}")
