@@ -17,7 +17,7 @@ and the peak memory of one call measured in a fresh process (peak RSS, VmHWM, mi
 after the imports). Beside them, the physical floor: the bytes lqtrack's result holds
 written at the memory bandwidth measured here (a large numpy copy).
 
-    PYTHONPATH=offline_py python benchmarks/bench_peers.py [--runs 5] [--sizes 201,10000,1000000]
+    python benchmarks/bench_peers.py [--runs 5] [--sizes 201,10000,1000000]   (lqtrack installed)
 """
 
 from __future__ import annotations
