@@ -141,7 +141,7 @@ def forward_steps(
     J, n, _ = Ac.shape
     p = pb.D.shape[1]
     T = pb.T
-    Sig = pb.B @ np.linalg.solve(pb.P, tr(pb.B))
+    Sig = pb.B @ solve(pb.P, tr(pb.B))
     DQ = tr(pb.D) @ pb.Q
     size = 2 * n + 2 * p
     Z = np.zeros((J, size, size))
@@ -204,7 +204,7 @@ def _hamiltonian_exp(pb: Problem) -> np.ndarray:
     x' = A x - B P^-1 B^T lam, lam' = -D^T Q D x - A^T lam + D^T Q r, r' = d, d' = 0."""
     J, n, _ = pb.A.shape
     p = pb.D.shape[1]
-    Sig = pb.B @ np.linalg.solve(pb.P, tr(pb.B))
+    Sig = pb.B @ solve(pb.P, tr(pb.B))
     DQ = tr(pb.D) @ pb.Q
     size = 2 * n + 2 * p
     Z = np.zeros((J, size, size))
@@ -238,7 +238,7 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
     exact step instead).
     """
     N, J = pb.r.shape[0], pb.A.shape[0]
-    Sig = pb.B @ np.linalg.solve(pb.P, tr(pb.B))
+    Sig = pb.B @ solve(pb.P, tr(pb.B))
     Ac = pb.A - Sig @ R_inf
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
     alpha = float(np.linalg.eigvals(Ac).real.max())

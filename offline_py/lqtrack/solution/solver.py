@@ -317,7 +317,7 @@ def _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, termi
         rddot = np.asarray(reference.rddot, dtype=np.float64)[:, :, None]
         u_ff = rddot - _law(G, x_ref)
         return G, R, np.zeros((N, J, n)), u_ff, None if x is None else x_ref + x
-    u_ff = scan.apply(-np.linalg.solve(pb.P, ct.tr(pb.B)), h)  # u_ff = -P^-1 B^T h (13)
+    u_ff = scan.apply(-ct.solve(pb.P, ct.tr(pb.B)), h)  # u_ff = -P^-1 B^T h (13)
     return G, R, h, u_ff, x
 
 
