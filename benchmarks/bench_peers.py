@@ -17,7 +17,7 @@ and the peak memory of one call measured in a fresh process (peak RSS, VmHWM, mi
 after the imports). Beside them, the physical floor: the bytes lqtrack's result holds
 written at the memory bandwidth measured here (a large numpy copy).
 
-    python benchmarks/bench_peers.py [--runs 5] [--sizes 201,10000,1000000]   (lqtrack installed)
+    python benchmarks/bench_peers.py [--runs 5] [--sizes 201,10000,1000000]  (installed lqtrack)
 """
 
 from __future__ import annotations

@@ -13,7 +13,7 @@ def test_api_example_runs(tmp_path):
     code = re.search(r"```python\n(.*?)```", text, re.S).group(1)
     script = tmp_path / "example.py"
     script.write_text(code, encoding="utf-8")
-    # the installed package: the solver's small dense algebra is compiled (lqtrack._runtime)
+    # the installed package: its solver's recursions run in the compiled lqtrack._runtime
     env = {"PATH": "/usr/bin:/bin"}
     out = subprocess.run(
         [sys.executable, str(script)],
