@@ -4,6 +4,7 @@
 namespace py = pybind11;
 
 namespace lqtrack::bindings {
+void bind_small_solve(py::module_& m);
 void bind_core(py::module_& m);
 void bind_table(py::module_& m);
 void bind_plants(py::module_& m);
@@ -15,6 +16,7 @@ void bind_scan(py::module_& m);
 
 PYBIND11_MODULE(_runtime, m) {
   m.doc() = "lqtrack C++ runtime (tables, controller, emulated hardware, HIL loop)";
+  lqtrack::bindings::bind_small_solve(m);
   lqtrack::bindings::bind_core(m);
   lqtrack::bindings::bind_table(m);
   lqtrack::bindings::bind_plants(m);
