@@ -14,6 +14,7 @@ import pytest
 
 from lqtrack.errors import InputError, TableError
 from lqtrack.tables import SECTION_IDS, Tables, decode_table_file, encode_tables, replace, reseal
+from urdf_support import ur5_arm
 from urdf_support import within_optimum_bound as _within_optimum_bound
 
 
@@ -147,18 +148,6 @@ UR5_Q0 = np.array([0.0, -1.2, 1.6, -1.9, -1.5708, 0.0])
 XZ = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def _ur5():
-    pytest.importorskip("pinocchio", reason="pinocchio (pip install '.[arms]') is not installed")
-    from lqtrack.model import urdf as urdf_mod
-
-    try:
-        return urdf_mod.load_arm(robot="ur5")
-    except InputError as exc:
-        if "example-robot-data" in str(exc):
-            pytest.skip(f"example-robot-data is not installed: {exc}")
-        raise
-
-
 def _ideal(r: np.ndarray, T: float, deriv: int = 0) -> np.ndarray:
     """The full-preview LQ optimum K(w) r, K = 1 / (1 + (w / OMEGA)^4), of each axis's double
     integrator (or its deriv-th derivative), by FFT (tests/test_paper_arm.py's yardstick)."""
@@ -213,7 +202,7 @@ def test_compiled_ur5_task_space_stays_within_the_optimum_bound(tmp_path):
     controller's computed torque makes each axis a double integrator, so the emulated UR5's
     frame follows the optimum y* within 0.5 omega T max|r - y*| (the bound of
     tests/test_paper_arm.py and tests/test_urdf_arm.py), measured on the log's true outputs."""
-    arm = _ur5()
+    arm = ur5_arm()
     from lqtrack.model.urdf_ik import plane_path, solve_path
 
     T = 0.01
@@ -235,7 +224,7 @@ def test_compiled_ur5_task_space_stays_within_the_optimum_bound(tmp_path):
 def test_compiled_ur5_joint_space_stays_within_the_optimum_bound(tmp_path):
     """Law 10 in joint space, one axis per joint (a 0.3 rad move of every joint): the joints
     follow their optimum within the same bound; the log's ytrue is the plant's q."""
-    arm = _ur5()
+    arm = ur5_arm()
     T = 0.01
     t = np.arange(0.0, 3.0, T)
     r = UR5_Q0 + np.clip(0.3 * (t - 0.5), 0.0, 0.3)[:, None] * np.array([1, -1, 1, 0.5, -0.5, 1])
@@ -289,7 +278,7 @@ def test_ur5_over_the_io_link_is_the_in_process_run_bit_for_bit(tmp_path):
     from lqtrack.run.runner import find_controller
     from lqtrack.tables import write_tables
 
-    arm = _ur5()
+    arm = ur5_arm()
     from lqtrack.model.urdf_ik import plane_path
 
     T, N = 0.01, 150
@@ -335,7 +324,7 @@ def test_ur5_against_mujoco_is_the_emulated_run_to_integration_roundoff(tmp_path
     from lqtrack.run.runner import find_controller, read_log
     from lqtrack.tables import write_tables
 
-    arm = _ur5()
+    arm = ur5_arm()
     T = 0.01
     t = np.arange(0.0, 3.5, T)
     r = plane_path(arm, UR5_Q0, _corner_path(t), XZ)
@@ -375,7 +364,7 @@ def test_ur5_demo_runs_end_to_end_within_the_optimum_bound(tmp_path):
     """`lqtrack demo ur5`: examples/ur5.toml (the §5 lines and arc in the UR5's x-z plane)
     generated, run through the compiled controller and reported. The flange follows the
     tables' optimum y* within 0.5 omega T max|r - y*| over the whole run, corners included."""
-    _ur5()
+    ur5_arm()
     from lqtrack import cli
 
     out = tmp_path / "out"
@@ -420,7 +409,7 @@ def test_ur5_joint_space_job_stays_within_the_optimum_bound(tmp_path):
     """A reference of one axis per joint runs law 10 in joint space (`lqtrack run`, then
     `lqtrack report`): every joint follows the optimum of its own move (0.3 rad on each)
     within the same bound."""
-    _ur5()
+    ur5_arm()
     from lqtrack import cli
 
     job = _joint_job(tmp_path, "[[0.0, -1.2, 1.6, -1.9, -1.5708, 0.0], "
@@ -440,7 +429,7 @@ def test_a_path_out_of_reach_exits_2_naming_time_and_joint(tmp_path):
     import subprocess
     import sys
 
-    _ur5()
+    ur5_arm()
     text = (ROOT_DIR / "examples" / "ur5.toml").read_text()
     assert "first = 0.15 " in text
     far = tmp_path / "far.toml"

@@ -21,24 +21,11 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lqtrack.errors import InputError
-from urdf_support import within_optimum_bound
+from urdf_support import ur5_arm, within_optimum_bound
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "examples" / "ur5_3d.toml"
 OMEGA = 10.0  # rad/s: (Q / P)^(1/4) of the example's weights
-
-
-def _ur5():
-    pytest.importorskip("pinocchio", reason="pinocchio (pip install '.[arms]') is not installed")
-    from lqtrack.model import urdf as urdf_mod
-
-    try:
-        return urdf_mod.load_arm(robot="ur5")
-    except InputError as exc:
-        if "example-robot-data" in str(exc):
-            pytest.skip(f"example-robot-data is not installed: {exc}")
-        raise
 
 
 def _polyline(t: np.ndarray, ref: dict) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -75,7 +62,7 @@ def _distance(p: np.ndarray, W: np.ndarray) -> np.ndarray:
 @pytest.fixture(scope="module")
 def ur5_3d(tmp_path_factory: pytest.TempPathFactory) -> dict:
     """examples/ur5_3d.toml run and reported once; the axis labels of the path figures."""
-    _ur5()
+    ur5_arm()
     import json
 
     from lqtrack import cli
@@ -191,7 +178,7 @@ def _check(tmp_path: Path, capsys, text: str) -> str:
 
 def test_a_plane_key_with_three_axes_exits_2(tmp_path, capsys):
     """plant.plane names a 2-axis path's plane: with 3 axes it is refused, naming the key."""
-    _ur5()
+    ur5_arm()
     text = EXAMPLE.read_text().replace('robot = "ur5"', 'robot = "ur5"\nplane = "xy"')
     line = _check(tmp_path, capsys, text)
     assert re.fullmatch(r"lqtrack check: error: \S+j\.toml: plant\.plane = 'xy': a reference of "
@@ -200,7 +187,7 @@ def test_a_plane_key_with_three_axes_exits_2(tmp_path, capsys):
 
 def test_another_axis_count_exits_2_listing_the_choices(tmp_path, capsys):
     """4 axes on the 6-joint UR5 are neither joint nor task space: the line lists both."""
-    _ur5()
+    ur5_arm()
     text = re.sub(r"(\[0\.\d+, 0\.\d+, 0\.\d+)\]", r"\1, 0.0]", EXAMPLE.read_text())
     assert len(tomllib.loads(text)["reference"]["waypoints"][0]) == 4
     line = _check(tmp_path, capsys, text)
@@ -212,7 +199,7 @@ def test_a_path_too_fast_for_the_efforts_exits_2_naming_time_and_joint(tmp_path,
     """At 3 m/s the velocity step at the start of motion (t_start = 0.5 s) needs more torque
     than the URDF's effort: refused within a sample of that time, naming the joint and its
     limit as pinocchio reads it from the URDF."""
-    arm = _ur5()
+    arm = ur5_arm()
     line = _check(tmp_path, capsys, EXAMPLE.read_text().replace("speed = 0.2 ", "speed = 3.0 "))
     m = re.fullmatch(r"lqtrack check: error: \S+j\.toml: \[reference\]: at t = ([0-9.]+) s "
                      r"\(sample \d+\) joint (\w+) needs torque ([0-9.]+), beyond its URDF effort "
@@ -229,7 +216,7 @@ def test_an_unreachable_point_exits_2_naming_the_time(tmp_path, capsys):
     kinematics cannot reach, a time on that leg no later than where the path leaves the ball
     no frame position can be outside (about the shoulder, radius the sum of the link offsets
     after it: the triangle inequality), its point the reference's at that time."""
-    arm = _ur5()
+    arm = ur5_arm()
     far = [1.3, 0.147, 0.328]
     text = EXAMPLE.read_text().replace("[0.524, 0.147, 0.328]]", f"[0.524, 0.147, 0.328], {far}]")
     text = text.replace("t_end = 5.0 ", "t_end = 9.0 ")

@@ -5,6 +5,23 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import pytest
+
+from lqtrack.errors import InputError
+
+
+def ur5_arm():
+    """The UR5 of example-robot-data through lqtrack's URDF loader; skipped, with the reason,
+    without the arms extra."""
+    pytest.importorskip("pinocchio", reason="pinocchio (pip install '.[arms]') is not installed")
+    from lqtrack.model import urdf as urdf_mod
+
+    try:
+        return urdf_mod.load_arm(robot="ur5")
+    except InputError as exc:
+        if "example-robot-data" in str(exc):
+            pytest.skip(f"example-robot-data is not installed: {exc}")
+        raise
 
 
 def within_optimum_bound(out_dir: Path, name: str, *, per_axis: bool = False,
