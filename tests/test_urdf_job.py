@@ -422,6 +422,23 @@ def test_ur5_joint_space_job_stays_within_the_optimum_bound(tmp_path):
     assert (tmp_path / "rep" / "metrics.json").is_file()
 
 
+def test_a_plane_key_on_a_joint_space_reference_exits_2(tmp_path, capsys):
+    """plant.plane names a 2-axis task path's plane; with one axis per joint it would be
+    silently meaningless, so it is refused, naming the key."""
+    ur5_arm()
+    from lqtrack import cli
+
+    job = _joint_job(tmp_path, "[[0.0, -1.2, 1.6, -1.9, -1.5708, 0.0], "
+                               "[0.3, -1.5, 1.9, -1.6, -1.2708, 0.3]]")
+    job.write_text(job.read_text().replace('robot = "ur5"', 'robot = "ur5"\nplane = "xz"'))
+    assert cli.main(["check", str(job)]) == 2
+    line = capsys.readouterr().err.strip()
+    assert "\n" not in line and "Traceback" not in line, line
+    assert line.endswith("ur5j.toml: plant.plane = 'xz': a reference of 6 axes on this 6-joint "
+                         "arm is joint space (one axis per joint), with no plane; remove "
+                         "plant.plane or give 2 axes"), line
+
+
 def test_a_path_out_of_reach_exits_2_naming_time_and_joint(tmp_path):
     """`lqtrack check`, `generate` and `run` refuse a path that leaves the workspace (a first
     line of 0.5 m upwards) with exit status 2 and one line naming the time and a joint; a joint

@@ -35,10 +35,14 @@ def arm_of(job: Any) -> Any:
 def task_rows(job: Any, J: int) -> tuple[int, ...] | None:
     """The frame-origin components the axes are (task space), None for joint space: one axis
     per joint is joint space, two axes are the coordinates of plant.plane (default "xz"), three
-    the frame's full position (x, y, z), where a plane key would contradict the axes."""
+    the frame's full position (x, y, z); a plane key with other than 2 axes contradicts them."""
     nv = arm_of(job).nv
     plane = job.plant["plane"]
     if J == nv:
+        if plane is not None:
+            raise InputError(f"{job.path}: plant.plane = {plane!r}: a reference of {J} axes on "
+                             f"this {nv}-joint arm is joint space (one axis per joint), with no "
+                             f"plane; remove plant.plane or give 2 axes")
         return None
     if J == 3 and nv > 3:
         if plane is not None:
