@@ -21,19 +21,11 @@ from lqtrack import _runtime  # noqa: E402
 from lqtrack.errors import InputError  # noqa: E402
 from lqtrack.model import urdf as urdf_mod  # noqa: E402
 from lqtrack.model.urdf_ik import frame_position, plane_path, solve_path  # noqa: E402
+from urdf_support import ideal, robot_arm  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 TWO_LINK = ROOT / "examples" / "two_link_arm.urdf"
 REL = 1e-9
-
-
-def _robot(name: str) -> urdf_mod.UrdfArm:
-    try:
-        return urdf_mod.load_arm(robot=name)
-    except InputError as exc:
-        if "example-robot-data" in str(exc):
-            pytest.skip(f"example-robot-data is not installed: {exc}")
-        raise
 
 
 def _mujoco_model(arm: urdf_mod.UrdfArm, locked: tuple[str, ...]):
@@ -80,7 +72,7 @@ def _random_states(arm: urdf_mod.UrdfArm, count: int, seed: int):
 
 @pytest.mark.parametrize("robot", ["ur5", "panda"])
 def test_runtime_dynamics_agree_with_pinocchio_and_mujoco(robot: str) -> None:
-    arm = _robot(robot)
+    arm = robot_arm(robot)
     locked = urdf_mod.robot_defaults(robot)[0]
     rt = _runtime.UrdfModel(arm.values())
     assert rt.nv == arm.nv == {"ur5": 6, "panda": 7}[robot]
@@ -182,7 +174,7 @@ def _ramp(t: np.ndarray) -> np.ndarray:
 
 
 def test_ik_follows_a_plane_path_on_the_ur5() -> None:
-    arm = _robot("ur5")
+    arm = robot_arm("ur5")
     t = np.arange(0.0, 1.5, 0.01)
     s = _ramp(t)
     xy = np.stack([-0.2 * s, 0.15 * np.sin(np.pi * s)], -1)
@@ -199,7 +191,7 @@ def test_ik_follows_a_plane_path_on_the_ur5() -> None:
 
 
 def test_ik_refuses_a_path_out_of_reach_with_time_and_joint() -> None:
-    arm = _robot("ur5")
+    arm = robot_arm("ur5")
     t = np.arange(0.0, 1.5, 0.01)
     xy = np.stack([1.0 * _ramp(t), 0.0 * t], -1)  # 1 m further out: beyond the UR5's reach
     with pytest.raises(InputError, match=r"at t = [0-9.]+ s \(sample \d+\) the path leaves the "
@@ -257,7 +249,7 @@ def test_computed_torque_makes_each_axis_a_double_integrator(robot: str) -> None
     """The torque of the law, applied to pinocchio's forward dynamics (aba), gives q'' = u in
     joint space, and in task space the frame acceleration J q'' + J'q' = u with the null-space
     part of q'' equal to N z, z = -kd q' - kp (q - q_rest)."""
-    arm = _robot(robot)
+    arm = robot_arm(robot)
     rt = _runtime.UrdfModel(arm.values())
     pm, pd = arm.model, arm.model.createData()
     rng = np.random.default_rng(5)
@@ -287,7 +279,7 @@ def test_emulated_urdf_arm_follows_pinocchio_and_keeps_its_energy() -> None:
     (kinetic + potential), and torques beyond the URDF effort are clamped to it."""
     from scipy.integrate import solve_ivp
 
-    arm = _robot("ur5")
+    arm = robot_arm("ur5")
     model = _runtime.UrdfModel(arm.values())
     pm, pd = arm.model, arm.model.createData()
     zero = np.zeros(arm.nv)
@@ -316,14 +308,7 @@ OMEGA = 10.0  # rad/s: Q = 1e4, P = 1 per axis, as examples/arm.toml (g1 = -100,
 
 
 def _ideal(r: np.ndarray, T: float, deriv: int = 0) -> np.ndarray:
-    """The full-preview LQ optimum K(w) r, K = q / (q + p w^4), of each axis's double integrator
-    (or its `deriv`-th derivative), by FFT (tests/test_paper_arm.py's yardstick)."""
-    pad = 4000
-    rp = np.vstack([np.repeat(r[:1], pad, 0), r, np.repeat(r[-1:], pad, 0)]) - r[0]
-    w = 2 * np.pi * np.fft.rfftfreq(len(rp), T)
-    H = 1.0 / (1.0 + (w / OMEGA) ** 4) * (1j * w) ** deriv
-    y = np.fft.irfft(np.fft.rfft(rp, axis=0) * H[:, None], n=len(rp), axis=0)
-    return y[pad:pad + len(r)] + (r[0] if deriv == 0 else 0.0)
+    return ideal(r, T, OMEGA, deriv)
 
 
 def _corner_path(t: np.ndarray) -> np.ndarray:
@@ -345,7 +330,7 @@ def test_task_space_lines_stay_within_the_optimum_bound(robot: str) -> None:
     optimum's largest error, the bound of tests/test_paper_arm.py; the null-space term holds
     the redundant joints (3 of the UR5's 6, 4 of the Panda's 7; its gains at the task's
     10 rad/s): the arm ends at rest."""
-    arm = _robot(robot)
+    arm = robot_arm(robot)
     q0 = START[robot]
     model = _runtime.UrdfModel(arm.values())
     T = 0.01
@@ -373,7 +358,7 @@ def test_task_space_lines_stay_within_the_optimum_bound(robot: str) -> None:
 def test_ur5_joint_space_tracks_each_joint_as_a_double_integrator() -> None:
     """One axis per joint: the joints follow their optimum of a 0.3 rad move within the same
     bound."""
-    arm = _robot("ur5")
+    arm = robot_arm("ur5")
     model = _runtime.UrdfModel(arm.values())
     T = 0.01
     t = np.arange(0.0, 3.0, T)
@@ -399,7 +384,7 @@ def test_ik_refuses_speed_and_torque_beyond_the_urdf_limits() -> None:
     """A 0.1 m UR5 move in 1 s stays within the URDF's limits; 0.4 m in 0.1 s (4 m/s) needs
     more speed or torque than a joint's URDF velocity (3.15 rad/s) or effort limit allows. The
     torques come from pinocchio's rnea, the limits from the URDF."""
-    arm = _robot("ur5")
+    arm = robot_arm("ur5")
     t = np.arange(0.0, 1.0, 0.01)
     slow = np.stack([-0.1 * _ramp(t), 0.0 * t], -1)
     path = solve_path(arm, t, plane_path(arm, UR5_Q0, slow, XZ), UR5_Q0)

@@ -14,7 +14,7 @@ import pytest
 
 from lqtrack.errors import InputError, TableError
 from lqtrack.tables import SECTION_IDS, Tables, decode_table_file, encode_tables, replace, reseal
-from urdf_support import ur5_arm
+from urdf_support import ideal, ur5_arm
 from urdf_support import within_optimum_bound as _within_optimum_bound
 
 
@@ -149,14 +149,7 @@ XZ = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
 def _ideal(r: np.ndarray, T: float, deriv: int = 0) -> np.ndarray:
-    """The full-preview LQ optimum K(w) r, K = 1 / (1 + (w / OMEGA)^4), of each axis's double
-    integrator (or its deriv-th derivative), by FFT (tests/test_paper_arm.py's yardstick)."""
-    pad = 4000
-    rp = np.vstack([np.repeat(r[:1], pad, 0), r, np.repeat(r[-1:], pad, 0)]) - r[0]
-    w = 2 * np.pi * np.fft.rfftfreq(len(rp), T)
-    H = 1.0 / (1.0 + (w / OMEGA) ** 4) * (1j * w) ** deriv
-    y = np.fft.irfft(np.fft.rfft(rp, axis=0) * H[:, None], n=len(rp), axis=0)
-    return y[pad:pad + len(r)] + (r[0] if deriv == 0 else 0.0)
+    return ideal(r, T, OMEGA, deriv)
 
 
 def _tracking_tables(r: np.ndarray, T: float, params: np.ndarray, values: np.ndarray) -> Tables:

@@ -1,4 +1,5 @@
-"""What the URDF job tests share: the yardstick of a compiled run against the tables' optimum."""
+"""What the URDF tests share: the robots by name, the full-preview optimum, and the yardstick
+of a compiled run against the tables' optimum."""
 
 from __future__ import annotations
 
@@ -10,18 +11,33 @@ import pytest
 from lqtrack.errors import InputError
 
 
-def ur5_arm():
-    """The UR5 of example-robot-data through lqtrack's URDF loader; skipped, with the reason,
+def robot_arm(name: str):
+    """A robot of example-robot-data through lqtrack's URDF loader; skipped, with the reason,
     without the arms extra."""
     pytest.importorskip("pinocchio", reason="pinocchio (pip install '.[arms]') is not installed")
     from lqtrack.model import urdf as urdf_mod
 
     try:
-        return urdf_mod.load_arm(robot="ur5")
+        return urdf_mod.load_arm(robot=name)
     except InputError as exc:
         if "example-robot-data" in str(exc):
             pytest.skip(f"example-robot-data is not installed: {exc}")
         raise
+
+
+def ur5_arm():
+    return robot_arm("ur5")
+
+
+def ideal(r: np.ndarray, T: float, omega: float, deriv: int = 0) -> np.ndarray:
+    """The full-preview LQ optimum K(w) r, K = 1 / (1 + (w / omega)^4), of each axis's double
+    integrator (or its `deriv`-th derivative), by FFT (tests/test_paper_arm.py's yardstick)."""
+    pad = 4000
+    rp = np.vstack([np.repeat(r[:1], pad, 0), r, np.repeat(r[-1:], pad, 0)]) - r[0]
+    w = 2 * np.pi * np.fft.rfftfreq(len(rp), T)
+    H = 1.0 / (1.0 + (w / omega) ** 4) * (1j * w) ** deriv
+    y = np.fft.irfft(np.fft.rfft(rp, axis=0) * H[:, None], n=len(rp), axis=0)
+    return y[pad:pad + len(r)] + (r[0] if deriv == 0 else 0.0)
 
 
 def within_optimum_bound(out_dir: Path, name: str, *, per_axis: bool = False,
