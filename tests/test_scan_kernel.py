@@ -122,3 +122,51 @@ def test_pieces_from_the_last_state_are_bit_identical_to_one_run(n):
     for lo, hi in pairwise(cuts[::-1]):
         xs.append(scan.forward_terms(Phi, [(F, pieces[lo:hi])], xs[-1][-1])[1:])
     assert np.array_equal(np.concatenate(xs), whole)
+
+
+@pytest.mark.parametrize("n", [1, 2, 5, 9])
+@pytest.mark.parametrize("J", [1, 4])
+def test_taps_fill_the_products_of_the_states_on_the_way(J, n):
+    """Taps (u_ff = K h, y = D x, u = G x + u_ff; constant or one matrix per sample, from row 0
+    or 1) equal the products of the finished states, forwards and backwards."""
+    rng = np.random.default_rng(50 + 10 * J + n)
+    Phi = _stable(rng, (J,), n)
+    c = rng.normal(size=(L, J, n))
+    x0 = rng.normal(size=(J, n))
+    K, G = rng.normal(size=(J, 1, n)), rng.normal(size=(L, J, 3, n))
+    z = rng.normal(size=(L, J, 3))
+    for run in (scan.forward_terms, scan.backward_terms):
+        y1, y2 = np.empty((L, J, 1)), np.empty((L, J, 3))
+        x = run(Phi, [(None, c)], x0, taps=[scan.Tap(K, y1, 1), scan.Tap(G, y2, 0, z)])
+        _close(y1, np.einsum("jab,kjb->kja", K, x[1:]))
+        _close(y2, np.einsum("kjab,kjb->kja", G, x[:L]) + z)
+    _close(scan.apply(G, c, add=z), np.einsum("kjab,kjb->kja", G, c) + z)
+
+
+def test_non_finite_results_are_named():
+    """A recursion, a tap or a product that writes NaN or Inf raises a SolverError naming it;
+    without a name nothing is raised (the caller checks)."""
+    from lqtrack.errors import SolverError
+
+    J, n = 2, 2
+    Phi = np.broadcast_to(2.0 * np.eye(n), (J, n, n)).copy()  # doubles every step: overflows
+    c = np.zeros((L, J, n))
+    x0 = np.full((J, n), 1e300)
+    with pytest.raises(SolverError, match="non-finite x_opt"):
+        scan.forward_terms(Phi, [(None, c)], x0, name="x_opt")
+    scan.forward_terms(Phi, [(None, c)], x0)
+    ok = np.ones((J, n))
+    big = np.full((J, 1, n), 1e308)
+    with pytest.raises(SolverError, match="non-finite u_ff"):
+        scan.forward_terms(0.5 * Phi, [(None, c)], ok,
+                           taps=[scan.Tap(big, np.empty((L + 1, J, 1)), name="u_ff")])
+    with pytest.raises(SolverError, match="non-finite y_opt"):
+        scan.apply(big, np.full((L, J, n), 1e10), name="y_opt")
+
+
+def test_fill_rows_repeats_one_row():
+    for size in (1, 2, 8, 9, 20):
+        out = np.empty((1000, size))
+        row = np.arange(size, dtype=float) + 0.5
+        scan.fill_rows(out, row)
+        assert np.array_equal(out, np.broadcast_to(row, out.shape))

@@ -88,10 +88,10 @@ def test_solve_runs_with_one_blas_thread_and_restores_the_callers_setting():
     seen = []
     original = scan.apply
 
-    def spy(M, x, out=None):
+    def spy(M, x, out=None, **kw):
         seen.append({i["filepath"]: i["num_threads"] for i in threadpoolctl.threadpool_info()
                      if i["user_api"] == "blas"})
-        return original(M, x, out)
+        return original(M, x, out, **kw)
 
     before = {i["filepath"]: i["num_threads"] for i in threadpoolctl.threadpool_info()
               if i["user_api"] == "blas"}

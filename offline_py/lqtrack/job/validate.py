@@ -99,10 +99,14 @@ def stable_closed_loop(Ac: np.ndarray, axis: int, discrete: bool) -> None:
         )
 
 
+def nonfinite(name: str) -> SolverError:
+    return SolverError(f"solver produced non-finite {name}: the problem is ill-conditioned")
+
+
 def finite(name: str, arr: np.ndarray) -> None:
     # a NaN or Inf anywhere makes the sum non-finite; only then look element by element
     if not np.isfinite(arr.sum()) and not np.all(np.isfinite(arr)):
-        raise SolverError(f"solver produced non-finite {name}: the problem is ill-conditioned")
+        raise nonfinite(name)
 
 
 def algebraic_riccati(solver, args: tuple, axis: int, check: bool) -> np.ndarray | None:

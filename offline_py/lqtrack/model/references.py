@@ -15,6 +15,7 @@ import math
 import re
 from collections.abc import Sequence
 from dataclasses import dataclass
+from functools import cached_property
 from pathlib import Path
 from typing import Any
 
@@ -105,13 +106,14 @@ class Reference:
     def J(self) -> int:
         return int(self.r.shape[1])
 
-    @property
+    @cached_property
     def t(self) -> np.ndarray:
-        """Sample times t0 + k T from the integer index k."""
+        """Sample times t0 + k T from the integer index k (made once, read-only as r is)."""
         t = np.arange(self.N, dtype=np.float64)  # k exactly; then in place: one array, not 3
         t *= self.T
         if self.t0 != 0.0:  # adding 0.0 changes nothing: skip the pass
             t += self.t0
+        t.flags.writeable = False
         return t
 
     def path_distance(self, points: Any) -> np.ndarray:

@@ -156,12 +156,13 @@ def forward_steps(
 
 
 def h_constant(
-    pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray, out: np.ndarray | None = None
+    pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray, out: np.ndarray | None = None,
+    taps=(),
 ) -> np.ndarray:
     """h_0..h_{k_end} from h_{k_end} with the constant closed loop Ac -> (k_end+1, J, n)
-    (written into `out` when given)."""
+    (written into `out` when given; taps: scan.Tap products of h filled on the way)."""
     Phi, E1, E0 = adjoint_steps(pb, Ac)
-    return scan.backward_affine(Phi, E1, E0, pb.r[: k_end + 1], h_end, out)
+    return scan.backward_affine(Phi, E1, E0, pb.r[: k_end + 1], h_end, out, taps, "h")
 
 
 def x_constant(
@@ -171,12 +172,14 @@ def x_constant(
     h: np.ndarray,
     k_end: int,
     out: np.ndarray | None = None,
+    taps=(),
 ) -> np.ndarray:
-    """x_0..x_{k_end} of (19) from x0 with constant Ac and the sampled exact h."""
+    """x_0..x_{k_end} of (19) from x0 with constant Ac and the sampled exact h (taps as for
+    h_constant)."""
     Phi, Fh, F0, F1 = forward_steps(pb, Ac)
     r = pb.r
     terms = [(Fh, h[:k_end]), (F0, r[:k_end]), (F1, r[1 : k_end + 1])]
-    return scan.forward_terms(Phi, terms, x0, out)
+    return scan.forward_terms(Phi, terms, x0, out, taps, "x_opt")
 
 
 def substeps(pb: Problem) -> int:
@@ -343,7 +346,7 @@ def time_varying_h(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray) -> N
     Rk = tail[:-1]  # R_k for k = k_lo..N-2
     Phi_h = Psi[:, n : 2 * n, n : 2 * n] - Rk @ Psi[:, :n, n : 2 * n]  # (L, J, n, n)
     b = v - mv(Rk, w)
-    h[k_lo:] = scan.tv_backward(Phi_h, b, h[N - 1])
+    scan.tv_backward(Phi_h, b, h[N - 1], out=h[k_lo:], name="h")
 
 
 def time_varying_x(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray, x: np.ndarray) -> None:
@@ -359,7 +362,7 @@ def time_varying_x(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray, x: n
     rhs[..., :n] = np.eye(n)
     rhs[..., n] = c
     sol = solve(M, rhs)
-    x[k_lo:] = scan.tv_forward(sol[..., :n], -sol[..., n], x[k_lo])
+    scan.tv_forward(sol[..., :n], -sol[..., n], x[k_lo], out=x[k_lo:], name="x_opt")
 
 
 def weights_checked(pb: Problem) -> None:

@@ -19,7 +19,7 @@ import numpy as np
 from scipy.linalg import expm, solve_discrete_are
 
 from lqtrack.errors import SolverError
-from lqtrack.job.validate import algebraic_riccati, steady_state_solvable
+from lqtrack.job.validate import algebraic_riccati, finite, steady_state_solvable
 from lqtrack.solution import doubling, scan
 from lqtrack.solution.continuous import Problem, mv, solve, terminal_correction, tr
 
@@ -80,10 +80,11 @@ def gains(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_next: np.ndarray):
 
 
 def h_constant(pb: Problem, Ac: np.ndarray, k_end: int, h_end: np.ndarray,
-               out: np.ndarray | None = None) -> np.ndarray:
-    """h_0..h_{k_end} from h_{k_end}: h_k = Ac^T h_{k+1} - T D^T Q r_k (into `out`)."""
+               out: np.ndarray | None = None, taps=()) -> np.ndarray:
+    """h_0..h_{k_end} from h_{k_end}: h_k = Ac^T h_{k+1} - T D^T Q r_k (into `out`; taps:
+    scan.Tap products of h filled on the way)."""
     DQT = pb.T * tr(pb.D) @ pb.Q
-    return scan.backward_terms(tr(Ac), [(-DQT, pb.r[:k_end])], h_end, out)
+    return scan.backward_terms(tr(Ac), [(-DQT, pb.r[:k_end])], h_end, out, taps, "h")
 
 
 def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
@@ -93,7 +94,8 @@ def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray 
     Returns (k_switch (J,), G (N, J, m, n), Kff (N, J, m, n), R (N+1, J, n, n), h (N+1, J, n)).
     For axis j everything at k >= k_switch[j] is final; R[:k_switch[j] + 1, j] is R_inf (or
     the fixed point) and G, Kff before k_switch[j] are its constant gains; the caller fills
-    the earlier h.
+    the earlier h. (finite_sweep_closed leaves R and Kff before min(k_switch) unwritten but
+    for their first row: callers read those constant rows from row 0.)
     """
     N, J, n, m, _ = pb.shape
     T = pb.T
@@ -141,6 +143,7 @@ def finite_sweep(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray 
             else:
                 R[:ks, j] = R[ks, j]
                 G[:ks, j], Kff[:ks, j] = G[ks, j], Kff[ks, j]
+    finite("h", h[int(k_switch.min()):])
     return k_switch, G, Kff, R, h
 
 
@@ -157,15 +160,32 @@ def simulate(
     G (1, ...) is one gain for all samples; G (N, ...) is constant for k < k_switch[j] on
     axis j (the converged part), time-varying after.
     """
+    return trajectory(Ad, Bd, None, G, uff, x0, k_switch)[0]
+
+
+def trajectory(Ad, Bd, D, G, uff, x0, k_switch):
+    """simulate's x and, for D (J, p, n) given, y = D x and u = G x + uff filled on the way
+    -> (x, y, u) (y, u None without D)."""
     N = uff.shape[0]
     x = np.empty((N, *x0.shape))
+    y = u = None
     # every axis at its constant gain up to the first switch, then each with its G_k (which
     # repeats G_0 up to the axis's own switch): one compiled pass each
     lo = N - 1 if G.shape[0] == 1 else min(N - 1, int(k_switch.min()))
-    scan.forward_terms(Ad + Bd @ G[0], [(Bd, uff[:lo])], x0, out=x[: lo + 1])
+    head = lo + 1 if lo == N - 1 else lo  # rows whose outputs the first pass fills
+    taps, rest = [], []
+    if D is not None:
+        y, u = np.empty((N, *D.shape[:2])), np.empty(uff.shape)
+        taps = [scan.Tap(D, y[:head], name="y_opt"),
+                scan.Tap(G[0], u[:head], add=uff[:head], name="u_opt")]
+        rest = [scan.Tap(D, y[lo:], name="y_opt"),
+                scan.Tap(G[lo:], u[lo:], add=uff[lo:], name="u_opt")]
+    scan.forward_terms(Ad + Bd @ G[0], [(Bd, uff[:lo])], x0, out=x[: lo + 1], taps=taps,
+                       name="x_opt")
     if lo < N - 1:
-        scan.forward_terms(Ad + Bd @ G[lo : N - 1], [(Bd, uff[lo : N - 1])], x[lo], out=x[lo:])
-    return x
+        scan.forward_terms(Ad + Bd @ G[lo : N - 1], [(Bd, uff[lo : N - 1])], x[lo], out=x[lo:],
+                           taps=rest, name="x_opt")
+    return x, y, u
 
 
 def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray):
@@ -231,10 +251,10 @@ def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.n
     off = N - Lc
     G[off:], Kff[off:], R[off:] = Gt, Kt, Rrev
     Gc, Kc = gains(pb, Ad, Bd, R_inf)
-    if lo > 0:  # every axis converged: contiguous rows filled by doubling copies
-        scan.fill_rows(R[: lo + 1], R_inf)
+    if lo > 0:  # every axis converged: G in full (a table), R and Kff once (see finite_sweep)
+        R[0], R[lo] = R_inf, R_inf
         scan.fill_rows(G[:lo], Gc)
-        scan.fill_rows(Kff[:lo], Kc)
+        Kff[0] = Kc
     for j in range(J):
         ks = int(k_switch[j])
         if i_conv[j] >= 0 and ks > lo:
@@ -245,5 +265,5 @@ def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.n
     Ac_lo = Ad + Bd @ G[lo:]
     c = -np.einsum("jap,kjp->kja", DQT, pb.r[lo:])
     h[N] = -mv(tr(pb.D) @ pb.S, pb.r[N - 1])
-    h[lo:] = scan.tv_backward(tr(Ac_lo), c, h[N])
+    scan.tv_backward(tr(Ac_lo), c, h[N], out=h[lo:], name="h")
     return k_switch, G, Kff, R, h

@@ -9,13 +9,37 @@ gives bit for bit the numbers of one run.
 
 Arrays are laid out (sample, axis, ...); vectors must have their last dimension contiguous and
 matrices their last two (the functions below copy the small matrices that are not).
+
+A recursion can also fill products of its states as it makes them (Tap: u_ff = K h, y = D x,
+u = G x + u_ff), read from cache instead of in a later pass over memory, and tests what it
+writes for NaN and Inf: given a name, a non-finite result is a SolverError naming it.
 """
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from lqtrack import _runtime
+from lqtrack.job.validate import nonfinite
+
+
+class Tap(NamedTuple):
+    """out[i] = M_i x[first + i] (+ add[i]) for the rows i of out (rows, J, a), over the states
+    x of a recursion: M (J, a, n) constant or (rows, J, a, n); name: see the module's note."""
+
+    M: np.ndarray
+    out: np.ndarray
+    first: int = 0
+    add: np.ndarray | None = None
+    name: str = ""
+
+
+def _checked(flags: list[bool], names: list[str]) -> None:
+    for ok, name in zip(flags, names, strict=True):
+        if not ok and name:
+            raise nonfinite(name)
 
 
 def _rows(a: np.ndarray, inner: int) -> np.ndarray:
@@ -37,18 +61,29 @@ def _out(out: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
-def _run(A: np.ndarray, terms: list, x0: np.ndarray, out: np.ndarray) -> np.ndarray:
-    """out[0] = x0, out[k+1] = A_k out[k] + sum of the terms at k (see forward_terms), where
-    out may be any view whose last axis is contiguous; a view that is not goes via a buffer."""
+def _run(A: np.ndarray, terms: list, x0: np.ndarray, out: np.ndarray, taps=(),
+         name: str = "") -> np.ndarray:
+    """out[0] = x0, out[k+1] = A_k out[k] + sum of the terms at k (see forward_terms), and the
+    taps, where out may be any view whose last axis is contiguous; a view that is not goes via a
+    buffer."""
     target = out
     if out.ndim and out.shape[-1] > 1 and out.strides[-1] != 8:
         out = np.empty(out.shape)
     out[0] = x0
-    _runtime.scan_recur(_rows(A, 2), [(None if M is None else _rows(M, 2), _rows(X, 1))
-                                      for M, X in terms], out)
+    spec = [(_rows(t.M, 2), t.out, t.first, None if t.add is None else _rows(t.add, 1))
+            for t in taps]
+    flags = _runtime.scan_recur(_rows(A, 2), [(None if M is None else _rows(M, 2), _rows(X, 1))
+                                              for M, X in terms], out, spec)
+    _checked(flags, [name, *(t.name for t in taps)])
     if out is not target:
         target[...] = out
     return target
+
+
+def _reversed(taps, L: int) -> list[Tap]:
+    """Taps over the states 0..L in the coordinates of the reversed run (state q at L - q)."""
+    return [Tap(t.M if t.M.ndim == 3 else t.M[::-1], t.out[::-1], L - t.first - len(t.out) + 1,
+                None if t.add is None else t.add[::-1], t.name) for t in taps]
 
 
 def forward(Phi: np.ndarray, c: np.ndarray, x0: np.ndarray,
@@ -69,74 +104,77 @@ def backward(Phi: np.ndarray, c: np.ndarray, hN: np.ndarray,
 
 
 def forward_terms(Phi: np.ndarray, terms: list[tuple[np.ndarray, np.ndarray]], x0: np.ndarray,
-                  out: np.ndarray | None = None) -> np.ndarray:
+                  out: np.ndarray | None = None, taps=(), name: str = "") -> np.ndarray:
     """x_{k+1} = Phi x_k + sum_t M_t X_t[k] for k = 0..L-1 from x0, terms (M (J, n, b),
     X (L, J, b)) -> (L+1, J, n) (into `out`): the inputs are formed inside the step, no
     (L, J, n) array of them is built. Phi and the M may also be (L, J, ., .), one per sample.
+    taps: Tap products of the states x_0..x_L filled on the way; name: see the module's note.
     """
     L = terms[0][1].shape[0]
     J, n, _ = Phi.shape[-3:]
-    return _run(Phi, list(terms), x0, _out(out, (L + 1, J, n)))
+    return _run(Phi, list(terms), x0, _out(out, (L + 1, J, n)), taps, name)
 
 
 def backward_terms(Phi: np.ndarray, terms: list[tuple[np.ndarray, np.ndarray]], hN: np.ndarray,
-                   out: np.ndarray | None = None) -> np.ndarray:
+                   out: np.ndarray | None = None, taps=(), name: str = "") -> np.ndarray:
     """h_k = Phi h_{k+1} + sum_t M_t X_t[k] for k = L-1..0 from h_L = hN -> (L+1, J, n) (into
-    `out`), terms (and Phi per sample) as for forward_terms."""
+    `out`), terms (and Phi per sample), taps (over h_0..h_L) and name as for forward_terms."""
     L = terms[0][1].shape[0]
     J, n, _ = Phi.shape[-3:]
     out = _out(out, (L + 1, J, n))
     rev = [(M if M is None or M.ndim == 3 else M[::-1], X[::-1]) for M, X in terms]
-    _run(Phi if Phi.ndim == 3 else Phi[::-1], rev, hN, out[::-1])
+    _run(Phi if Phi.ndim == 3 else Phi[::-1], rev, hN, out[::-1], _reversed(taps, L), name)
     return out
 
 
 def backward_affine(Phi: np.ndarray, E1: np.ndarray, E0: np.ndarray, r: np.ndarray,
-                    hN: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
+                    hN: np.ndarray, out: np.ndarray | None = None, taps=(),
+                    name: str = "") -> np.ndarray:
     """h_k = Phi h_{k+1} + E1 r_{k+1} + E0 r_k, k = L-1..0, from h_L = hN, for Phi (J, n, n),
-    E0, E1 (J, n, p), r (L+1, J, p) -> (L+1, J, n) (into `out`)."""
-    return backward_terms(Phi, [(E1, r[1:]), (E0, r[:-1])], hN, out)
+    E0, E1 (J, n, p), r (L+1, J, p) -> (L+1, J, n) (into `out`; taps and name as for
+    backward_terms)."""
+    return backward_terms(Phi, [(E1, r[1:]), (E0, r[:-1])], hN, out, taps, name)
 
 
-def apply(M: np.ndarray, x: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
-    """Per-axis matrices applied to x (L, J, b) -> (L, J, a) (into `out`): M (J, a, b)
-    the same for every sample, or M (L, J, a, b) one per sample."""
+def apply(M: np.ndarray, x: np.ndarray, out: np.ndarray | None = None,
+          add: np.ndarray | None = None, name: str = "") -> np.ndarray:
+    """Per-axis matrices applied to x (L, J, b), plus `add` (L, J, a) when given -> (L, J, a)
+    (into `out`): M (J, a, b) the same for every sample, or M (L, J, a, b) one per sample;
+    name: see the module's note."""
     L, J, _ = x.shape
     out = _out(out, (L, J, M.shape[-2]))
     if out.shape[-1] > 1 and out.strides[-1] != 8:
-        out[...] = apply(M, x)
+        out[...] = apply(M, x, add=add, name=name)
         return out
-    _runtime.scan_apply(_rows(M, 2), _rows(x, 1), out)
+    ok = _runtime.scan_apply(_rows(M, 2), _rows(x, 1), out,
+                             None if add is None else _rows(add, 1))
+    _checked([ok], [name])
     return out
 
 
 def tv_backward(A: np.ndarray, c: np.ndarray, hL: np.ndarray,
-                out: np.ndarray | None = None) -> np.ndarray:
+                out: np.ndarray | None = None, name: str = "") -> np.ndarray:
     """Time-varying h_i = A_i h_{i+1} + c_i, i = L-1..0, from h_L: A (L, J, n, n), c (L, J, n),
-    hL (J, n) -> (L+1, J, n) (into `out`)."""
+    hL (J, n) -> (L+1, J, n) (into `out`; name: see the module's note)."""
     L = c.shape[0]
     out = _out(out, (L + 1, *hL.shape))
-    _run(A[::-1], [(None, c[::-1])], hL, out[::-1])
+    _run(A[::-1], [(None, c[::-1])], hL, out[::-1], name=name)
     return out
 
 
 def tv_forward(A: np.ndarray, c: np.ndarray, x0: np.ndarray,
-               out: np.ndarray | None = None) -> np.ndarray:
-    """Time-varying x_{i+1} = A_i x_i + c_i, i = 0..L-1, from x_0 -> (L+1, J, n) (into `out`)."""
+               out: np.ndarray | None = None, name: str = "") -> np.ndarray:
+    """Time-varying x_{i+1} = A_i x_i + c_i, i = 0..L-1, from x_0 -> (L+1, J, n) (into `out`;
+    name: see the module's note)."""
     L = c.shape[0]
-    return _run(A, [(None, c)], x0, _out(out, (L + 1, *x0.shape)))
+    return _run(A, [(None, c)], x0, _out(out, (L + 1, *x0.shape)), name=name)
 
 
 def fill_rows(out: np.ndarray, row: np.ndarray) -> None:
-    """out[k] = row for every k, for a C-contiguous out by doubling contiguous copies (a
-    broadcast assignment of a few elements per row is a slow per-row loop)."""
-    if out.shape[0] == 0 or not out.flags.c_contiguous:
+    """out[k] = row for every k (compiled for a C-contiguous out: a broadcast assignment of a
+    few elements per row is a slow per-row loop)."""
+    if out.shape[0] == 0 or not out.flags.c_contiguous or out.dtype != np.float64:
         out[...] = row
         return
-    flat = out.reshape(out.shape[0], -1)
-    flat[0] = np.ravel(row)
-    k = 1
-    while k < flat.shape[0]:
-        step = min(k, flat.shape[0] - k)
-        flat[k : k + step] = flat[:step]
-        k += step
+    _runtime.fill_rows(out.reshape(out.shape[0], -1),
+                       np.ascontiguousarray(row, dtype=np.float64).reshape(-1))

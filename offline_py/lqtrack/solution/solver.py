@@ -21,6 +21,7 @@ from lqtrack.model.references import Reference
 from lqtrack.solution import continuous as ct
 from lqtrack.solution import discrete as dt
 from lqtrack.solution import scan
+from lqtrack.solution.scan import Tap
 from lqtrack.solution.threads import one_blas_thread
 from lqtrack.solution.weights import definite, per_axis
 
@@ -178,22 +179,13 @@ def _solve(plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, t
         plant, reference, Q, P, S, method, horizon, feedback, accel_ff, x0, terminal)
     T = pb.T
     x_start = x_start if predict else None
-    if method == "continuous":
-        out = _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
-    else:
-        out = _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal)
-    G, R, h, u_ff, x = out
+    path = _continuous if method == "continuous" else _discrete
+    # every recursion and product tests what it writes (scan's names); G here
+    G, R, h, u_ff, x, y, u = path(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start,
+                                  terminal)
     # before k_const every gain is G[0] (the steady gain of the finite horizon's early part)
     k_const = R.k_lo if isinstance(R, RiccatiTable) and G.shape[0] == R.N else 0
-    G_distinct = G if k_const == 0 else G[k_const - 1 :]
-    for name, arr in (("G", G_distinct), ("h", h), ("u_ff", u_ff), ("x_opt", x)):
-        if arr is not None:
-            finite(name, arr)
-    y = None if x is None else scan.apply(pb.D, x)
-    u = None
-    if x is not None:
-        u = _law(G, x, k_const)
-        u += u_ff
+    finite("G", G if k_const == 0 else G[k_const - 1 :])
     return Solution(
         t=reference.t,
         T=T,
@@ -295,6 +287,22 @@ def _at_rest(D: np.ndarray, r0: np.ndarray) -> np.ndarray:
     return np.einsum("jnp,jp->jn", np.linalg.pinv(D), r0)
 
 
+def _trajectory_arrays(pb, x0):
+    """x, y, u (N, J, .) to be filled, or Nones without a start state (tables only)."""
+    if x0 is None:
+        return None, None, None
+    N, J, n, m, p = pb.shape
+    return np.empty((N, J, n)), np.empty((N, J, p)), np.empty((N, J, m))
+
+
+def _outputs(pb, G, x, u_ff):
+    """y = D x and u = G x + u_ff of a trajectory made whole (x None: Nones)."""
+    if x is None:
+        return None, None
+    return (scan.apply(pb.D, x, name="y_opt"),
+            _law(G, x, add=u_ff))
+
+
 def _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal):
     N, J, n, _, p = pb.shape
     nsub = ct.substeps(pb)
@@ -307,27 +315,34 @@ def _continuous(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, termi
             [[np.interp(tf, np.arange(N), work.r[:, j, i]) for i in range(p)] for j in range(J)]
         ).transpose(2, 0, 1)
         fine = replace(work, r=r_fine, T=pb.T / nsub, psi=None)
-        G, R, h, x = _continuous_grid(fine, horizon, G_fixed, dx0, terminal)
+        G, R, *rows = _continuous_grid(fine, horizon, G_fixed, dx0, terminal)
         pick = slice(None, None, nsub)
         G = G if G.shape[0] == 1 else G[pick].copy()
         if isinstance(R, RiccatiTable):
             R = R.full()[pick].copy()
-        h, x = h[pick].copy(), None if x is None else x[pick].copy()
+        h, u_ff, x, y, u = (None if a is None else a[pick].copy() for a in rows)
     else:
-        G, R, h, x = _continuous_grid(work, horizon, G_fixed, dx0, terminal)
+        G, R, h, u_ff, x, y, u = _continuous_grid(work, horizon, G_fixed, dx0, terminal)
     if accel_ff:
         # u = rddot + G (x - x_ref) = G x + u_ff (25); h of the sub-problems (23)-(24) is 0
         rddot = np.asarray(reference.rddot, dtype=np.float64)[:, :, None]
         u_ff = rddot - _law(G, x_ref)
-        return G, R, np.zeros((N, J, n)), u_ff, None if x is None else x_ref + x
-    u_ff = scan.apply(-ct.solve(pb.P, ct.tr(pb.B)), h)  # u_ff = -P^-1 B^T h (13)
-    return G, R, h, u_ff, x
+        finite("u_ff", u_ff)
+        if x is not None:
+            x = x_ref + x
+            finite("x_opt", x)
+        return (G, R, np.zeros((N, J, n)), u_ff, x, *_outputs(pb, G, x, u_ff))
+    return G, R, h, u_ff, x, y, u
 
 
 def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
-    """G, R, h, x of (14)-(19) on pb's grid (one exact step per sample)."""
+    """G, R, h, u_ff, x, y, u of (13)-(19) on pb's grid (one exact step per sample); u_ff, y
+    and u are filled by the recursions of h and x as they go (scan.Tap)."""
     N, J, n, m, _ = pb.shape
+    K = -ct.solve(pb.P, ct.tr(pb.B))  # u_ff = -P^-1 B^T h (13)
     h_end = -ct.mv(ct.tr(pb.D) @ pb.S, pb.r[N - 1])  # (18)
+    u_ff = np.empty((N, J, m))
+    x, y, u = _trajectory_arrays(pb, x0)
     if G_fixed is not None or horizon == "infinite":
         R = None
         if G_fixed is not None:
@@ -342,9 +357,11 @@ def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
         if terminal == "hold":  # 0 = -Ac^T h + D^T Q r(t_f), (17) at rest
             rhs = ct.mv(ct.tr(pb.D) @ pb.Q, pb.r[N - 1])
             h_end = np.linalg.solve(ct.tr(Ac), rhs[..., None])[..., 0]
-        h = ct.h_constant(pb, Ac, N - 1, h_end)
-        x = None if x0 is None else ct.x_constant(pb, Ac, x0, h, N - 1)
-        return G[None], R, h, x
+        h = ct.h_constant(pb, Ac, N - 1, h_end, taps=[Tap(K, u_ff, name="u_ff")])
+        if x is not None:
+            ct.x_constant(pb, Ac, x0, h, N - 1, out=x, taps=[
+                Tap(pb.D, y, name="y_opt"), Tap(G, u, add=u_ff, name="u_opt")])
+        return G[None], R, h, u_ff, x, y, u
     R_inf = ct.are(pb, check=False)
     tail, k_lo, _ = ct.riccati_finite(pb, R_inf)
     G = np.empty((N, J, m, n))
@@ -353,40 +370,41 @@ def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
     G[k_lo:] = ct.gain(pb, tail)
     R = RiccatiTable(N, k_lo, tail, R_inf)
     h = np.empty((N, J, n))
-    x = None if x0 is None else np.empty((N, J, n))
     h[N - 1] = h_end
     # h from t_f back to k_lo exactly with the time-varying gain (where an axis converged
     # earlier, this is its constant gain), then every axis at once with its constant gain
     ct.time_varying_h(pb, tail, k_lo, h)
+    scan.apply(K, h[k_lo:], out=u_ff[k_lo:], name="u_ff")
     if k_lo > 0:
         Ac = pb.A + pb.B @ G[0]
-        ct.h_constant(pb, Ac, k_lo, h[k_lo].copy(), out=h[: k_lo + 1])
+        ct.h_constant(pb, Ac, k_lo, h[k_lo].copy(), out=h[: k_lo + 1],
+                      taps=[Tap(K, u_ff[:k_lo], name="u_ff")])
     if x is not None:
         if k_lo > 0:
-            ct.x_constant(pb, Ac, x0, h, k_lo, out=x[: k_lo + 1])
+            ct.x_constant(pb, Ac, x0, h, k_lo, out=x[: k_lo + 1], taps=[
+                Tap(pb.D, y[:k_lo], name="y_opt"),
+                Tap(G[0], u[:k_lo], add=u_ff[:k_lo], name="u_opt")])
         else:
             x[0] = x0
         ct.time_varying_x(pb, tail, k_lo, h, x)
-    return G, R, h, x
+        scan.apply(pb.D, x[k_lo:], out=y[k_lo:], name="y_opt")
+        scan.apply(G[k_lo:], x[k_lo:], out=u[k_lo:], add=u_ff[k_lo:], name="u_opt")
+    return G, R, h, u_ff, x, y, u
 
 
-def _law(G: np.ndarray, x: np.ndarray, k_const: int = 0) -> np.ndarray:
-    """G_k x_k for G (1 or N, J, m, n) and x (N, J, n); G_k = G_0 for k < k_const."""
-    if G.shape[0] == 1:
-        return scan.apply(G[0], x)
-    out = np.empty((x.shape[0], *G.shape[1:3]))
-    if k_const:
-        scan.apply(G[0], x[:k_const], out=out[:k_const])
-    scan.apply(G[k_const:], x[k_const:], out=out[k_const:])
-    return out
+def _law(G: np.ndarray, x: np.ndarray, add: np.ndarray | None = None) -> np.ndarray:
+    """G_k x_k (+ add_k) for G (1 or N, J, m, n) and x (N, J, n)."""
+    return scan.apply(G[0] if G.shape[0] == 1 else G, x, add=add,
+                      name="" if add is None else "u_opt")
 
 
 def _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, terminal):
-    N, J, n, _, _ = pb.shape
+    N, J, n, m, _ = pb.shape
     Ad, Bd = dt.zoh(pb.A, pb.B, pb.T)
     work = replace(pb, r=np.zeros_like(pb.r)) if accel_ff else pb
     h_N = -ct.mv(ct.tr(pb.D) @ work.S, work.r[N - 1])
     R = None
+    u_ff = np.empty((N, J, m))
     if G_fixed is not None or horizon == "infinite":
         if G_fixed is not None:
             G = G_fixed
@@ -402,27 +420,30 @@ def _discrete(pb, horizon, G_fixed, accel_ff, x_ref, reference, x_start, termina
         if terminal == "hold":  # h = Ac^T h - T D^T Q r(t_f) at rest
             rhs = -pb.T * ct.mv(ct.tr(pb.D) @ work.Q, work.r[N - 1])
             h_N = np.linalg.solve(np.eye(n) - ct.tr(Ac), rhs[..., None])[..., 0]
-        hfull = dt.h_constant(work, Ac, N, h_N)  # h_0..h_N
-        u_ff = scan.apply(Kff, hfull[1:])
+        # h_0..h_N, and u_ff_k = Kff h_{k+1} on the way
+        hfull = dt.h_constant(work, Ac, N, h_N, taps=[Tap(Kff, u_ff, 1, name="u_ff")])
         G = G[None]
         ks = np.zeros(J, dtype=int)
     else:
         ks, G, Kff, Rf, hfull = dt.finite_sweep_closed(
             work, Ad, Bd, dt.dare(pb, Ad, Bd, check=False))
-        for j in range(J):
-            if ks[j] > 0:
-                Ac = Ad[j : j + 1] + Bd[j : j + 1] @ G[0, j : j + 1]
-                dt.h_constant(work.axis(j), Ac, ks[j], hfull[ks[j], j : j + 1].copy(),
-                              out=hfull[: ks[j] + 1, j : j + 1])
-        # before lo every axis has its constant gains: one product there, per sample after
+        # before lo every axis has its constant gains: one pass for all there, from h_lo
         lo = int(ks.min())
-        u_ff = np.empty((N, J, Kff.shape[2]))
-        scan.apply(Kff[0], hfull[1 : lo + 1], out=u_ff[:lo])
-        scan.apply(Kff[lo:], hfull[lo + 1 :], out=u_ff[lo:])
+        scan.apply(Kff[lo:], hfull[lo + 1 :], out=u_ff[lo:], name="u_ff")
+        if lo > 0:
+            Ac = Ad + Bd @ G[0]
+            dt.h_constant(work, Ac, lo, hfull[lo].copy(), out=hfull[: lo + 1],
+                          taps=[Tap(Kff[0], u_ff[:lo], 1, name="u_ff")])
         R = RiccatiTable(N, lo, Rf[lo:N], Rf[0]) if lo > 0 else Rf[:N]
     h = hfull[:N]
     if accel_ff:
         u_ff = np.asarray(reference.rddot, dtype=np.float64)[:, :, None] - _law(G, x_ref)
+        finite("u_ff", u_ff)
         h = np.zeros((N, J, n))
-    x = None if x_start is None else dt.simulate(Ad, Bd, G, u_ff, x_start, ks)
-    return G, R, h, u_ff, x
+    if x_start is None:
+        return G, R, h, u_ff, None, None, None
+    if accel_ff:
+        x = dt.simulate(Ad, Bd, G, u_ff, x_start, ks)
+        return (G, R, h, u_ff, x, *_outputs(pb, G, x, u_ff))
+    x, y, u = dt.trajectory(Ad, Bd, pb.D, G, u_ff, x_start, ks)
+    return G, R, h, u_ff, x, y, u
