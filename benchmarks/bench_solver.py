@@ -101,6 +101,14 @@ def result_bytes(sol) -> int:
     return sum(a.nbytes for a in (sol.G, sol.h, sol.u_ff, sol.x_opt, sol.y_opt, sol.u_opt))
 
 
+def fresh_floor(sol, runs: int) -> tuple[float, float]:
+    """Median wall and CPU seconds to write arrays of the result's shapes into newly allocated
+    memory (np.empty then fill): the floor including the first touch of every page, which a
+    result that did not exist before cannot avoid."""
+    shapes = [a.shape for a in (sol.G, sol.h, sol.u_ff, sol.x_opt, sol.y_opt, sol.u_opt)]
+    return timed(lambda: [np.empty(sh).fill(1.0) for sh in shapes], runs)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--runs", type=int, default=5)
@@ -127,7 +135,10 @@ def main() -> None:
     disc_w, disc_c = timed(
         lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, method="discrete"), args.runs)
     bw = bandwidth_gbs()
-    floor1 = result_bytes(lqtrack.solve(di, ref1, Q=1e4, P=1.0)) / (bw * 1e9 / 2)
+    sol1 = lqtrack.solve(di, ref1, Q=1e4, P=1.0)
+    floor1 = result_bytes(sol1) / (bw * 1e9 / 2)
+    fresh1 = fresh_floor(sol1, args.runs)
+    del sol1
     peak_tab = peak_mb(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0, predict=False))
     peak_full = peak_mb(lambda: lqtrack.solve(di, ref1, Q=1e4, P=1.0))
 
@@ -168,6 +179,10 @@ def main() -> None:
         f" at {bw:.1f} GB/s (a numpy copy measured now)"
     )
     print(
+        f"  floor in fresh memory             {fresh1[0] * 1e3:8.1f} ms wall {fresh1[1] * 1e3:8.1f}"
+        " ms CPU: the same bytes into newly allocated arrays (first touch of every page)"
+    )
+    print(
         f"  peak memory (tracemalloc)         {peak_tab:8.1f} MB tables, {peak_full:.1f} MB with"
         f" x_opt   target < 200 MB"
     )
@@ -194,7 +209,10 @@ def main() -> None:
     Q2 = [(5.0 + 2.0 * j) ** 4 for j in range(J)]
     tab2_w, tab2_c = timed(lambda: lqtrack.solve(di, ref2, Q=Q2, predict=False), args.runs)
     full2_w, full2_c = timed(lambda: lqtrack.solve(di, ref2, Q=Q2), args.runs)
-    floor2 = result_bytes(lqtrack.solve(di, ref2, Q=Q2)) / (bw * 1e9 / 2)
+    sol2 = lqtrack.solve(di, ref2, Q=Q2)
+    floor2 = result_bytes(sol2) / (bw * 1e9 / 2)
+    fresh2 = fresh_floor(sol2, args.runs)
+    del sol2
     peak2_tab = peak_mb(lambda: lqtrack.solve(di, ref2, Q=Q2, predict=False))
     peak2_full = peak_mb(lambda: lqtrack.solve(di, ref2, Q=Q2))
     rb2 = r2[:20000, 0]
@@ -213,6 +231,8 @@ def main() -> None:
         f" CPU   target <= 100 ms"
     )
     print(f"  physical floor                    {floor2 * 1e3:8.1f} ms")
+    print(f"  floor in fresh memory             {fresh2[0] * 1e3:8.1f} ms wall"
+          f" {fresh2[1] * 1e3:8.1f} ms CPU")
     print(
         f"  peak memory (tracemalloc)         {peak2_tab:8.1f} MB tables, {peak2_full:.1f} MB with"
         " x_opt"

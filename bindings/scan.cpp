@@ -231,14 +231,16 @@ std::uint64_t rows_bad(const Strided& out, py::ssize_t q0, py::ssize_t q1, py::s
 // One axis through a block, the state in registers from step to step: x_{i+1} = a x_i + u_i
 // (a constant: copied into locals so that no store to out can alias it).
 template <int N, bool ConstA>
-void axis_steps(const double* a_at, py::ssize_t a_stride, const double* u, py::ssize_t u_stride,
-                double* x_row, py::ssize_t out_stride, py::ssize_t kb) {
+std::uint64_t axis_steps(const double* a_at, py::ssize_t a_stride, const double* u,
+                         py::ssize_t u_stride, double* x_row, py::ssize_t out_stride,
+                         py::ssize_t kb) {
   double a_const[N * N];
   if constexpr (ConstA) {
     for (int e = 0; e < N * N; ++e) a_const[e] = a_at[e];
   }
   double x[N];
   for (int r = 0; r < N; ++r) x[r] = x_row[r];
+  std::uint64_t bad = 0;
   for (py::ssize_t i = 0; i < kb; ++i, u += u_stride) {
     const double* a = ConstA ? a_const : a_at + i * a_stride;
     double y[N];
@@ -248,16 +250,20 @@ void axis_steps(const double* a_at, py::ssize_t a_stride, const double* u, py::s
       y[r] = s + u[r];
     }
     double* dst = x_row + (i + 1) * out_stride;
-    for (int r = 0; r < N; ++r) dst[r] = x[r] = y[r];
+    for (int r = 0; r < N; ++r) {
+      dst[r] = x[r] = y[r];
+      bad |= nonfinite(y[r]);  // off the chain of dependent products: free
+    }
   }
+  return bad;
 }
 
 // x_{k+1} = A_k x_k + sum_t M_t,k X_t,k for k = 0..L-1 on every axis, x_0 already in out, and
 // the taps on every state row. Block by block: first the inputs (independent of the state, so
 // they run at full throughput), then the steps, whose chain of dependent products is all that
-// remains sequential, then the taps and the finiteness test on the block's rows while they are
-// in cache. With several axes the steps run sample by sample across the axes, so that their
-// independent chains overlap. Returns the non-finite flag of the states.
+// remains sequential (each value tested for NaN and Inf as it is stored), then the taps on the
+// block's rows while they are in cache. With several axes the steps run sample by sample across
+// the axes, so that their independent chains overlap. Returns the non-finite flag of the states.
 template <int N>
 std::uint64_t recur(const Strided& A, const std::vector<Term>& terms, const Strided& out,
                     std::vector<Tap>& taps, py::ssize_t L, py::ssize_t J, py::ssize_t n_rt) {
@@ -287,10 +293,10 @@ std::uint64_t recur(const Strided& A, const std::vector<Term>& terms, const Stri
       if (J == 1) {
         double* x_row = out.p + k0 * out.stride[0];
         if (const_a) {
-          axis_steps<N, true>(A.p, 0, input.data(), N, x_row, out.stride[0], kb);
+          bad |= axis_steps<N, true>(A.p, 0, input.data(), N, x_row, out.stride[0], kb);
         } else {
-          axis_steps<N, false>(A.p + k0 * A.stride[0], A.stride[0], input.data(), N, x_row,
-                               out.stride[0], kb);
+          bad |= axis_steps<N, false>(A.p + k0 * A.stride[0], A.stride[0], input.data(), N,
+                                      x_row, out.stride[0], kb);
         }
       } else {
         const double* u = input.data();
@@ -307,7 +313,10 @@ std::uint64_t recur(const Strided& A, const std::vector<Term>& terms, const Stri
               y[r] = s + u[r];
             }
             double* d = dst + j * out.stride[1];
-            for (int r = 0; r < N; ++r) d[r] = x[r] = y[r];
+            for (int r = 0; r < N; ++r) {
+              d[r] = x[r] = y[r];
+              bad |= nonfinite(y[r]);
+            }
           }
         }
       }
@@ -327,9 +336,9 @@ std::uint64_t recur(const Strided& A, const std::vector<Term>& terms, const Stri
           }
         }
       }
+      bad |= rows_bad<N>(out, k0 + 1, k0 + kb + 1, J, n);
     }
     for (Tap& t : taps) tap_rows<N>(t, out, k0 + 1, k0 + kb + 1, J, n);
-    bad |= rows_bad<N>(out, k0 + 1, k0 + kb + 1, J, n);
   }
   return bad;
 }

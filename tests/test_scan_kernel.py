@@ -170,3 +170,40 @@ def test_fill_rows_repeats_one_row():
         row = np.arange(size, dtype=float) + 0.5
         scan.fill_rows(out, row)
         assert np.array_equal(out, np.broadcast_to(row, out.shape))
+
+
+@pytest.mark.parametrize("J", [1, 3])
+def test_a_long_recursion_in_two_halves_agrees_with_one_pass(J, monkeypatch):
+    """Above scan._SPLIT_MIN samples a constant, decaying recursion runs as two halves on two
+    cores, the second warmed up from zero (see lqtrack.solution.scan): forwards and backwards,
+    with taps, it agrees with the one sequential pass to the last digits; one that decays too
+    slowly for the warm-up is the sequential pass itself, bit for bit."""
+    rng = np.random.default_rng(7 + J)
+    n, L = 2, scan._SPLIT_MIN + 999
+    Phi = _stable(rng, (J,), n) * 0.9
+    F = rng.normal(size=(J, n, 1))
+    X = rng.normal(size=(L, J, 1))
+    K = rng.normal(size=(J, 1, n))
+    x0 = rng.normal(size=(J, n))
+    monkeypatch.setattr(scan, "_cores", lambda: 2)
+    assert scan._warm_steps(Phi, L) is not None
+
+    def runs(Phi):
+        out = {}
+        for split in (True, False):
+            monkeypatch.setattr(scan, "_SPLIT_MIN", 1 << 17 if split else L + 1)
+            got = []
+            for run in (scan.forward_terms, scan.backward_terms):
+                y = np.empty((L, J, 1))
+                got += [run(Phi, [(F, X)], x0, taps=[scan.Tap(K, y, 1, name="u_ff")]), y]
+            out[split] = got
+        return out
+
+    out = runs(Phi)
+    for a, b in zip(out[True], out[False], strict=True):
+        np.testing.assert_allclose(a, b, rtol=0, atol=1e-15 * np.abs(b).max())
+    slow = np.broadcast_to(np.diag([0.99999, 0.9999]), (J, n, n)).copy()
+    assert scan._warm_steps(slow, L) is None
+    out = runs(slow)
+    for a, b in zip(out[True], out[False], strict=True):
+        assert np.array_equal(a, b)

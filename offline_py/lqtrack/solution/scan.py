@@ -10,6 +10,11 @@ gives bit for bit the numbers of one run.
 Arrays are laid out (sample, axis, ...); vectors must have their last dimension contiguous and
 matrices their last two (the functions below copy the small matrices that are not).
 
+A long recursion with constant matrices runs as two halves on two cores: the second starts
+from the state that the inputs before it give from zero over enough steps for ||A^w|| <= 1e-17
+(the influence of the unknown true start decays as A^w), so it agrees with the sequential run
+to the last digit; below _SPLIT_MIN samples, or on one core, it is the sequential run itself.
+
 A recursion can also fill products of its states as it makes them (Tap: u_ff = K h, y = D x,
 u = G x + u_ff), read from cache instead of in a later pass over memory, and tests what it
 writes for NaN and Inf: given a name, a non-finite result is a SolverError naming it.
@@ -17,6 +22,8 @@ writes for NaN and Inf: given a name, a non-finite result is a SolverError namin
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from typing import NamedTuple
 
 import numpy as np
@@ -61,6 +68,63 @@ def _out(out: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
     return out
 
 
+_SPLIT_MIN = 1 << 17  # samples below which one thread does it (the split costs ~0.1 ms)
+_WARM = 1e-17  # ||A^w||_inf at which the second half's start is exact to the last digit
+_pool: ThreadPoolExecutor | None = None
+
+
+def _cores() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:  # not on Linux
+        return os.cpu_count() or 1
+
+
+def _warm_steps(A: np.ndarray, L: int) -> int | None:
+    """The smallest power of two w <= L / 8 with ||A^w||_inf <= _WARM on every axis (A (J, n, n)
+    constant), or None."""
+    P, w = A, 1
+    with np.errstate(over="ignore", invalid="ignore"):
+        while w <= L // 8:
+            if np.abs(P).sum(axis=-1).max() <= _WARM:
+                return w
+            P, w = P @ P, 2 * w
+    return None
+
+
+def _part(spec, lo: int, hi: int) -> list:
+    """The taps (M, Y, first, Z) restricted to the state rows [lo, hi), in that part's rows."""
+    part = []
+    for M, Y, first, Z in spec:
+        i0 = min(max(lo - first, 0), len(Y))
+        i1 = min(max(hi - first, 0), len(Y))
+        part.append((M if M.ndim == 3 else M[i0:i1], Y[i0:i1], max(first + i0 - lo, 0),
+                     None if Z is None else Z[i0:i1]))
+    return part
+
+
+def _recur(A: np.ndarray, terms: list, out: np.ndarray, spec: list) -> list[bool]:
+    """The compiled recursion on prepared arrays, split in two halves on two cores when it is
+    long, constant and decays fast enough (see the module's note)."""
+    L = out.shape[0] - 1
+    constant = A.ndim == 3 and all(M is None or M.ndim == 3 for M, _ in terms)
+    w = _warm_steps(A, L) if constant and L >= _SPLIT_MIN and _cores() > 1 else None
+    if w is None:
+        return _runtime.scan_recur(A, terms, out, spec)
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lqtrack-scan")
+    s = L // 2
+    warm = np.zeros((w + 1, *out.shape[1:]))  # states s-w..s from zero at s-w
+    _runtime.scan_recur(A, [(M, X[s - w : s]) for M, X in terms], warm, [])
+    out[s] = warm[w]
+    tail = _pool.submit(_runtime.scan_recur, A, [(M, X[s:]) for M, X in terms], out[s:],
+                        _part(spec, s, L + 1))
+    head = _runtime.scan_recur(A, [(M, X[: s - 1]) for M, X in terms], out[:s],
+                               _part(spec, 0, s))
+    return [a and b for a, b in zip(head, tail.result(), strict=True)]
+
+
 def _run(A: np.ndarray, terms: list, x0: np.ndarray, out: np.ndarray, taps=(),
          name: str = "") -> np.ndarray:
     """out[0] = x0, out[k+1] = A_k out[k] + sum of the terms at k (see forward_terms), and the
@@ -72,8 +136,8 @@ def _run(A: np.ndarray, terms: list, x0: np.ndarray, out: np.ndarray, taps=(),
     out[0] = x0
     spec = [(_rows(t.M, 2), t.out, t.first, None if t.add is None else _rows(t.add, 1))
             for t in taps]
-    flags = _runtime.scan_recur(_rows(A, 2), [(None if M is None else _rows(M, 2), _rows(X, 1))
-                                              for M, X in terms], out, spec)
+    flags = _recur(_rows(A, 2), [(None if M is None else _rows(M, 2), _rows(X, 1))
+                                 for M, X in terms], out, spec)
     _checked(flags, [name, *(t.name for t in taps)])
     if out is not target:
         target[...] = out
