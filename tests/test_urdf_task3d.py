@@ -195,22 +195,6 @@ def test_another_axis_count_exits_2_listing_the_choices(tmp_path, capsys):
                          "joint) or 2 (the frame in plant.plane = 'xz') or 3 (its x, y, z)"), line
 
 
-def test_a_path_too_fast_for_the_efforts_exits_2_naming_time_and_joint(tmp_path, capsys):
-    """At 3 m/s the velocity step at the start of motion (t_start = 0.5 s) needs more torque
-    than the URDF's effort: refused within a sample of that time, naming the joint and its
-    limit as pinocchio reads it from the URDF."""
-    arm = ur5_arm()
-    line = _check(tmp_path, capsys, EXAMPLE.read_text().replace("speed = 0.2 ", "speed = 3.0 "))
-    m = re.fullmatch(r"lqtrack check: error: \S+j\.toml: \[reference\]: at t = ([0-9.]+) s "
-                     r"\(sample \d+\) joint (\w+) needs torque ([0-9.]+), beyond its URDF effort "
-                     r"limit ([0-9.]+)", line)
-    assert m, line
-    assert abs(float(m.group(1)) - 0.5) <= 0.01 + 1e-9
-    i = arm.joint_names.index(m.group(2))
-    assert float(m.group(4)) == pytest.approx(arm.model.effortLimit[i], rel=1e-5)
-    assert float(m.group(3)) > float(m.group(4))
-
-
 def test_an_unreachable_point_exits_2_naming_the_time(tmp_path, capsys):
     """A last leg to x = 1.3 m leaves the UR5's reach: refused at the first sample the inverse
     kinematics cannot reach, a time on that leg no later than where the path leaves the ball

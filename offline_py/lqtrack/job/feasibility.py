@@ -31,7 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from lqtrack.errors import InputError, SolverError
+from lqtrack.errors import InputError, SolverError, with_context
 from lqtrack.job.jobs import Job, RunSpec, servo_gain
 from lqtrack.job.validate import RANGE, RICCATI_RANGE, computable
 from lqtrack.model import references
@@ -723,7 +723,7 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
             src = (tables_for(rjob, run, reference) if run.estimator is not None
                    else source_for(job, run, reference))
         except (InputError, SolverError) as exc:
-            lines.append(f"{rjob.path}: run {run.name!r}: {exc}")
+            lines.append(_in_run(rjob, run, exc))
             continue
         rep.tables = src
         if not p_loop and (msg := check_gain_loop(rjob, run, src, rep)):
@@ -740,13 +740,19 @@ def check(job: Job, runs: Sequence[RunSpec], *, allow_saturation: bool = False,
                     for k0, block in src.blocks(job.chunk_samples):
                         rep.watch(k0, block)
             except (InputError, SolverError) as exc:
-                lines.append(f"{job.path}: run {run.name!r}: {exc}")
+                lines.append(_in_run(job, run, exc))
                 continue
             sat = rep.watch.finish(rep)
         (warnings if allow_saturation else lines).extend(sat)
     if lines:
         raise Infeasible(lines)
     return reports, warnings
+
+
+def _in_run(job: Job, run: RunSpec, exc: Exception) -> str:
+    """The error as the run's line, the job's path once (the predicted path's inverse
+    kinematics names it already)."""
+    return str(with_context(exc, str(job.path), f"run {run.name!r}"))
 
 
 def _run_job(job: Job, run: RunSpec) -> Job:

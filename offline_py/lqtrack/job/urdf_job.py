@@ -100,12 +100,12 @@ def _solve_start(job: Any, r: np.ndarray, t: np.ndarray) -> np.ndarray:
                          f"inverse kinematics, an array of {arm.nv} joint angles "
                          f"({', '.join(arm.joint_names)}), got {job.plant['q0']!r}")
     q0 = np.array(job.plant["q0"], dtype=float)
-    # speeds and torques of the reference itself, unless a design chose its timing: that judges
-    # them on the predicted run (lqtrack.job.urdf_limits), as `check` does for every job too
-    designed = job.design is not None or job.time_scaling is not None
+    # no speeds or torques of the reference itself: its corners' velocity steps ask of the
+    # joints what the loop never does; `check` judges them on the predicted run
+    # (lqtrack.job.urdf_limits), the motion the controller makes
     path = solve_path(arm, t, r, q0, rows=rows,
                       manipulability_min=job.plant["manipulability_min"], where=where,
-                      rates=not designed)
+                      rates=False)
     return np.asarray(path.q)[0].copy()
 
 

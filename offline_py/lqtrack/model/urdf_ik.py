@@ -73,7 +73,7 @@ def solve_path(arm: UrdfArm, t: np.ndarray, p: np.ndarray, q_start: np.ndarray, 
             J = _task_jacobian(pin, arm, data, q, rows_a)
             Jp = np.linalg.pinv(J, rcond=1e-12)
             null = (np.eye(m.nv) - Jp @ J) @ (qs - q)
-            if np.linalg.norm(e) <= tol and np.linalg.norm(null) <= 1e-8:
+            if np.linalg.norm(e) <= tol and np.linalg.norm(null) <= 1e-12:
                 break
             # Damped step on the task error (bounded near the workspace's edge), then the pull.
             q = q + J.T @ np.linalg.solve(J @ J.T + 1e-10 * np.eye(len(rows_a)), e) + null

@@ -1,6 +1,7 @@
 """What a run is predicted to do, before anything runs (`lqtrack generate` prints it): corner
-deviation or contour error, ramp error and peak |u| against the configured limits, measured
-with lqtrack.report.metrics on the predicted trajectory instead of a log.
+deviation or contour error, ramp error and peak |u| against the configured limits (a URDF
+arm: each joint's peak torque and speed against its limits instead, lqtrack.job.urdf_limits),
+measured with lqtrack.report.metrics on the predicted trajectory instead of a log.
 
 The output is y* of lqtrack.report.prediction (the optimal trajectory (19) the tables hold, or
 for the P laws the plant model closed by the law), measured as `lqtrack report` measures a
@@ -60,6 +61,11 @@ def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[st
             c["t"] = None if c["k"] is None else float(t[c["k"]])
         res["t_max"] = float(t[res["k_max"]])
         out["contour"] = res
+    if tables.law == "urdf_torque":  # per joint, as `lqtrack check` evaluates the limits
+        from lqtrack.job.urdf_limits import predicted_joints
+
+        out["peak"] = {"what": "tau", "joints": predicted_joints(job, run, tables, x, u, n)}
+        return out
     if tables.law == "computed_torque":
         v, what, unit = arm_torques(job, tables, x, u), "tau", "N m"
     else:
@@ -93,8 +99,9 @@ def describe(job: Job, run: RunSpec, fig: dict[str, Any], corners: bool = False)
         parts.append(f"max contour error {_len(cont['max'], job.unit)} at t = "
                      f"{cont['t_max']:.3f} s")
         if devs:
+            nc = len(cont["corners"])
             parts.append(f"max corner contour error {_len(max(devs), job.unit)} "
-                         f"({len(cont['corners'])} corner{'s' if len(devs) != 1 else ''})")
+                         f"({nc} corner{'s' if nc != 1 else ''})")
     elif fig["corners"]:
         parts.append(f"max corner deviation {_len(fig['max_corner_deviation'], job.unit)} "
                      f"({len(fig['corners'])} corner{'s' if len(fig['corners']) != 1 else ''})")
@@ -102,14 +109,38 @@ def describe(job: Job, run: RunSpec, fig: dict[str, Any], corners: bool = False)
         parts.append(f"max error {_len(fig['max_error'], job.unit)} (no corners)")
     parts.append(f"ramp error {_len(fig['ramp_error'], job.unit)}")
     pk = fig["peak"]
-    lims = ", ".join(f"{key} = {lim:g}: {100.0 * pk['value'] / lim:.0f} %"
-                     for key, lim in pk["limits"].items()) or "no limit configured"
-    parts.append(f"peak |{pk['what']}| {pk['value']:.4g} {pk['unit']}".rstrip()
-                 + f" at t = {pk['t']:.3f} s on {'joint' if pk['what'] == 'tau' else 'axis'} "
-                 f"{pk['axis']} ({lims})")
+    if "joints" not in pk:
+        lims = ", ".join(f"{key} = {lim:g}: {100.0 * pk['value'] / lim:.0f} %"
+                         for key, lim in pk["limits"].items()) or "no limit configured"
+        parts.append(f"peak |{pk['what']}| {pk['value']:.4g} {pk['unit']}".rstrip()
+                     + f" at t = {pk['t']:.3f} s on {'joint' if pk['what'] == 'tau' else 'axis'} "
+                     f"{pk['axis']} ({lims})")
     lines = [f"  predicted ({fig['source']}): " + ", ".join(parts)]
-    if not corners:
-        return lines
+    if "joints" in pk:
+        lines += _joint_lines(pk)
+    return lines + (_corner_lines(job, fig) if corners else [])
+
+
+def _joint_lines(pk: dict[str, Any]) -> list[str]:
+    """A URDF arm's joints, one line each: the peak torque (a prismatic joint's force) and
+    speed with their limits; the torques to 10 digits, to compare with an own evaluation."""
+    lines = []
+    for row in pk["joints"]:
+        parts = []
+        for sig, what, fmt in (("tau", "force" if row["prismatic"] else "torque", ".10g"),
+                               ("qd", "speed", ".4g")):
+            p = row[sig]
+            lim = (f"{100.0 * p['value'] / p['limit']:.1f} % of {p['key']} {p['limit']:g} "
+                   f"{p['unit']}" if math.isfinite(p["limit"]) else "no limit")
+            parts.append(f"peak {what} {p['value']:{fmt}} {p['unit']} at t = {p['t']:.3f} s "
+                         f"({lim})")
+        lines.append(f"    joint {row['joint']}: " + ", ".join(parts))
+    return lines
+
+
+def _corner_lines(job: Job, fig: dict[str, Any]) -> list[str]:
+    lines: list[str] = []
+    cont = fig["contour"]
     if cont is not None:
         for i, c in enumerate(cont["corners"]):
             at = ", ".join(f"{v:.6g}" for v in c["point"])
