@@ -10,10 +10,11 @@ pinocchio's rnea; none of lqtrack's torque or motion code."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import math
 import re
-import subprocess
-import sys
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -22,6 +23,7 @@ import pytest
 pin = pytest.importorskip("pinocchio", reason="pinocchio (the `arms` extra: pip install "
                           "'.[test,arms]') is not installed")
 
+from lqtrack import cli  # noqa: E402
 from lqtrack.tables import read_tables  # noqa: E402
 from urdf_support import ur5_arm  # noqa: E402
 
@@ -32,9 +34,19 @@ OMEGA = 10.0  # (Q / P)^(1/4) of the example's weights: the null-space gains ome
 ROWS = 350    # duration 3.5 s at T = 0.01 s: the samples the runtime runs
 
 
-def _lqtrack(*args: str) -> subprocess.CompletedProcess[str]:
-    return subprocess.run([sys.executable, "-m", "lqtrack.cli", *map(str, args)],
-                          capture_output=True, text=True, timeout=300)
+@dataclass
+class Result:
+    returncode: int
+    stdout: str
+    stderr: str
+
+
+def _lqtrack(*args: object) -> Result:
+    """`lqtrack ARGS` in this process (the CLI's own exit status and output)."""
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = cli.main([str(a) for a in args])
+    return Result(code, out.getvalue(), err.getvalue())
 
 
 def _closed_loop(tables) -> tuple[np.ndarray, np.ndarray]:
@@ -308,7 +320,7 @@ horizon = "infinite"
 def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path):
     """`check` and `generate` name a prismatic joint's force in N and its speed in m/s, a
     revolute joint's torque in N m and speed in rad/s; the values are the test's own rnea
-    (q, qd = x, qdd = u on the closed loop simulated here)."""
+    (q, qd = x, qdd = u on the closed loop simulated here), with limits or without."""
     job = _lift_job(tmp_path, "lift", effort=100.0, velocity=1.0)
     gen = _lqtrack("generate", job, "-o", tmp_path / "t")
     assert gen.returncode == 0, gen.stderr
@@ -334,6 +346,13 @@ def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path
     assert re.search(rf"peak force {peak[0]:.4g} N at t = \S+ s on joint lift \(\S+ % of the "
                      rf"URDF's effort\); peak speed {speed[0]:.4g} m/s at t = \S+ s on joint "
                      rf"lift ", ok.stdout), ok.stdout
+    # a URDF without limits (0: none): the same peaks, evaluated by the report itself
+    free = _lift_job(tmp_path, "free", effort=0.0, velocity=0.0)
+    gen = _lqtrack("generate", free, "-o", tmp_path / "f")
+    assert gen.returncode == 0, gen.stderr
+    got = re.search(r"^    joint lift: peak force (\S+) N at t = \S+ s \(no limit\), peak speed "
+                    r"\S+ m/s at t = \S+ s \(no limit\)$", gen.stdout, re.M)
+    assert got and float(got.group(1)) == pytest.approx(peak[0], rel=1e-9), gen.stdout
     # limits between the weight the lift holds (3 kg g) and the peak force, and at half the
     # peak speed: both refused, each in its unit
     slow = _lift_job(tmp_path, "slow", effort=0.5 * (peak[0] + 3.0 * 9.81),

@@ -66,7 +66,11 @@ def run(args: argparse.Namespace) -> int:
         tables = full[name]
         if isinstance(tables, TableSource):
             tables = materialise(tables, job.chunk_samples)
-        fig = predicted(job, run_spec, reference, tables)
+        # a URDF arm's joint peaks: those the limit check just evaluated on the same run
+        urdf = next((getattr(rep.watch, "urdf", None) for rep in reports if rep.run == name),
+                    None)
+        fig = predicted(job, run_spec, reference, tables,
+                        joints=urdf.joint_peaks() if urdf is not None and urdf.peak else None)
         for line in describe(job, run_spec, fig, corners=args.corners):
             print(line)
     return 0

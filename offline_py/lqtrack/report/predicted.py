@@ -25,8 +25,11 @@ from lqtrack.tables import Tables
 LIMIT_KEYS = ("valve_limit", "dac_limit", "output_limit", "torque_limit")
 
 
-def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[str, Any]:
-    """The predicted figures of `run` (see the module doc), JSON-able."""
+def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables,
+              joints: list[dict[str, Any]] | None = None) -> dict[str, Any]:
+    """The predicted figures of `run` (see the module doc), JSON-able. `joints`: a URDF arm's
+    per-joint peaks where the limit check has evaluated them already
+    (lqtrack.job.urdf_limits.UrdfWatch.joint_peaks), else evaluated here the same way."""
     from lqtrack.job.feasibility import arm_torques, predicted_control
     from lqtrack.report import contour
     from lqtrack.report.prediction import predicted as predicted_output
@@ -64,7 +67,9 @@ def predicted(job: Job, run: RunSpec, reference: Any, tables: Tables) -> dict[st
     if tables.law == "urdf_torque":  # per joint, as `lqtrack check` evaluates the limits
         from lqtrack.job.urdf_limits import predicted_joints
 
-        out["peak"] = {"what": "tau", "joints": predicted_joints(job, run, tables, x, u, n)}
+        if joints is None:
+            joints = predicted_joints(job, run, tables, x, u, n)
+        out["peak"] = {"what": "tau", "joints": joints}
         return out
     if tables.law == "computed_torque":
         v, what, unit = arm_torques(job, tables, x, u), "tau", "N m"
