@@ -277,7 +277,7 @@ LIFT = """<robot name="lift">
 """
 
 
-def _lift_job(tmp: Path, name: str, effort: float, velocity: float) -> Path:
+def _lift_job(tmp: Path, name: str, effort: float, velocity: float, design: str = "") -> Path:
     """A vertical prismatic joint (3 kg on it) under a revolute one about the vertical: joint
     space, 0.2 m up and 0.5 rad round."""
     (tmp / f"{name}.urdf").write_text(LIFT.format(effort=effort, velocity=velocity))
@@ -307,7 +307,7 @@ t_end = 3.0
 Q = 1.0e4
 P = 1.0
 S = 0.0
-
+{design}
 [[run]]
 name = "lq"
 law = "computed_torque"
@@ -318,9 +318,9 @@ horizon = "infinite"
 
 
 def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path):
-    """`check` and `generate` name a prismatic joint's force in N and its speed in m/s, a
-    revolute joint's torque in N m and speed in rad/s; the values are the test's own rnea
-    (q, qd = x, qdd = u on the closed loop simulated here), with limits or without."""
+    """`check`, `generate` and `design` name a prismatic joint's force in N and its speed in
+    m/s, a revolute joint's torque in N m and speed in rad/s; the values are the test's own
+    rnea (q, qd = x, qdd = u on the closed loop simulated here), with limits or without."""
     job = _lift_job(tmp_path, "lift", effort=100.0, velocity=1.0)
     gen = _lqtrack("generate", job, "-o", tmp_path / "t")
     assert gen.returncode == 0, gen.stderr
@@ -365,3 +365,15 @@ def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path
                      rf"at t = \S+ s, beyond the URDF's effort \S+ N: ", lines[0]), lines
     assert re.search(rf"run 'lq': the predicted run asks speed -?{speed[0]:.4g} m/s of joint "
                      rf"lift at t = \S+ s, beyond the URDF's velocity \S+ m/s: ", lines[1]), lines
+    # and the design's refusal of the same limits with timing = "keep"
+    keep = _lift_job(tmp_path, "keep", effort=0.5 * (peak[0] + 3.0 * 9.81),
+                     velocity=0.5 * speed[0],
+                     design='\n[design]\ntolerance = 0.005\ntiming = "keep"\n')
+    res = _lqtrack("design", keep, "-o", tmp_path / "d")
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+    lines = res.stderr.strip().splitlines()
+    assert len(lines) == 2, lines
+    assert re.search(r"the URDF's effort = \S+ N \(held to .* the predicted \|tau\| is \S+ N on "
+                     r"joint lift ", lines[0]), lines
+    assert re.search(r"the URDF's velocity = \S+ m/s \(held to .* the predicted \|qd\| is \S+ "
+                     r"m/s on joint lift ", lines[1]), lines

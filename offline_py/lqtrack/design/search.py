@@ -338,9 +338,9 @@ def _limit_refusals(job: Job, spec: Spec, p: Prediction) -> list[str]:
         s = p.signals[lim.signal][k]
         j = int(np.argmax(s / np.asarray(lim.values[: s.size])))
         m = f" with margin {100 * spec.margin:g} %" if spec.margin else ""
-        out.append(f"{job.path}: {lim.key} = {lim.values[j]:g} {lim.unit} (held to "
+        out.append(f"{job.path}: {lim.key} = {lim.values[j]:g} {lim.unit_of(j)} (held to "
                    f"{lim.values[j] * (1 - spec.margin):.4g}{m}) cannot be met with timing = "
-                   f"'keep': the predicted |{lim.signal}| is {s[j]:.4g} {lim.unit} on "
+                   f"'keep': the predicted |{lim.signal}| is {s[j]:.4g} {lim.unit_of(j)} on "
                    f"{lim.where(j)} at {_where(job, p, k)}, {100.0 * (r[k] - 1.0):.1f} % over, "
                    f"at the bandwidth "
                    f"{_fmt_b(spec.family, p.b)} the tolerance needs: slow the reference "
@@ -617,7 +617,7 @@ def spec_rows(d: Design) -> list[dict[str, Any]]:
             k = int(np.argmax(s[:, j]))
             rows.append({"what": f"{lim.key} {lim.where(j)}", "t": float(t[k]),
                          "predicted": float(s[k, j]), "limit": float(lim.values[j]),
-                         "held": float(lim.values[j] * (1 - spec.margin)), "unit": lim.unit})
+                         "held": float(lim.values[j] * (1 - spec.margin)), "unit": lim.unit_of(j)})
     return rows
 
 

@@ -72,9 +72,13 @@ class Limit:
     power: float
     unit: str
     names: tuple[str, ...] = ()
+    units: tuple[str, ...] = ()  # per joint, where they differ (a prismatic joint's N, m/s)
 
     def where(self, j: int) -> str:
         return f"joint {self.names[j]}" if self.names else f"axis {j}"
+
+    def unit_of(self, j: int) -> str:
+        return self.units[j] if self.units else self.unit
 
 
 @dataclass(frozen=True)
@@ -181,5 +185,5 @@ def urdf_limits(job: Job, hw: dict[str, Any]) -> list[Limit]:
     from lqtrack.job.urdf_limits import joint_limits
 
     names = tuple(arm_of(job).joint_names)
-    return [Limit(w.key, w.signal, w.values, 2.0 if w.signal == "tau" else 1.0, w.unit, names)
-            for w in joint_limits(job, hw)]
+    return [Limit(w.key, w.signal, w.values, 2.0 if w.signal == "tau" else 1.0, w.unit, names,
+                  w.units) for w in joint_limits(job, hw)]
