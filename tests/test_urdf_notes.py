@@ -167,6 +167,32 @@ def test_the_predicted_run_decides_not_the_reference_corners(fast):
     assert res.stdout.startswith("fast/lq: OK;"), res.stdout
 
 
+def test_a_designed_job_that_keeps_its_timing_is_judged_on_its_predicted_run(fast):
+    """The 1 m/s job with a [design] of a 50 mm tolerance: the design needs no slowing, so the
+    designed job (`lqtrack design`'s TOML) has no [time_scaling] and the same reference, whose
+    own joint path asks more than an effort (the test above); `check` accepts it."""
+    import tomllib
+
+    from lqtrack.design.search import design
+    from lqtrack.design.toml_out import designed_toml
+    from lqtrack.run.pipeline import load_job
+
+    tmp = fast["tmp"]
+    text = fast["job"].read_text().replace("Q = 1.0e4\n", "").replace(
+        "[[run]]", "[design]\ntolerance = 0.05\n\n[[run]]")
+    path = tmp / "kept.toml"
+    path.write_text(text)
+    d = design(load_job(path, design=False), confirm=False)
+    assert not d.windows and d.cycle == pytest.approx(d.cycle0, rel=1e-12)
+    out = designed_toml(d, text)
+    raw = tomllib.loads(out)
+    assert "time_scaling" not in raw and "design" not in raw
+    assert raw["reference"] == tomllib.loads(fast["job"].read_text())["reference"]
+    (tmp / "kept.designed.toml").write_text(out)
+    res = _lqtrack("check", tmp / "kept.designed.toml")
+    assert res.returncode == 0 and res.stderr == "", res.stderr
+
+
 def test_generate_prints_each_joints_predicted_peak_torque(fast):
     """`generate` prints per joint the peak |tau| of the predicted run, its time and the URDF's
     effort: the test's own rnea of the predicted joint motion to 1e-9 relative."""
