@@ -69,11 +69,21 @@ def _out(out: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
 
 
 _SPLIT_MIN = 1 << 17  # samples below which one thread does it (the split costs ~0.1 ms)
+_BACKGROUND_MIN = 8 << 20  # bytes below which in_background runs inline
+_one_core = False  # set in processes that share the cores with their siblings (sweeps)
 _WARM = 1e-17  # ||A^w||_inf at which the second half's start is exact to the last digit
 _pool: ThreadPoolExecutor | None = None
 
 
+def use_one_core() -> None:
+    """No second thread in this process (its siblings already use the other cores)."""
+    global _one_core
+    _one_core = True
+
+
 def _cores() -> int:
+    if _one_core:
+        return 1
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:  # not on Linux
@@ -103,6 +113,38 @@ def _part(spec, lo: int, hi: int) -> list:
     return part
 
 
+def _executor() -> ThreadPoolExecutor:
+    global _pool
+    if _pool is None:
+        _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lqtrack-scan")
+    return _pool
+
+
+def _forget_pool() -> None:
+    global _pool
+    _pool = None  # a forked child has the object but not its thread
+
+
+os.register_at_fork(after_in_child=_forget_pool)
+
+
+class _Done:
+    def __init__(self, value):
+        self.value = value
+
+    def result(self):
+        return self.value
+
+
+def in_background(fn, *args, nbytes: int):
+    """fn(*args), a compiled call that releases the GIL and writes nbytes, on the second core
+    while the caller goes on; inline on one core or when it is small (a hand-over costs tens
+    of microseconds). Returns an object whose result() waits for it."""
+    if nbytes >= _BACKGROUND_MIN and _cores() > 1:
+        return _executor().submit(fn, *args)
+    return _Done(fn(*args))
+
+
 def _recur(A: np.ndarray, terms: list, out: np.ndarray, spec: list) -> list[bool]:
     """The compiled recursion on prepared arrays, split in two halves on two cores when it is
     long, constant and decays fast enough (see the module's note)."""
@@ -111,14 +153,11 @@ def _recur(A: np.ndarray, terms: list, out: np.ndarray, spec: list) -> list[bool
     w = _warm_steps(A, L) if constant and L >= _SPLIT_MIN and _cores() > 1 else None
     if w is None:
         return _runtime.scan_recur(A, terms, out, spec)
-    global _pool
-    if _pool is None:
-        _pool = ThreadPoolExecutor(max_workers=1, thread_name_prefix="lqtrack-scan")
     s = L // 2
     warm = np.zeros((w + 1, *out.shape[1:]))  # states s-w..s from zero at s-w
     _runtime.scan_recur(A, [(M, X[s - w : s]) for M, X in terms], warm, [])
     out[s] = warm[w]
-    tail = _pool.submit(_runtime.scan_recur, A, [(M, X[s:]) for M, X in terms], out[s:],
+    tail = _executor().submit(_runtime.scan_recur, A, [(M, X[s:]) for M, X in terms], out[s:],
                         _part(spec, s, L + 1))
     head = _runtime.scan_recur(A, [(M, X[: s - 1]) for M, X in terms], out[:s],
                                _part(spec, 0, s))

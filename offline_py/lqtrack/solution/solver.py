@@ -363,10 +363,14 @@ def _continuous_grid(pb, horizon, G_fixed, x0, terminal):
                 Tap(pb.D, y, name="y_opt"), Tap(G, u, add=u_ff, name="u_opt")])
         return G[None], R, h, u_ff, x, y, u
     R_inf = ct.are(pb, check=False)
-    tail, k_lo, _ = ct.riccati_finite(pb, R_inf)
     G = np.empty((N, J, m, n))
-    if k_lo > 0:
-        scan.fill_rows(G[:k_lo], ct.gain(pb, R_inf))
+    # G's constant rows (a long table's largest array) written on the other core meanwhile;
+    # the time-varying rows after k_lo overwrite them once both are done
+    filled = None if R_inf is None else scan.in_background(
+        scan.fill_rows, G, ct.gain(pb, R_inf), nbytes=G.nbytes)
+    tail, k_lo, _ = ct.riccati_finite(pb, R_inf)
+    if filled is not None:
+        filled.result()
     G[k_lo:] = ct.gain(pb, tail)
     R = RiccatiTable(N, k_lo, tail, R_inf)
     h = np.empty((N, J, n))

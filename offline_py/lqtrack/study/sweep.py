@@ -144,6 +144,13 @@ def machine(job: Job, vary: Sequence[Vary], errors: Sequence[float]
 _STATE: dict[str, Any] = {}
 
 
+def _init_worker(*args) -> None:
+    from lqtrack.solution import scan
+
+    scan.use_one_core()  # the sibling workers have the other cores
+    _init(*args)
+
+
 def _init(job: Job, runs: Sequence[RunSpec], tables: dict[str, Path],
           vary: Sequence[Vary]) -> None:
     from lqtrack.job.jobs import control_period
@@ -198,7 +205,7 @@ def sweep(job: Job, runs: Sequence[RunSpec], tables: dict[str, Path], vary: Sequ
         return _chunk(items)
     size = max(1, math.ceil(len(items) / (4 * workers)))
     chunks = [items[k:k + size] for k in range(0, len(items), size)]
-    with ProcessPoolExecutor(workers, initializer=_init,
+    with ProcessPoolExecutor(workers, initializer=_init_worker,
                              initargs=(job, list(runs), tables, list(vary))) as pool:
         return [row for part in pool.map(_chunk, chunks) for row in part]
 
