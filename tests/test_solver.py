@@ -438,3 +438,15 @@ def test_double_integrator_h_solves_35_to_38():
     hs = np.array(hs[::-1])
     np.testing.assert_allclose(sol.h[:, 0], hs, rtol=0, atol=1e-9 * np.abs(hs).max())
     np.testing.assert_allclose(sol.u_ff[:, 0, 0], -hs[:, 1], rtol=0, atol=1e-9 * np.abs(hs).max())
+
+
+@pytest.mark.parametrize("method", ["continuous", "discrete"])
+def test_a_trajectory_that_overflows_is_refused_naming_it(method):
+    """x stays finite from x0 = 1e307 (the closed loop is stable) but u = G x + u_ff with the
+    steady gain's -sqrt(q) = -100 on the position does not fit a double: the solver refuses,
+    naming u_opt (the recursions test what they write; no pass of its own)."""
+    ref = refs.samples(np.zeros(5000), 0.001)
+    with pytest.raises(SolverError, match="non-finite u_opt"):
+        lqtrack.solve(plants.double_integrator(), ref, Q=1e4, x0=[1e307, 0.0], method=method)
+    lqtrack.solve(plants.double_integrator(), ref, Q=1e4, x0=[1e307, 0.0], method=method,
+                  predict=False)
