@@ -258,6 +258,169 @@ std::uint64_t axis_steps(const double* a_at, py::ssize_t a_stride, const double*
   return bad;
 }
 
+// The shapes of the solver's long constant recursions, one input vector per output (p = m = 1):
+// kR2: E1 r_k+1 + E0 r_k (the continuous adjoint); kHR2: F_h h_k + F_0 r_k + F_1 r_k+1 (the
+// continuous trajectory); kR1: one matrix of width 1 (the discrete adjoint and trajectory);
+// kC: the input added as it is.
+enum Shape { kR2, kHR2, kR1, kC, kOther };
+
+template <int N, int S>
+constexpr int width(int t) {
+  return S == kHR2 && t == 0 ? N : (S == kC ? N : 1);
+}
+
+template <int N, int S>
+constexpr int terms_of() {
+  return S == kR2 ? 2 : (S == kHR2 ? 3 : 1);
+}
+
+// u += M x for an (N, B) matrix m and a B-vector x.
+template <int N, int B>
+inline void add_product(double* u, const double* m, const double* x) {
+  for (int r = 0; r < N; ++r) {
+    double s = m[r * B] * x[0];
+    for (int q = 1; q < B; ++q) s += m[r * B + q] * x[q];
+    u[r] += s;
+  }
+}
+
+// A tap of one output per axis with a constant row: the fused pass's form of Tap.
+struct RowTap {
+  const double* m;      // (J, n)
+  double* y;            // the row of state 0 (may lie outside Y: only rows lo..hi-1 are used)
+  const double* z;      // likewise, or nullptr
+  py::ssize_t ys, yj, zs, zj, lo, hi;
+  std::uint64_t bad;
+};
+
+template <int N>
+inline void row_tap(RowTap& t, py::ssize_t q, py::ssize_t j, const double* x) {
+  if (q < t.lo || q >= t.hi) return;
+  const double* m = t.m + j * N;
+  double s = 0.0;
+  for (int c = 0; c < N; ++c) s += m[c] * x[c];
+  if (t.z != nullptr) s += t.z[q * t.zs + j * t.zj];
+  t.y[q * t.ys + j * t.yj] = s;
+  t.bad |= nonfinite(s);
+}
+
+// The constant recursion of one of the shapes above in one pass, sample by sample: the inputs,
+// the step of every axis, the taps and the finiteness test together, so that the work that does
+// not depend on the state runs in the shadow of the chain of dependent products (one axis: its
+// state in registers). The same arithmetic in the same order as the blocked pass.
+template <int N, int S, bool One>
+std::uint64_t recur_fused(const Strided& A, const std::vector<Term>& terms, const Strided& out,
+                          std::vector<Tap>& taps, py::ssize_t L, py::ssize_t J) {
+  constexpr int nt = terms_of<N, S>();
+  std::vector<double> a(static_cast<std::size_t>(J * N * N));
+  for (py::ssize_t j = 0; j < J; ++j) std::copy_n(A.p + j * A.stride[1], N * N, &a[j * N * N]);
+  std::vector<double> m[3];
+  const double* xp[3];
+  py::ssize_t xs[3], xj[3];
+  for (int t = 0; t < nt; ++t) {
+    const Term& term = terms[t];
+    xp[t] = term.X.p, xs[t] = term.X.stride[0], xj[t] = term.X.stride[1];
+    if (S == kC) continue;
+    for (py::ssize_t j = 0; j < J; ++j) {
+      const double* mj = term.M.p + j * term.M.stride[1];
+      m[t].insert(m[t].end(), mj, mj + N * term.b);
+    }
+  }
+  std::vector<double> tap_m;
+  std::vector<RowTap> rt;
+  for (const Tap& t : taps) {
+    RowTap r{nullptr, t.Y.p - t.first * t.Y.stride[0], nullptr, t.Y.stride[0], t.Y.stride[1],
+             0, 0, t.first, t.first + t.Y.shape[0], 0};
+    if (t.has_add) {
+      r.z = t.Z.p - t.first * t.Z.stride[0], r.zs = t.Z.stride[0], r.zj = t.Z.stride[1];
+    }
+    rt.push_back(r);
+  }
+  tap_m.resize(static_cast<std::size_t>(taps.size() * J * N));
+  for (std::size_t e = 0; e < taps.size(); ++e) {
+    for (py::ssize_t j = 0; j < J; ++j) {
+      std::copy_n(taps[e].M.p + j * taps[e].M.stride[1], N, &tap_m[(e * J + j) * N]);
+    }
+    rt[e].m = &tap_m[e * J * N];
+  }
+  std::vector<double> xs_all(static_cast<std::size_t>(J * N));
+  for (py::ssize_t j = 0; j < J; ++j) {
+    for (int r = 0; r < N; ++r) xs_all[j * N + r] = out.p[j * out.stride[1] + r];
+  }
+  double x1[N];
+  for (int r = 0; r < N; ++r) x1[r] = xs_all[r];
+  std::uint64_t bad = 0;
+  for (py::ssize_t j = 0; j < J; ++j) {
+    for (RowTap& t : rt) row_tap<N>(t, 0, j, &xs_all[j * N]);
+    for (int r = 0; r < N; ++r) bad |= nonfinite(xs_all[j * N + r]);
+  }
+  for (py::ssize_t k = 0; k < L; ++k) {
+    double* dst = out.p + (k + 1) * out.stride[0];
+    for (py::ssize_t j = 0; j < J; ++j) {
+      double u[N];
+      for (int r = 0; r < N; ++r) u[r] = 0.0;
+      for (int t = 0; t < nt; ++t) {  // unrolled: nt is a constant
+        const double* x = xp[t] + k * xs[t] + j * xj[t];
+        if constexpr (S == kC) {
+          for (int r = 0; r < N; ++r) u[r] += x[r];
+        } else if (t == 0) {
+          add_product<N, width<N, S>(0)>(u, &m[0][j * N * width<N, S>(0)], x);
+        } else {
+          add_product<N, 1>(u, &m[t][j * N], x);
+        }
+      }
+      const double* aj = &a[j * N * N];
+      double* x = One ? x1 : &xs_all[j * N];
+      double y[N];
+      for (int r = 0; r < N; ++r) {
+        double s = aj[r * N] * x[0];
+        for (int c = 1; c < N; ++c) s += aj[r * N + c] * x[c];
+        y[r] = s + u[r];
+      }
+      double* d = dst + j * out.stride[1];
+      for (int r = 0; r < N; ++r) {
+        d[r] = x[r] = y[r];
+        bad |= nonfinite(y[r]);
+      }
+      for (RowTap& t : rt) row_tap<N>(t, k + 1, j, x);
+    }
+  }
+  for (std::size_t e = 0; e < taps.size(); ++e) taps[e].bad |= rt[e].bad;
+  return bad;
+}
+
+// The fused pass's shape of a constant recursion, or kOther (then the blocked pass).
+template <int N>
+int shape_of(const Strided& A, const std::vector<Term>& terms, const std::vector<Tap>& taps) {
+  if (A.stride[0] != 0 || taps.size() > 2) return kOther;
+  for (const Tap& t : taps) {
+    if (t.Y.shape[2] != 1 || t.M.stride[0] != 0) return kOther;
+  }
+  for (const Term& t : terms) {
+    if (t.has_matrix && t.M.stride[0] != 0) return kOther;
+  }
+  auto is = [&](std::size_t e, py::ssize_t b) {
+    return terms[e].has_matrix && terms[e].b == b;
+  };
+  if (terms.size() == 2 && is(0, 1) && is(1, 1)) return kR2;
+  if (terms.size() == 3 && is(0, N) && is(1, 1) && is(2, 1)) return kHR2;
+  if (terms.size() == 1 && is(0, 1)) return kR1;
+  if (terms.size() == 1 && !terms[0].has_matrix) return kC;
+  return kOther;
+}
+
+template <int N, bool One>
+std::uint64_t dispatch_fused(int shape, const Strided& A, const std::vector<Term>& terms,
+                             const Strided& out, std::vector<Tap>& taps, py::ssize_t L,
+                             py::ssize_t J) {
+  switch (shape) {
+    case kR2: return recur_fused<N, kR2, One>(A, terms, out, taps, L, J);
+    case kHR2: return recur_fused<N, kHR2, One>(A, terms, out, taps, L, J);
+    case kR1: return recur_fused<N, kR1, One>(A, terms, out, taps, L, J);
+    default: return recur_fused<N, kC, One>(A, terms, out, taps, L, J);
+  }
+}
+
 // x_{k+1} = A_k x_k + sum_t M_t,k X_t,k for k = 0..L-1 on every axis, x_0 already in out, and
 // the taps on every state row. Block by block: first the inputs (independent of the state, so
 // they run at full throughput), then the steps, whose chain of dependent products is all that
@@ -350,8 +513,11 @@ std::uint64_t dispatch_recur(int n, const Strided& A, const std::vector<Term>& t
   if constexpr (N > kMaxUnrolled) {
     return recur<0>(A, terms, out, taps, L, J, n);
   } else {
-    if (n == N) return recur<N>(A, terms, out, taps, L, J, n);
-    return dispatch_recur<N + 1>(n, A, terms, out, taps, L, J);
+    if (n != N) return dispatch_recur<N + 1>(n, A, terms, out, taps, L, J);
+    const int shape = shape_of<N>(A, terms, taps);
+    if (shape == kOther) return recur<N>(A, terms, out, taps, L, J, n);
+    if (J == 1) return dispatch_fused<N, true>(shape, A, terms, out, taps, L, J);
+    return dispatch_fused<N, false>(shape, A, terms, out, taps, L, J);
   }
 }
 
