@@ -514,8 +514,9 @@ std::uint64_t dispatch_recur(int n, const Strided& A, const std::vector<Term>& t
     return recur<0>(A, terms, out, taps, L, J, n);
   } else {
     if (n != N) return dispatch_recur<N + 1>(n, A, terms, out, taps, L, J);
+    // several axes with the trajectory's three inputs go faster blocked (measured)
     const int shape = shape_of<N>(A, terms, taps);
-    if (shape == kOther) return recur<N>(A, terms, out, taps, L, J, n);
+    if (shape == kOther || (J > 1 && shape == kHR2)) return recur<N>(A, terms, out, taps, L, J, n);
     if (J == 1) return dispatch_fused<N, true>(shape, A, terms, out, taps, L, J);
     return dispatch_fused<N, false>(shape, A, terms, out, taps, L, J);
   }

@@ -207,3 +207,31 @@ def test_a_long_recursion_in_two_halves_agrees_with_one_pass(J, monkeypatch):
     out = runs(slow)
     for a, b in zip(out[True], out[False], strict=True):
         assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("n", [1, 2, 3, 8])
+@pytest.mark.parametrize("J", [1, 3])
+def test_the_fused_pass_is_the_blocked_pass_bit_for_bit(J, n):
+    """The solver's constant recursions (E1 r_k+1 + E0 r_k; F_h h_k + F_0 r_k + F_1 r_k+1; one
+    width-1 input; an input added as it is) with up to two one-row taps take the fused pass; a
+    third tap sends the same recursion through the blocked pass: the same numbers, bit for bit."""
+    rng = np.random.default_rng(300 + 10 * J + n)
+    Phi = _stable(rng, (J,), n)
+    r = rng.normal(size=(L + 1, J, 1))
+    h = rng.normal(size=(L, J, n))
+    E0, E1, Fh = (rng.normal(size=(J, n, b)) for b in (1, 1, n))
+    D, G = rng.normal(size=(J, 1, n)), rng.normal(size=(J, 1, n))
+    z = rng.normal(size=(L + 1, J, 1))
+    x0 = rng.normal(size=(J, n))
+    for terms in ([(E1, r[1:]), (E0, r[:-1])], [(Fh, h), (E0, r[:-1]), (E1, r[1:])],
+                  [(E0, r[:-1])], [(None, h)]):
+        runs = []
+        for extra in (0, 1):
+            y, u = np.empty((L + 1, J, 1)), np.empty((L, J, 1))
+            taps = [scan.Tap(D, y), scan.Tap(G, u, 1, z[1:])]
+            taps += [scan.Tap(D, np.empty((L + 1, J, 1)))] * extra
+            runs.append((scan.forward_terms(Phi, terms, x0, taps=taps), y, u))
+        for a, b in zip(*runs, strict=True):
+            assert np.array_equal(a, b)
+        u_in = sum((X if M is None else np.einsum("jab,kjb->kja", M, X)) for M, X in terms)
+        _close(runs[0][0], _loop(lambda k: Phi, lambda k, u_in=u_in: u_in[k], x0, L))
