@@ -329,6 +329,12 @@ void test_p_law_and_velocity_term() {
   c.tick();
   check_close(card.out[0], -Kp * y + Kp * r[4], 1e-14, "at_end hold: last reference, no velocity term");
   check(c.status().beyond_table && !c.faulted(), "at_end hold: beyond the table, no fault");
+  // a stream attached after configure would be ignored by the tick configure chose: refused
+  double ring[4];
+  ReferenceStream stream;
+  check(stream.init(ring, 4, 1, err) == Status::kOk && stream.push(&r[0]), "a reference stream");
+  check(c.attach_reference(&stream, err) == Status::kUsage,
+        "attach_reference after configure is a usage error");
 }
 
 void test_delay_limits_repeat() {

@@ -26,6 +26,9 @@ bool ReferenceStream::push(const double* sample) {
 }
 
 Status Controller::attach_reference(ReferenceStream* stream, Error& err) {
+  if (table_ != nullptr) {  // configure() chose the tick from the stream it saw
+    return err.set(Status::kUsage, "controller: attach_reference after configure (attach first)");
+  }
   if (stream != nullptr && stream->end() < 1) {
     return err.set(Status::kUsage, "controller: the reference stream has no sample yet");
   }

@@ -53,8 +53,8 @@ class Controller {
   Status configure(const ControllerOptions& opt, const Table& table, IoCard& card, Error& err);
 
   // Preview tables only: take the reference from `stream` (filled by the caller between ticks,
-  // holding at least sample 0) instead of the table's r; call before configure(). nullptr:
-  // the table's r. The stream must outlive the controller.
+  // holding at least sample 0) instead of the table's r; call before configure() (after it,
+  // kUsage). nullptr: the table's r. The stream must outlive the controller.
   Status attach_reference(ReferenceStream* stream, Error& err);
 
   // One control period: read the card, form x, compute, limit, check, write.
