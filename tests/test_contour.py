@@ -234,3 +234,26 @@ def test_a_log_read_alone_counts_each_corner_once() -> None:
     corners = m["contour_error"]["corners"]
     np.testing.assert_allclose([c["point"] for c in corners], W[1:-1], atol=1e-12)
     np.testing.assert_allclose([c["turn"] for c in corners], [90.0, 90.0], atol=1e-9)
+
+
+def test_the_vectorised_projection_is_the_piece_by_piece_one():
+    """GeometricPath.project takes all lines at once (a sampled path has one per sample) and
+    the arcs one by one: the distance and arc length of the nearest point are those of the
+    plain loop over the pieces, the first piece winning a tie."""
+    rng = np.random.default_rng(11)
+    W = np.cumsum(rng.normal(size=(300, 2)), axis=0)
+    W[120] = W[119]  # a dwell: dropped
+    arc = contour.Piece("arc", W[-1], W[-1] + np.array([2.0, 0.0]), W[-1] + np.array([1.0, 0.0]),
+                        1.0, -np.pi)
+    lines = [contour.Piece("line", W[i], W[i + 1]) for i in range(len(W) - 1)]
+    tail = contour.Piece("line", arc.end, arc.end + np.array([0.0, 3.0]))
+    path = contour.pieces_path([*lines, arc, tail], 10.0)
+    pts = np.concatenate([rng.normal(size=(2000, 2)) * 8.0 + W.mean(axis=0), W[::7], [arc.end]])
+    best, along = np.full(len(pts), np.inf), np.zeros(len(pts))
+    for piece, s0 in zip(path.pieces, path.s0, strict=True):
+        d, a = piece.project(pts)
+        better = d < best
+        best, along = np.where(better, d, best), np.where(better, s0 + a, along)
+    got_d, got_s = path.project(pts)
+    np.testing.assert_allclose(got_d, best, rtol=0, atol=1e-12)
+    np.testing.assert_allclose(got_s, along, rtol=0, atol=1e-9)

@@ -8,25 +8,8 @@ from typing import Any
 
 import numpy as np
 
+from lqtrack.model.path_geometry import polyline_path
 from lqtrack.model.references import Reference
-
-_BLOCK = 1 << 22  # point-segment pairs per block
-
-
-def polyline_distance(points: np.ndarray, vertices: np.ndarray) -> np.ndarray:
-    """Distance (M,) from each point (M, J) to the polyline through `vertices` (V, J)."""
-    a, b = vertices[:-1], vertices[1:]
-    ab = b - a
-    L2 = np.einsum("sj,sj->s", ab, ab)
-    L2 = np.where(L2 > 0.0, L2, 1.0)
-    best = np.full(points.shape[0], np.inf)
-    step = max(1, _BLOCK // max(len(a), 1))
-    for i in range(0, points.shape[0], step):
-        p = points[i:i + step, None, :]
-        s = np.clip(np.einsum("msj,sj->ms", p - a, ab) / L2, 0.0, 1.0)
-        d = np.linalg.norm(p - (a + s[..., None] * ab), axis=-1)
-        best[i:i + step] = d.min(axis=1)
-    return best
 
 
 def deviation(reference: Reference, y: np.ndarray) -> np.ndarray:
@@ -38,9 +21,10 @@ def deviation(reference: Reference, y: np.ndarray) -> np.ndarray:
         return np.abs(r[:, 0] - y[:, 0])
     if reference.kind in ("polyline", "line_arc") and reference.segments:
         dev = reference.path_distance(y)
-    else:
-        keep = np.concatenate([[True], np.any(np.diff(r, axis=0) != 0.0, axis=1)])
-        dev = polyline_distance(y, r[keep])
+    elif np.any(r != r[0]):
+        dev = polyline_path(r).distance(y)
+    else:  # a reference that never moves: its path is its point
+        dev = np.linalg.norm(y - r[0], axis=1)
     # the last sample also counts its distance to the reference's last point: an output that
     # never leaves the start has no contour error, and the path must be followed to its end
     dev[-1] = max(dev[-1], float(np.linalg.norm(r[-1] - y[-1])))

@@ -128,33 +128,9 @@ class Reference:
         pts = np.atleast_2d(np.asarray(points, dtype=np.float64))
         if pts.ndim != 2 or pts.shape[1] != self.J:
             raise InputError(f"path_distance: points must be (M, {self.J}), got {pts.shape}")
-        best = np.full(pts.shape[0], np.inf)
-        for seg in geo:
-            best = np.minimum(best, _segment_distance(seg, pts))
-        return best
+        from lqtrack.model.path_geometry import path_of
 
-
-def _segment_distance(seg: Segment, pts: np.ndarray) -> np.ndarray:
-    a = np.asarray(seg.start)
-    b = np.asarray(seg.end)
-    if seg.kind == "arc":
-        c = np.asarray(seg.center)
-        rel = pts - c
-        ang0 = math.atan2(a[1] - c[1], a[0] - c[0])
-        phi = np.arctan2(rel[:, 1], rel[:, 0]) - ang0
-        sweep = float(seg.angle)
-        # angle of each point measured from the arc start in the sweep direction
-        phi = np.mod(phi * np.sign(sweep), 2.0 * np.pi)
-        on_arc = phi <= abs(sweep)
-        radial = np.abs(np.hypot(rel[:, 0], rel[:, 1]) - float(seg.radius))
-        ends = np.minimum(np.linalg.norm(pts - a, axis=1), np.linalg.norm(pts - b, axis=1))
-        return np.where(on_arc, radial, ends)
-    ab = b - a
-    L2 = float(ab @ ab)
-    if L2 == 0.0:
-        return np.linalg.norm(pts - a, axis=1)
-    s = np.clip((pts - a) @ ab / L2, 0.0, 1.0)
-    return np.linalg.norm(pts - (a + s[:, None] * ab), axis=1)
+        return path_of(self).distance(pts)
 
 
 # ---------------------------------------------------------------- piecewise quadratics in time
