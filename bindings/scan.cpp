@@ -354,35 +354,47 @@ std::uint64_t recur_fused(const Strided& A, const std::vector<Term>& terms, cons
     for (RowTap& t : rt) row_tap<N>(t, 0, j, &xs_all[j * N]);
     for (int r = 0; r < N; ++r) bad |= nonfinite(xs_all[j * N + r]);
   }
-  for (py::ssize_t k = 0; k < L; ++k) {
-    double* dst = out.p + (k + 1) * out.stride[0];
-    for (py::ssize_t j = 0; j < J; ++j) {
-      double u[N];
-      for (int r = 0; r < N; ++r) u[r] = 0.0;
-      for (int t = 0; t < nt; ++t) {  // unrolled: nt is a constant
-        const double* x = xp[t] + k * xs[t] + j * xj[t];
-        if constexpr (S == kC) {
-          for (int r = 0; r < N; ++r) u[r] += x[r];
-        } else if (t == 0) {
-          add_product<N, width<N, S>(0)>(u, &m[0][j * N * width<N, S>(0)], x);
-        } else {
-          add_product<N, 1>(u, &m[t][j * N], x);
-        }
+  // step k of axis j from its state x (in registers), in place
+  auto step = [&](py::ssize_t k, py::ssize_t j, double* x) {
+    double u[N];
+    for (int r = 0; r < N; ++r) u[r] = 0.0;
+    for (int t = 0; t < nt; ++t) {  // unrolled: nt is a constant
+      const double* in = xp[t] + k * xs[t] + j * xj[t];
+      if constexpr (S == kC) {
+        for (int r = 0; r < N; ++r) u[r] += in[r];
+      } else if (t == 0) {
+        add_product<N, width<N, S>(0)>(u, &m[0][j * N * width<N, S>(0)], in);
+      } else {
+        add_product<N, 1>(u, &m[t][j * N], in);
       }
-      const double* aj = &a[j * N * N];
-      double* x = One ? x1 : &xs_all[j * N];
-      double y[N];
-      for (int r = 0; r < N; ++r) {
-        double s = aj[r * N] * x[0];
-        for (int c = 1; c < N; ++c) s += aj[r * N + c] * x[c];
-        y[r] = s + u[r];
+    }
+    const double* aj = &a[j * N * N];
+    double y[N];
+    for (int r = 0; r < N; ++r) {
+      double s = aj[r * N] * x[0];
+      for (int c = 1; c < N; ++c) s += aj[r * N + c] * x[c];
+      y[r] = s + u[r];
+    }
+    double* d = out.p + (k + 1) * out.stride[0] + j * out.stride[1];
+    for (int r = 0; r < N; ++r) {
+      d[r] = x[r] = y[r];
+      bad |= nonfinite(y[r]);
+    }
+    for (RowTap& t : rt) row_tap<N>(t, k + 1, j, x);
+  };
+  if constexpr (One) {
+    for (py::ssize_t k = 0; k < L; ++k) step(k, 0, x1);
+  } else {
+    // a block of samples axis by axis, each axis's state in registers through it (the block's
+    // rows stay in cache for the next axis)
+    for (py::ssize_t k0 = 0; k0 < L; k0 += kBlock) {
+      const py::ssize_t k1 = std::min(L, k0 + kBlock);
+      for (py::ssize_t j = 0; j < J; ++j) {
+        double x[N];
+        for (int r = 0; r < N; ++r) x[r] = xs_all[j * N + r];
+        for (py::ssize_t k = k0; k < k1; ++k) step(k, j, x);
+        for (int r = 0; r < N; ++r) xs_all[j * N + r] = x[r];
       }
-      double* d = dst + j * out.stride[1];
-      for (int r = 0; r < N; ++r) {
-        d[r] = x[r] = y[r];
-        bad |= nonfinite(y[r]);
-      }
-      for (RowTap& t : rt) row_tap<N>(t, k + 1, j, x);
     }
   }
   for (std::size_t e = 0; e < taps.size(); ++e) taps[e].bad |= rt[e].bad;
@@ -514,9 +526,8 @@ std::uint64_t dispatch_recur(int n, const Strided& A, const std::vector<Term>& t
     return recur<0>(A, terms, out, taps, L, J, n);
   } else {
     if (n != N) return dispatch_recur<N + 1>(n, A, terms, out, taps, L, J);
-    // several axes with the trajectory's three inputs go faster blocked (measured)
     const int shape = shape_of<N>(A, terms, taps);
-    if (shape == kOther || (J > 1 && shape == kHR2)) return recur<N>(A, terms, out, taps, L, J, n);
+    if (shape == kOther) return recur<N>(A, terms, out, taps, L, J, n);
     if (J == 1) return dispatch_fused<N, true>(shape, A, terms, out, taps, L, J);
     return dispatch_fused<N, false>(shape, A, terms, out, taps, L, J);
   }
