@@ -78,7 +78,8 @@ struct Term {
   py::ssize_t b = 0;
 };
 
-constexpr py::ssize_t kBlock = 128;  // samples whose inputs are formed before their steps
+constexpr py::ssize_t kBlock = 128;  // samples per block: inputs, then steps (the blocked pass)
+                                     // or axis by axis (the fused pass)
 
 // u[i, j] += M_{k0+i}[j] X[k0+i, j] for the block's samples (B = 0: u += X, no matrix);
 // N, B > 0 fixed at compile time, -1 at run time. Axis by axis down the block, a constant M
