@@ -5,9 +5,13 @@ with time-varying gains (target: tables < 0.1 s, peak memory < 200 MB); six join
 at 100 Hz (target < 0.5 s). "tables" = solve(..., predict=False): G, h, u_ff; "with x_opt"
 adds the predicted trajectory (19). The baseline is the textbook loop, one exact Riccati
 step (matrix-exponential Mobius step) and one h step per sample in numpy, timed on a shorter
-horizon in the same run and scaled per step. Prints medians of several runs, wall and CPU
-(compare CPU and the ratios on a shared machine), peak memory (tracemalloc) and the load
-average at the start and end of the run.
+horizon in the same run and scaled per step. Issue 16's targets: with the predicted trajectory
+<= 50 ms for both methods at 1e6 samples, <= 100 ms for the six joints. Prints medians of
+several runs, wall and CPU (CPU time counts both cores: on two, the long recursions run in
+halves and G's constant rows on the second core, so the wall time is below the CPU time; on a
+busy machine compare the CPU times), peak memory (tracemalloc), the floors (the result's bytes
+written at the measured bandwidth, and into newly allocated memory) and the load average at
+the start and end of the run.
 
 Then the peers side by side at 201, 10^4 and 10^6 samples (benchmarks/bench_peers.py: Drake's
 FiniteHorizonLinearQuadraticRegulator continuous and discrete when pydrake is installed, the
@@ -168,7 +172,7 @@ def main() -> None:
     )
     print(
         f"  tables + predicted trajectory     {full_w * 1e3:8.1f} ms wall "
-        f"{full_c * 1e3:8.1f} ms CPU"
+        f"{full_c * 1e3:8.1f} ms CPU   target <= 50 ms"
     )
     print(
         f"  discrete method, with trajectory  {disc_w * 1e3:8.1f} ms wall {disc_c * 1e3:8.1f} ms"
