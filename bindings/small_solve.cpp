@@ -4,15 +4,19 @@
 // one axis after another in Eigen: on (2, 2) matrices numpy's per-call overhead was the whole
 // cost (issue 16 §4, short problems). Arrays are C-contiguous (J, a, b) stacks; a function
 // returns None where the method gives no answer, and the Python caller then falls back.
+#include <pybind11/complex.h>
 #include <pybind11/numpy.h>
 #include <pybind11/pybind11.h>
 
 #include <Eigen/Dense>
+#include <unsupported/Eigen/MatrixFunctions>
 
 #include <algorithm>
 #include <cmath>
+#include <complex>
 #include <stdexcept>
 #include <string>
+#include <type_traits>
 #include <vector>
 
 namespace py = pybind11;
@@ -204,6 +208,27 @@ py::object per_axis(py::ssize_t J, py::ssize_t n, F f) {
 
 bool fits(py::ssize_t a, py::ssize_t b) { return a <= kSmall && b <= kSmall; }
 
+// An (R, C) matrix type: fixed where R, C > 0, else stack-sized up to kSmall + 1 (the stacked
+// solve's [I, c] right-hand side has n + 1 columns).
+template <int R, int C>
+using Mx = Eigen::Matrix<double, R, C,
+                         (R == 1 && C != 1) ? Eigen::RowMajor : Eigen::ColMajor,
+                         R == Eigen::Dynamic ? kSmall + 1 : R, C == Eigen::Dynamic ? kSmall + 1 : C>;
+
+// f(std::integral_constant<int, N>{}) with N = n for the common sizes 1..4 (fully fixed-size
+// Eigen code: on (2, 2) matrices the dynamic-size path was most of the per-sample cost), else
+// N = Dynamic (stack-sized up to kSmall).
+template <class F>
+decltype(auto) by_size(py::ssize_t n, F&& f) {
+  switch (n) {
+    case 1: return f(std::integral_constant<int, 1>{});
+    case 2: return f(std::integral_constant<int, 2>{});
+    case 3: return f(std::integral_constant<int, 3>{});
+    case 4: return f(std::integral_constant<int, 4>{});
+    default: return f(std::integral_constant<int, Eigen::Dynamic>{});
+  }
+}
+
 template <class Mat, bool continuous>
 py::object riccati(const Stack& A, const Stack& B, const Stack& Q, const Stack& R) {
   return per_axis<Mat>(A.J, A.a, [&](py::ssize_t j, Mat& X) {
@@ -304,19 +329,21 @@ py::object terminal_correction(const Array& phi, const Array& w_inf, const Array
     need(s->J == Phi.J && s->a == Phi.a && s->b == Phi.a, "terminal_correction: (J, n, n)");
   }
   need(L >= 0 && L <= L_max, "terminal_correction: 0 <= L <= L_max");
-  return fits(Phi.a, Phi.a) ? correction<SmallMat>(Phi, Winf, X0, Rinf, L, L_max, converged)
-                            : correction<BigMat>(Phi, Winf, X0, Rinf, L, L_max, converged);
+  if (!fits(Phi.a, Phi.a)) return correction<BigMat>(Phi, Winf, X0, Rinf, L, L_max, converged);
+  return by_size(Phi.a, [&](auto N) {
+    return correction<Mx<N.value, N.value>>(Phi, Winf, X0, Rinf, L, L_max, converged);
+  });
 }
 
 // X_i = A_i^-1 B_i for stacks A (..., n, n), B (..., n, k): numpy.linalg.solve without its
 // per-matrix dispatch, which dominated on thousands of (2, 2) systems.
-template <class Mat>
+template <class Mat, class Rhs>
 void solve_each(const double* a, const double* b, double* x, py::ssize_t K, py::ssize_t n,
                 py::ssize_t k) {
   for (py::ssize_t i = 0; i < K; ++i) {
     const Mat Ai = Eigen::Map<const RowMat>(a + i * n * n, n, n);
-    const Mat Bi = Eigen::Map<const RowMat>(b + i * n * k, n, k);
-    put(x + i * n * k, Mat(Ai.partialPivLu().solve(Bi)));
+    const Rhs Bi = Eigen::Map<const RowMat>(b + i * n * k, n, k);
+    put(x + i * n * k, Rhs(Ai.partialPivLu().solve(Bi)));
   }
 }
 
@@ -332,12 +359,231 @@ Array solve_stack(const Array& a, const Array& b) {
   }
   std::vector<py::ssize_t> shape(b.shape(), b.shape() + d);
   Array x(shape);
-  if (fits(n, k)) {
-    solve_each<SmallMat>(a.data(), b.data(), x.mutable_data(), K, n, k);
+  if (fits(n, k - 1)) {
+    by_size(n, [&](auto N) {
+      solve_each<Mx<N.value, N.value>, Mx<N.value, Eigen::Dynamic>>(a.data(), b.data(),
+                                                                    x.mutable_data(), K, n, k);
+    });
   } else {
-    solve_each<BigMat>(a.data(), b.data(), x.mutable_data(), K, n, k);
+    solve_each<BigMat, BigMat>(a.data(), b.data(), x.mutable_data(), K, n, k);
   }
   return x;
+}
+
+// f(std::integral_constant<int, M>{}) with M = 1 (one input per axis, the common case) or
+// Dynamic.
+template <class F>
+decltype(auto) by_inputs(py::ssize_t m, F&& f) {
+  if (m == 1) return f(std::integral_constant<int, 1>{});
+  return f(std::integral_constant<int, Eigen::Dynamic>{});
+}
+
+bool all_finite(const double* p, py::ssize_t size) {
+  for (py::ssize_t i = 0; i < size; ++i) {
+    if (!std::isfinite(p[i])) return false;
+  }
+  return true;
+}
+
+py::ssize_t count(const Array& a, int dims) {
+  py::ssize_t K = 1;
+  for (int i = 0; i < a.ndim() - dims; ++i) K *= a.shape(i);
+  return K;
+}
+
+// e^{A_i} for every matrix of a stack (..., s, s): Eigen's scaling and squaring with the
+// [13/13] Pade approximant (Higham 2005), the method of scipy.linalg.expm. None for a
+// non-finite entry in or out (the caller then asks scipy, which decides what that means).
+template <class Mat>
+void expm_each(const double* a, double* x, py::ssize_t K, py::ssize_t s) {
+  for (py::ssize_t i = 0; i < K; ++i) {
+    const Mat Ai = Eigen::Map<const RowMat>(a + i * s * s, s, s);
+    put(x + i * s * s, Mat(Ai.exp()));
+  }
+}
+
+py::object expm_stack(const Array& a) {
+  need(a.ndim() >= 2 && a.shape(a.ndim() - 1) == a.shape(a.ndim() - 2), "expm: A (..., s, s)");
+  const py::ssize_t s = a.shape(a.ndim() - 1), K = count(a, 2);
+  if (!all_finite(a.data(), a.size())) return py::none();
+  Array x(std::vector<py::ssize_t>(a.shape(), a.shape() + a.ndim()));
+  // one matrix per axis: the dynamic-size stack matrix (the fixed sizes would only add compile
+  // time here)
+  if (fits(s, s)) {
+    expm_each<SmallMat>(a.data(), x.mutable_data(), K, s);
+  } else {
+    expm_each<BigMat>(a.data(), x.mutable_data(), K, s);
+  }
+  if (!all_finite(x.data(), x.size())) return py::none();
+  return std::move(x);
+}
+
+// The eigenvalues (J, n) (complex, in no particular order) of every matrix of a stack, by
+// Eigen's real Schur decomposition; None if it does not converge or the input is not finite.
+template <class Mat>
+bool eig_each(const double* a, std::complex<double>* w, py::ssize_t K, py::ssize_t n) {
+  Eigen::EigenSolver<Mat> es;
+  for (py::ssize_t i = 0; i < K; ++i) {
+    const Mat Ai = Eigen::Map<const RowMat>(a + i * n * n, n, n);
+    es.compute(Ai, false);
+    if (es.info() != Eigen::Success) return false;
+    for (py::ssize_t r = 0; r < n; ++r) w[i * n + r] = es.eigenvalues()[r];
+  }
+  return true;
+}
+
+py::object eigvals_stack(const Array& a) {
+  const Stack A(a, "A");
+  need(A.a == A.b, "eigvals: A (J, n, n)");
+  if (!all_finite(a.data(), a.size())) return py::none();
+  py::array_t<std::complex<double>> w({A.J, A.a});
+  const bool ok = fits(A.a, A.a) ? eig_each<SmallMat>(a.data(), w.mutable_data(), A.J, A.a)
+                                 : eig_each<BigMat>(a.data(), w.mutable_data(), A.J, A.a);
+  if (!ok) return py::none();
+  return std::move(w);
+}
+
+// The gains of the discrete Riccati difference equation on the closed-form window and the
+// residual of its exact one-step map (lqtrack.solution.discrete.finite_sweep_closed): for
+// i = 0..L-1, from R_next = R[i + 1] (R (L+1, J, n, n)),
+//   W = Pd + Bd^T R_next Bd,  [G, Kff] = -W^-1 [Bd^T R_next Ad, Bd^T],  Ac = Ad + Bd G,
+//   err_j = max_i |sym(Qd + Ac^T R_next Ac + G^T Pd G) - R[i]|.
+template <int N, int M>
+py::object dare_window_sized(const Stack& Ad, const Stack& Bd, const Stack& Qd, const Stack& Pd,
+                             const Array& r) {
+  using NN = Mx<N, N>;
+  using NM = Mx<N, M>;
+  using MN = Mx<M, N>;
+  using MM = Mx<M, M>;
+  using Wide = Eigen::Matrix<double, M, Eigen::Dynamic, M == 1 ? Eigen::RowMajor : Eigen::ColMajor,
+                             M == Eigen::Dynamic ? kSmall : M, 2 * kSmall>;  // [., Bd^T]
+  const py::ssize_t J = Ad.J, n = Ad.a, m = Bd.b, L = r.shape(0) - 1;
+  Array G({L, J, m, n}), K({L, J, m, n});
+  py::array_t<double> err(J);
+  Wide rhs(m, 2 * n);
+  for (py::ssize_t j = 0; j < J; ++j) {
+    const NN ad = Ad.at<NN>(j), qd = Qd.at<NN>(j);
+    const NM bd = Bd.at<NM>(j);
+    const MM pd = Pd.at<MM>(j);
+    const MN bt = bd.transpose();
+    double worst = 0.0;
+    for (py::ssize_t i = 0; i < L; ++i) {
+      const NN Rn = Eigen::Map<const RowMat>(r.data() + ((i + 1) * J + j) * n * n, n, n);
+      const NN Ri = Eigen::Map<const RowMat>(r.data() + (i * J + j) * n * n, n, n);
+      const MN BtR = bt * Rn;
+      const MM W = pd + BtR * bd;
+      rhs << BtR * ad, bt;
+      const Wide GK = -W.partialPivLu().solve(rhs);
+      const MN g = GK.leftCols(n), k = GK.rightCols(n);
+      const NN Ac = ad + bd * g;
+      const NN Rk = qd + Ac.transpose() * Rn * Ac + g.transpose() * pd * g;
+      worst = std::max(worst, maxabs(NN(sym(Rk) - Ri)));
+      put(G.mutable_data() + (i * J + j) * m * n, g);
+      put(K.mutable_data() + (i * J + j) * m * n, k);
+    }
+    err.mutable_at(j) = worst;
+  }
+  return py::make_tuple(G, K, err);
+}
+
+py::object dare_window(const Array& ad, const Array& bd, const Array& qd, const Array& pd,
+                       const Array& r) {
+  const Stack Ad(ad, "Ad"), Bd(bd, "Bd"), Qd(qd, "Qd"), Pd(pd, "Pd");
+  const py::ssize_t J = Ad.J, n = Ad.a, m = Bd.b;
+  need(Ad.b == n && Bd.J == J && Bd.a == n && Qd.J == J && Qd.a == n && Qd.b == n &&
+           Pd.J == J && Pd.a == m && Pd.b == m && r.ndim() == 4 && r.shape(0) >= 1 &&
+           r.shape(1) == J && r.shape(2) == n && r.shape(3) == n && fits(n, m),
+       "dare_window: Ad (J, n, n), Bd (J, n, m), Qd (J, n, n), Pd (J, m, m), "
+       "R (L+1, J, n, n), n, m <= 8");
+  return by_size(n, [&](auto N) {
+    return by_inputs(m, [&](auto M) {
+      return dare_window_sized<N.value, M.value>(Ad, Bd, Qd, Pd, r);
+    });
+  });
+}
+
+// The residual of the exact one-step map on the closed-form window of the continuous problem
+// (lqtrack.solution.continuous.riccati_finite): err_j = max_i |sym(Nn M^-1) - R[i+1]|,
+// M = Psi11 + Psi12 R[i], Nn = Psi21 + Psi22 R[i], i = 0..L-1 (R (L+1, J, n, n), Psi (J, s, s)).
+template <int N>
+py::array_t<double> mobius_sized(const Stack& Psi, const Array& r) {
+  using NN = Mx<N, N>;
+  const py::ssize_t J = Psi.J, n = r.shape(2), L = r.shape(0) - 1;
+  py::array_t<double> err(J);
+  for (py::ssize_t j = 0; j < J; ++j) {
+    const Eigen::Map<const RowMat> psi(Psi.arr.data() + j * Psi.a * Psi.b, Psi.a, Psi.b);
+    const NN p11 = psi.block(0, 0, n, n), p12 = psi.block(0, n, n, n);
+    const NN p21 = psi.block(n, 0, n, n), p22 = psi.block(n, n, n, n);
+    double worst = 0.0;
+    for (py::ssize_t i = 0; i < L; ++i) {
+      const NN Ri = Eigen::Map<const RowMat>(r.data() + (i * J + j) * n * n, n, n);
+      const NN Rn = Eigen::Map<const RowMat>(r.data() + ((i + 1) * J + j) * n * n, n, n);
+      const NN M = p11 + p12 * Ri, Nn = p21 + p22 * Ri;
+      const NN step = M.transpose().partialPivLu().solve(Nn.transpose()).transpose();
+      worst = std::max(worst, maxabs(NN(sym(step) - Rn)));
+    }
+    err.mutable_at(j) = worst;
+  }
+  return err;
+}
+
+py::array_t<double> mobius_residual(const Array& psi, const Array& r) {
+  const Stack Psi(psi, "Psi");
+  need(r.ndim() == 4 && r.shape(0) >= 1 && r.shape(1) == Psi.J && r.shape(2) == r.shape(3) &&
+           Psi.a == Psi.b && Psi.a >= 2 * r.shape(2) && fits(r.shape(2), r.shape(2)),
+       "mobius_residual: Psi (J, s, s), R (L+1, J, n, n), s >= 2 n, n <= 8");
+  return by_size(r.shape(2), [&](auto N) { return mobius_sized<N.value>(Psi, r); });
+}
+
+// The time-varying recursions' matrices of the continuous problem on its window
+// (lqtrack.solution.continuous.time_varying_h / time_varying_x), one pass over the samples i:
+//   adjoint:  Phi_h_i = Psi22 - R[i] Psi12,  b_i = v_i - R[i] w_i                (i = 0..L-1)
+//   state:    M_i = Psi11 + Psi12 R[i+1],  Minv_i = M_i^-1,  d_i = -M_i^-1 (Psi12 h_i + w_i)
+// with R (L+1, J, n, n), w, v, h (L, J, n), Psi (J, s, s).
+template <int N>
+py::tuple tv_sized(const Stack& Psi, const Array& r, const Array& first, const Array& second,
+                   bool state) {
+  using NN = Mx<N, N>;
+  using V = Mx<N, 1>;
+  const py::ssize_t J = Psi.J, n = r.shape(2), L = r.shape(0) - 1;
+  Array mats({L, J, n, n}), vecs({L, J, n});
+  for (py::ssize_t j = 0; j < J; ++j) {
+    const Eigen::Map<const RowMat> psi(Psi.arr.data() + j * Psi.a * Psi.b, Psi.a, Psi.b);
+    const NN p11 = psi.block(0, 0, n, n), p12 = psi.block(0, n, n, n);
+    const NN p22 = psi.block(n, n, n, n);
+    for (py::ssize_t i = 0; i < L; ++i) {
+      const py::ssize_t at = i * J + j;
+      const NN R = Eigen::Map<const RowMat>(r.data() + (at + (state ? J : 0)) * n * n, n, n);
+      const V a = Eigen::Map<const V>(first.data() + at * n, n);
+      const V b = Eigen::Map<const V>(second.data() + at * n, n);
+      if (state) {  // first = h_{k+1}, second = w_k
+        const auto lu = NN(p11 + p12 * R).partialPivLu();
+        put(mats.mutable_data() + at * n * n, NN(lu.inverse()));
+        Eigen::Map<V>(vecs.mutable_data() + at * n, n) = -lu.solve(V(p12 * a + b));
+      } else {  // first = w_k, second = v_k
+        put(mats.mutable_data() + at * n * n, NN(p22 - R * p12));
+        Eigen::Map<V>(vecs.mutable_data() + at * n, n) = b - R * a;
+      }
+    }
+  }
+  return py::make_tuple(mats, vecs);
+}
+
+py::tuple tv_terms(const Array& psi, const Array& r, const Array& first, const Array& second,
+                   bool state) {
+  const Stack Psi(psi, "Psi");
+  const bool ok = r.ndim() == 4 && r.shape(0) >= 1 && r.shape(1) == Psi.J &&
+                  r.shape(2) == r.shape(3) && Psi.a == Psi.b && Psi.a >= 2 * r.shape(2) &&
+                  fits(r.shape(2), r.shape(2));
+  need(ok, "tv_terms: Psi (J, s, s), R (L+1, J, n, n), s >= 2 n, n <= 8");
+  for (const Array* x : {&first, &second}) {
+    need(x->ndim() == 3 && x->shape(0) == r.shape(0) - 1 && x->shape(1) == Psi.J &&
+             x->shape(2) == r.shape(2),
+         "tv_terms: vectors (L, J, n)");
+  }
+  return by_size(r.shape(2), [&](auto N) {
+    return tv_sized<N.value>(Psi, r, first, second, state);
+  });
 }
 
 }  // namespace
@@ -359,6 +605,22 @@ void bind_small_solve(py::module_& m) {
   m.def("solve_stack", &solve_stack, py::arg("A"), py::arg("B"),
         "A_i^-1 B_i for every matrix of the stacks A (..., n, n), B (..., n, k) (LU with partial "
         "pivoting; a singular A_i gives inf or nan).");
+  m.def("small_expm", &expm_stack, py::arg("A"),
+        "e^{A_i} for every matrix of a stack (..., s, s) (Pade 13, scaling and squaring); None "
+        "for a non-finite entry in or out.");
+  m.def("small_eigvals", &eigvals_stack, py::arg("A"),
+        "Eigenvalues (J, n) (complex, unordered) of a stack (J, n, n); None if the real Schur "
+        "iteration does not converge or an entry is not finite.");
+  m.def("small_dare_window", &dare_window, py::arg("Ad"), py::arg("Bd"), py::arg("Qd"),
+        py::arg("Pd"), py::arg("R"),
+        "(G, Kff (L, J, m, n), err (J,)) on the discrete closed-form window R (L+1, J, n, n): "
+        "the gains from R[i+1] and the residual of the one-step map against R[i].");
+  m.def("small_mobius_residual", &mobius_residual, py::arg("Psi"), py::arg("R"),
+        "err (J,): the largest |Mobius step of R[i] by Psi - R[i+1]| over the window.");
+  m.def("small_tv_terms", &tv_terms, py::arg("Psi"), py::arg("R"), py::arg("first"),
+        py::arg("second"), py::arg("state"),
+        "state=False: (Phi_h, b) of the adjoint from R[i], w, v; state=True: (M^-1, d) of the "
+        "state from R[i+1], h_{k+1}, w (lqtrack.solution.continuous).");
 }
 
 }  // namespace lqtrack::bindings

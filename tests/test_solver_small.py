@@ -190,3 +190,180 @@ def test_stacked_solve_equals_numpy():
         A = rng.normal(size=(50, 3, n, n)) + 3.0 * np.eye(n)
         B = rng.normal(size=(50, 3, n, k))
         _close(_runtime.solve_stack(A, B), np.linalg.solve(A, B), f"solve_stack n={n}")
+
+
+def _small_matrices(rng):
+    """Random matrices of 1-9 and 12 states (12: beyond the stack-allocated size), stable
+    (eigenvalues in the left half plane) and unstable, norms 0.01-20."""
+    for s in (*range(1, 10), 12):
+        for kind in ("stable", "unstable"):
+            V = rng.normal(size=(s, s)) + 2.0 * np.eye(s)
+            lam = rng.uniform(0.1, 3.0, s) * (-1.0 if kind == "stable" else 1.0)
+            A = V @ np.diag(lam) @ np.linalg.inv(V) + 0.3 * rng.normal(size=(s, s))
+            yield f"{kind} s={s}", A * 10.0 ** rng.uniform(-2, 0.8) / max(1.0, np.abs(lam).max())
+
+
+def _hamiltonian_blocks():
+    """The exponents the solver builds: -Z T of continuous._hamiltonian_exp and the ZOH block
+    [[A, B], [0, 0]] T of discrete.zoh, for the random plants above, at T = 1 ms and 10 ms."""
+    from lqtrack.solution import continuous as ct
+    from lqtrack.solution import solver
+
+    for name, pls, q, p, s, _, _, rng in PROBLEMS:
+        n, m = pls[0].n, pls[0].m
+        Q, P, S = _weights(q, p, s, n, m)
+        for T in (0.001, 0.01):
+            pb = solver.prepare(pls, _reference(5, T, rng), Q, P, S, "continuous", "finite",
+                                None, False, None, "boundary")[0]
+            Z = np.zeros((J, 2 * n + 2, 2 * n + 2))
+            Sig = pb.B @ np.linalg.solve(pb.P, ct.tr(pb.B))
+            DQ = ct.tr(pb.D) @ pb.Q
+            Z[:, :n, :n], Z[:, :n, n : 2 * n] = pb.A, -Sig
+            Z[:, n : 2 * n, :n], Z[:, n : 2 * n, n : 2 * n] = -DQ @ pb.D, -ct.tr(pb.A)
+            Z[:, n : 2 * n, 2 * n : 2 * n + 1] = DQ
+            Z[:, 2 * n, 2 * n + 1] = 1.0
+            yield f"hamiltonian {name} T={T}", -Z * T
+            M = np.zeros((J, n + m, n + m))
+            M[:, :n, :n], M[:, :n, n:] = pb.A, pb.B
+            yield f"zoh {name} T={T}", M * T
+
+
+def _expm_long_double(A):
+    """e^A by its Taylor series in long double (64-bit mantissa) on A / 2^12, squared back:
+    an independent reference a few digits beyond double."""
+    X = A.astype(np.longdouble) / 2.0**12
+    E = term = np.eye(A.shape[0], dtype=np.longdouble)
+    for k in range(1, 30):
+        term = term @ X / k
+        E = E + term
+    for _ in range(12):
+        E = E @ E
+    return E
+
+
+def _rel(got, want):
+    return float(np.abs(got - want).max() / np.abs(want).max())
+
+
+def test_expm_equals_scipy_and_a_long_double_series():
+    """The compiled expm against scipy.linalg.expm on the exponents the solver builds, and on
+    random stable and unstable matrices against the long-double series (there scipy itself is
+    off by up to 7e-14, e.g. on a (2, 2) block of norm 4, where the compiled one is within
+    1e-15 of the series)."""
+    for name, A in _hamiltonian_blocks():
+        got = _runtime.small_expm(A)
+        for j in range(A.shape[0]):
+            err = _rel(got[j], expm(A[j]))
+            assert err <= 1e-14, f"expm {name} axis {j}: relative error {err:.3g} to scipy"
+    rng = np.random.default_rng(77)
+    for name, A in _small_matrices(rng):
+        err = _rel(_runtime.small_expm(A[None])[0], _expm_long_double(A))
+        assert err <= 1e-14, f"expm {name}: relative error {err:.3g} to the series"
+    # stacked with two leading axes, as the solver's (J, s, s) and more
+    A = rng.normal(size=(3, 4, 5, 5))
+    _close(_runtime.small_expm(A), np.array([[expm(a) for a in b] for b in A]), "expm stack")
+
+
+def test_expm_and_eigvals_leave_non_finite_input_to_scipy_and_numpy():
+    from lqtrack.solution import continuous as ct
+
+    A = np.zeros((2, 3, 3))
+    A[1, 0, 2] = np.inf
+    assert _runtime.small_expm(A) is None
+    assert _runtime.small_eigvals(A) is None
+    assert _runtime.small_expm(np.full((1, 2, 2), 800.0)) is None  # overflows to inf
+    big = np.full((1, 2, 2), 800.0)
+    with np.errstate(over="ignore", invalid="ignore"):  # scipy's squarings overflow
+        np.testing.assert_array_equal(ct.expm(big), expm(big))  # scipy's answer, inf included
+    with pytest.raises(np.linalg.LinAlgError):
+        ct.eigvals(A)  # numpy's refusal of a non-finite matrix
+
+
+def test_expm_beyond_the_unscaled_pade_range_is_scipys():
+    """Above the 1-norm 5.37 the solver's expm is scipy's, bit for bit: there the compiled
+    squarings lose digits on non-normal exponents such as a stiff plant's ZOH block."""
+    from lqtrack.solution import continuous as ct
+
+    pl = plants.hydraulic(55.0, 0.5, 2.0)
+    M = np.zeros((1, 4, 4))
+    M[0, :3, :3], M[0, :3, 3:] = pl.A, pl.B
+    M *= 0.01
+    assert np.abs(M).sum(axis=1).max() > 5.37
+    np.testing.assert_array_equal(ct.expm(M), expm(M))
+    small = M / (2.0 * np.abs(M).sum(axis=1).max() / 5.37)
+    np.testing.assert_array_equal(ct.expm(small), _runtime.small_expm(small))
+
+
+def test_eigvals_equal_numpy():
+    rng = np.random.default_rng(78)
+    for name, A in _small_matrices(rng):
+        got = np.sort_complex(_runtime.small_eigvals(A[None])[0])
+        want = np.sort_complex(np.linalg.eigvals(A))
+        err = np.abs(got - want).max() / np.abs(want).max()
+        assert err <= 1e-10, f"eigvals {name}: relative error {err:.3g}"
+
+
+def _window(rng, L, n, scale=1.0):
+    """A symmetric positive definite R window (L+1, J, n, n)."""
+    C = rng.normal(size=(L + 1, J, n, n))
+    return scale * (C @ np.swapaxes(C, -1, -2) + np.eye(n))
+
+
+@pytest.mark.parametrize("n,m", [(1, 1), (2, 1), (3, 2), (4, 1), (6, 3), (8, 8)])
+def test_window_kernels_equal_per_step_loops(n, m):
+    """small_dare_window, small_mobius_residual and small_tv_terms against the formulas of
+    their docstrings, one sample and axis at a time in numpy."""
+    rng = np.random.default_rng(100 + 10 * n + m)
+    L = 7
+    Ad, Bd = rng.normal(size=(J, n, n)), rng.normal(size=(J, n, m))
+    C = rng.normal(size=(J, n, n))
+    Qd = C @ np.swapaxes(C, 1, 2)
+    Pd = np.eye(m) * rng.uniform(0.5, 2.0, (J, 1, 1))
+    R = _window(rng, L, n)
+    G, K, err = _runtime.small_dare_window(Ad, Bd, Qd, Pd, R)
+    s = 2 * n + 2
+    Psi = expm(0.05 * rng.normal(size=(J, s, s)))
+    w, v, h = (rng.normal(size=(L, J, n)) for _ in range(3))
+    Phi_h, b = _runtime.small_tv_terms(Psi, R, w, v, False)
+    Minv, d = _runtime.small_tv_terms(Psi, R, h, w, True)
+    mob = _runtime.small_mobius_residual(Psi, R)
+    for j in range(J):
+        worst = worst_mob = 0.0
+        P11, P12 = Psi[j, :n, :n], Psi[j, :n, n : 2 * n]
+        P21, P22 = Psi[j, n : 2 * n, :n], Psi[j, n : 2 * n, n : 2 * n]
+        for i in range(L):
+            Rn = R[i + 1, j]
+            W = Pd[j] + Bd[j].T @ Rn @ Bd[j]
+            g = -np.linalg.solve(W, Bd[j].T @ Rn @ Ad[j])
+            _close(G[i, j], g, f"G {i} {j}")
+            _close(K[i, j], -np.linalg.solve(W, Bd[j].T), f"Kff {i} {j}")
+            Ac = Ad[j] + Bd[j] @ g
+            Rk = Qd[j] + Ac.T @ Rn @ Ac + g.T @ Pd[j] @ g
+            worst = max(worst, np.abs(0.5 * (Rk + Rk.T) - R[i, j]).max())
+            step = (P21 + P22 @ R[i, j]) @ np.linalg.inv(P11 + P12 @ R[i, j])
+            worst_mob = max(worst_mob, np.abs(0.5 * (step + step.T) - Rn).max())
+            _close(Phi_h[i, j], P22 - R[i, j] @ P12, f"Phi_h {i} {j}")
+            _close(b[i, j], v[i, j] - R[i, j] @ w[i, j], f"b {i} {j}")
+            M = P11 + P12 @ Rn
+            _close(Minv[i, j], np.linalg.inv(M), f"M^-1 {i} {j}")
+            _close(d[i, j], -np.linalg.solve(M, P12 @ h[i, j] + w[i, j]), f"d {i} {j}")
+        assert abs(err[j] - worst) <= 1e-12 * worst, f"dare window residual axis {j}"
+        assert abs(mob[j] - worst_mob) <= 1e-12 * worst_mob, f"mobius residual axis {j}"
+
+
+def test_one_blas_thread_sets_and_restores_the_pools():
+    from threadpoolctl import threadpool_info, threadpool_limits
+
+    from lqtrack.solution.threads import one_blas_thread
+
+    def blas():
+        return [lib["num_threads"] for lib in threadpool_info() if lib["user_api"] == "blas"]
+
+    with threadpool_limits(limits=2, user_api="blas"):
+        before = blas()
+        with one_blas_thread():
+            assert all(k == 1 for k in blas())
+            with one_blas_thread():  # nested: the outer one's setting stays
+                assert all(k == 1 for k in blas())
+            assert all(k == 1 for k in blas())
+        assert blas() == before

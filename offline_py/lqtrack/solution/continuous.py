@@ -18,7 +18,8 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import expm, solve_continuous_are, solve_continuous_lyapunov
+from scipy.linalg import expm as scipy_expm
+from scipy.linalg import solve_continuous_are, solve_continuous_lyapunov
 
 from lqtrack import _runtime
 from lqtrack.errors import SolverError
@@ -100,6 +101,30 @@ def are(pb: Problem, check: bool) -> np.ndarray | None:
             return None
         out.append(R)
     return np.array(out)
+
+
+# Higham (2005): below this 1-norm the [13/13] Pade approximant needs no scaling and squaring
+_THETA13 = 5.371920351148152
+
+
+def expm(M: np.ndarray) -> np.ndarray:
+    """e^M for every matrix of a stack (..., s, s): compiled (bindings/small_solve.cpp: the
+    Pade approximants of scipy.linalg.expm, without its ~0.1 ms of argument handling per call)
+    where every 1-norm is at most _THETA13, scipy's otherwise. Beyond it the compiled
+    squarings lose digits that scipy's keeps (its scaling avoids over-squaring non-normal
+    matrices: 2e-11 against 6e-17 on a stiff plant's Hamiltonian of norm 4e5)."""
+    if np.abs(M).sum(axis=-2).max() <= _THETA13:  # False for NaN
+        E = _runtime.small_expm(M)
+        if E is not None:
+            return E
+    return scipy_expm(M)
+
+
+def eigvals(M: np.ndarray) -> np.ndarray:
+    """Eigenvalues (J, n), in no particular order, of a stack (J, n, n): compiled (Eigen's real
+    Schur form), numpy's where that does not converge or an entry is not finite."""
+    w = _runtime.small_eigvals(M)
+    return np.linalg.eigvals(M) if w is None else w
 
 
 def solve(A: np.ndarray, B: np.ndarray) -> np.ndarray:
@@ -191,7 +216,7 @@ def substeps(pb: Problem) -> int:
     H[:, :n, n:] = -(pb.B @ solve(pb.P, tr(pb.B)))
     H[:, n:, :n] = -(tr(pb.D) @ pb.Q @ pb.D)
     H[:, n:, n:] = -tr(pb.A)
-    worst = float(np.abs(np.linalg.eigvals(H).real).max())
+    worst = float(np.abs(eigvals(H).real).max())
     return max(1, int(np.ceil(worst * pb.T / 2.0)))
 
 
@@ -229,6 +254,15 @@ def _mobius(Psi: np.ndarray, R_next: np.ndarray, n: int) -> tuple[np.ndarray, np
     return 0.5 * (R + tr(R)), M
 
 
+def _mobius_residual(Psi: np.ndarray, Ri: np.ndarray, n: int) -> np.ndarray:
+    """Per axis, the largest |_mobius(Psi, Ri[i]) - Ri[i+1]| over a window Ri (L+1, J, n, n)
+    (compiled for n <= 8: one pass, no (L, J, n, n) temporaries)."""
+    if n <= 8:
+        return _runtime.small_mobius_residual(Psi, Ri)
+    step, _ = _mobius(Psi, Ri[:-1], n)
+    return np.abs(step - Ri[1:]).max(axis=(0, 2, 3))
+
+
 def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np.ndarray] | None:
     """R(t_k) on the time-varying part from the explicit solution of (15)-(16).
 
@@ -244,14 +278,16 @@ def _riccati_closed_form(pb: Problem, R_inf: np.ndarray) -> tuple[np.ndarray, np
     Sig = pb.B @ solve(pb.P, tr(pb.B))
     Ac = pb.A - Sig @ R_inf
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
-    alpha = float(np.linalg.eigvals(Ac).real.max())
+    alpha = float(eigvals(Ac).real.max())
     if not alpha < 0.0:
         return None
     W_inf = doubling.lyapunov(Ac, Sig)
     if W_inf is None:
         W_inf = np.array([solve_continuous_lyapunov(Ac[j], -Sig[j]) for j in range(J)])
     Phi = expm(Ac * pb.T)
-    L = min(N - 1, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * alpha * pb.T))) + 16)
+    # the decay length to 1e-16 (1000x below _CONVERGED); terminal_correction doubles the
+    # window where an axis has not converged within it, so the convergence test decides
+    L = min(N - 1, int(np.ceil(np.log(1e-16) / (2.0 * alpha * pb.T))) + 16)
     out = terminal_correction(Phi, W_inf, X0, R_inf, L, N - 1)
     if out is None:
         return None
@@ -289,8 +325,7 @@ def riccati_finite(pb: Problem, R_inf: np.ndarray | None) -> tuple[np.ndarray, i
             Ri, i_conv = cf
             L = Ri.shape[0] - 1
             # the explicit formula must satisfy the exact one-step map to rounding
-            step, _ = _mobius(Psi, Ri[:-1], n)
-            err = np.abs(step - Ri[1:]).max(axis=(0, 2, 3))
+            err = _mobius_residual(Psi, Ri, n)
             if np.all(err <= 1e-11 * np.abs(R_inf).max(axis=(1, 2))):
                 k_switch = np.where(i_conv >= 0, N - 1 - i_conv, 0)
                 k_lo = int(k_switch.min())
@@ -343,9 +378,12 @@ def time_varying_h(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray) -> N
     if k_lo >= N - 1:
         return
     Psi, w, v = _tv_terms(pb, k_lo)
-    Rk = tail[:-1]  # R_k for k = k_lo..N-2
-    Phi_h = Psi[:, n : 2 * n, n : 2 * n] - Rk @ Psi[:, :n, n : 2 * n]  # (L, J, n, n)
-    b = v - mv(Rk, w)
+    if n <= 8:  # compiled, one pass without temporaries
+        Phi_h, b = _runtime.small_tv_terms(Psi, tail, w, v, False)
+    else:
+        Rk = tail[:-1]  # R_k for k = k_lo..N-2
+        Phi_h = Psi[:, n : 2 * n, n : 2 * n] - Rk @ Psi[:, :n, n : 2 * n]  # (L, J, n, n)
+        b = v - mv(Rk, w)
     scan.tv_backward(Phi_h, b, h[N - 1], out=h[k_lo:], name="h")
 
 
@@ -356,6 +394,10 @@ def time_varying_x(pb: Problem, tail: np.ndarray, k_lo: int, h: np.ndarray, x: n
     if k_lo >= N - 1:
         return
     Psi, w, _ = _tv_terms(pb, k_lo)
+    if n <= 8:  # compiled, one pass without temporaries
+        Minv, d = _runtime.small_tv_terms(Psi, tail, h[k_lo + 1 :], w, True)
+        scan.tv_forward(Minv, d, x[k_lo], out=x[k_lo:], name="x_opt")
+        return
     M = Psi[:, :n, :n] + Psi[:, :n, n : 2 * n] @ tail[1:]  # M_k from R_{k+1}
     c = mv(Psi[:, :n, n : 2 * n], h[k_lo + 1 :]) + w
     rhs = np.empty((*M.shape[:-1], n + 1))  # M_k^-1 [I, c_k] in one solve

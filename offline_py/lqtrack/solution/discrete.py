@@ -16,12 +16,13 @@ Control law u_k = G_k x_k + u_ff_k.
 from __future__ import annotations
 
 import numpy as np
-from scipy.linalg import expm, solve_discrete_are
+from scipy.linalg import solve_discrete_are
 
+from lqtrack import _runtime
 from lqtrack.errors import SolverError
 from lqtrack.job.validate import algebraic_riccati, finite, steady_state_solvable
 from lqtrack.solution import doubling, scan
-from lqtrack.solution.continuous import Problem, mv, solve, terminal_correction, tr
+from lqtrack.solution.continuous import Problem, eigvals, expm, mv, solve, terminal_correction, tr
 
 _CONVERGED = 1e-13
 
@@ -203,7 +204,7 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
     Ac = Ad + Bd @ G_inf
     W = pb.T * pb.P + tr(Bd) @ R_inf @ Bd
     Sg = Bd @ np.linalg.solve(W, tr(Bd))
-    rho = float(np.abs(np.linalg.eigvals(Ac)).max())
+    rho = float(np.abs(eigvals(Ac)).max())
     if not 0.0 < rho < 1.0:
         return None
     L_inf = doubling.stein(Ac, Sg)
@@ -212,13 +213,30 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
 
         L_inf = np.array([solve_discrete_lyapunov(Ac[j], Sg[j]) for j in range(J)])
     X0 = tr(pb.D) @ pb.S @ pb.D - R_inf
-    L = min(N, int(np.ceil(1.5 * np.log(1e-16) / (2.0 * np.log(rho)))) + 16)
+    # the decay length to 1e-16, doubled by terminal_correction where it is too short (see
+    # continuous._riccati_closed_form)
+    L = min(N, int(np.ceil(np.log(1e-16) / (2.0 * np.log(rho)))) + 16)
     out = terminal_correction(Ac, L_inf, X0, R_inf, L, N)
     if out is None:
         return None
     R, i_conv = out
     R[0] = tr(pb.D) @ pb.S @ pb.D  # R_N exactly
     return R, i_conv
+
+
+def _window_gains(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, Qd: np.ndarray,
+                  Rrev: np.ndarray):
+    """G_k, Kff_k from R_{k+1} on the window Rrev = R_{N-Lc}..R_N, and per axis the largest
+    residual of the one-step map, |R_k of the difference equation from R_{k+1} - Rrev|
+    (compiled for n, m <= 8: one pass, no (Lc, J, n, n) temporaries)."""
+    Pd = pb.T * pb.P
+    n, m = Bd.shape[1:]
+    if n <= 8 and m <= 8:
+        return _runtime.small_dare_window(Ad, Bd, Qd, Pd, Rrev)
+    Gt, Kt = gains(pb, Ad, Bd, Rrev[1:])  # G_k, Kff_k from R_{k+1}, k = N-Lc..N-1
+    Act = Ad + Bd @ Gt
+    Rk = Qd + tr(Act) @ Rrev[1:] @ Act + tr(Gt) @ Pd @ Gt
+    return Gt, Kt, np.abs(0.5 * (Rk + tr(Rk)) - Rrev[:-1]).max(axis=(0, 2, 3))
 
 
 def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.ndarray | None):
@@ -234,12 +252,9 @@ def finite_sweep_closed(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.n
     N, J, n, m, _ = pb.shape
     Lc = Ri.shape[0] - 1  # Ri[i] = R_{N-i}
     Rrev = Ri[::-1]  # R_{N-Lc}..R_N
-    Gt, Kt = gains(pb, Ad, Bd, Rrev[1:])  # G_k, Kff_k from R_{k+1}, k = N-Lc..N-1
-    Act = Ad + Bd @ Gt
     T = pb.T
     DQT = T * tr(pb.D) @ pb.Q
-    Rk = DQT @ pb.D + tr(Act) @ Rrev[1:] @ Act + tr(Gt) @ (T * pb.P) @ Gt
-    err = np.abs(0.5 * (Rk + tr(Rk)) - Rrev[:-1]).max(axis=(0, 2, 3))
+    Gt, Kt, err = _window_gains(pb, Ad, Bd, DQT @ pb.D, Rrev)
     if not np.all(err <= 1e-11 * np.abs(R_inf).max(axis=(1, 2))):
         return finite_sweep(pb, Ad, Bd, R_inf)
     k_switch = np.where(i_conv >= 0, N - i_conv, 0)
