@@ -279,19 +279,34 @@ def test_expm_and_eigvals_leave_non_finite_input_to_scipy_and_numpy():
         ct.eigvals(A)  # numpy's refusal of a non-finite matrix
 
 
-def test_expm_beyond_the_unscaled_pade_range_is_scipys():
-    """Above the 1-norm 5.37 the solver's expm is scipy's, bit for bit: there the compiled
-    squarings lose digits on non-normal exponents such as a stiff plant's ZOH block."""
+def test_expm_beyond_one_squaring_is_scipys():
+    """Above the 1-norm 2 x 5.37 (more than one squaring of the Pade 13 approximant) the
+    solver's expm is scipy's, bit for bit: there the compiled squarings lose digits on
+    non-normal exponents such as a stiff plant's ZOH block; below it, the compiled one."""
     from lqtrack.solution import continuous as ct
 
     pl = plants.hydraulic(55.0, 0.5, 2.0)
     M = np.zeros((1, 4, 4))
     M[0, :3, :3], M[0, :3, 3:] = pl.A, pl.B
     M *= 0.01
-    assert np.abs(M).sum(axis=1).max() > 5.37
+    assert np.abs(M).sum(axis=1).max() > 2 * 5.372
     np.testing.assert_array_equal(ct.expm(M), expm(M))
-    small = M / (2.0 * np.abs(M).sum(axis=1).max() / 5.37)
+    small = M * (10.7 / np.abs(M).sum(axis=1).max())
     np.testing.assert_array_equal(ct.expm(small), _runtime.small_expm(small))
+
+
+def test_expm_within_one_squaring_equals_a_long_double_series():
+    """Random non-normal matrices of 2-8 states scaled to 1-norms 5.4-10.7 (one squaring):
+    the compiled expm within 1e-14 of the long-double series."""
+    rng = np.random.default_rng(79)
+    for s in range(2, 9):
+        for _ in range(20):
+            V = rng.normal(size=(s, s)) + 2.0 * np.eye(s)
+            A = V @ np.diag(rng.uniform(-3, 3, s)) @ np.linalg.inv(V)
+            A += np.triu(5.0 * rng.normal(size=(s, s)), 1)
+            A *= rng.uniform(5.4, 10.7) / np.abs(A).sum(axis=0).max()
+            err = _rel(_runtime.small_expm(A[None])[0], _expm_long_double(A))
+            assert err <= 1e-14, f"expm s={s}: relative error {err:.3g} to the series"
 
 
 def test_eigvals_equal_numpy():
@@ -367,3 +382,28 @@ def test_one_blas_thread_sets_and_restores_the_pools():
                 assert all(k == 1 for k in blas())
             assert all(k == 1 for k in blas())
         assert blas() == before
+
+
+def test_scalar_weight_checks_agree_with_the_per_matrix_checks():
+    """weights.definite's one-reduction test of 1 x 1 weights refuses exactly what
+    job.validate's eigenvalue checks refuse, around the 1e-12 thresholds, naming the axis."""
+    from lqtrack.errors import InputError
+    from lqtrack.job.validate import positive_definite, positive_semidefinite
+
+    ref = refs.samples(np.zeros((20, 3)), 0.01)
+    di = plants.double_integrator()
+    for v in (-1.0, -2e-12, -1e-12, -5e-13, 0.0, 5e-13, 1e-12, 2e-12, 1.0, 1e6):
+        for name, check in (("P", positive_definite), ("Q", positive_semidefinite),
+                            ("S", positive_semidefinite)):
+            try:
+                check(np.array([[v]]), name, 1)
+                want = None
+            except InputError as exc:
+                want = str(exc)
+            kw = {name: [1.0, v, 1.0]}
+            if want is None:
+                lqtrack.solve(di, ref, predict=False, **kw)
+            else:
+                with pytest.raises(InputError) as err:
+                    lqtrack.solve(di, ref, predict=False, **kw)
+                assert str(err.value) == want

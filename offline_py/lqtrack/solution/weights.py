@@ -57,6 +57,12 @@ def definite(Q: np.ndarray, P: np.ndarray, S: np.ndarray) -> None:
     the eigenvalues of every axis in one call per weight, the refusal (naming the axis) by
     job.validate's per-matrix check of the first axis that fails."""
     for M, name, strict in ((P, "P", True), (Q, "Q", False), (S, "S", False)):
+        if M.shape[-1] == 1:
+            # 1 x 1: the tests below reduce to the entry > 1e-12 (strict) or >= -1e-12, one
+            # reduction for all axes (the general path then names the axis that fails)
+            low = float(M.min()) if M.size else 1.0
+            if (low > 1e-12) if strict else (low >= -1e-12):
+                continue
         w = M[:, :, 0] if M.shape[-1] == 1 else np.linalg.eigvalsh(M)  # 1 x 1: the entry
         tol = 1e-12 * np.maximum(1.0, np.abs(w).max(axis=1))
         low = w.min(axis=1)
