@@ -407,3 +407,24 @@ def test_scalar_weight_checks_agree_with_the_per_matrix_checks():
                 with pytest.raises(InputError) as err:
                     lqtrack.solve(di, ref, predict=False, **kw)
                 assert str(err.value) == want
+
+
+@pytest.mark.parametrize("method", ["continuous", "discrete"])
+def test_nine_states_take_the_numpy_window_path_and_equal_the_loops(method):
+    """n = 9 is beyond the compiled window kernels (n <= 8): the numpy formulation they
+    replace, against the same per-step loops."""
+    rng = np.random.default_rng(909)
+    n, m, N, T = 9, 2, 150, 0.01
+    pls = [_plant(rng, n, m, "stable") for _ in range(J)]
+    q, p, s = 10.0 ** rng.uniform(0, 2, J), rng.uniform(0.5, 2.0, J), rng.uniform(0, 3, J)
+    x0 = rng.normal(size=(J, n))
+    ref = _reference(N, T, rng)
+    Q, P, S = _weights(q, p, s, n, m)
+    sol = lqtrack.solve(pls, ref, Q=Q, P=P, S=S, method=method, x0=x0)
+    loop = _loop_continuous if method == "continuous" else _loop_discrete
+    for j in range(J):
+        G, h, uff, x = loop(pls[j], q[j], p[j], s[j], np.asarray(ref.r)[:, j], x0[j], T)
+        _close(sol.G[:, j], G, f"G axis {j}")
+        _close(sol.h[:, j], h, f"h axis {j}")
+        _close(sol.u_ff[:, j], uff, f"u_ff axis {j}")
+        _close(sol.x_opt[:, j], x, f"x_opt axis {j}")
