@@ -203,7 +203,7 @@ def _riccati_closed_form(pb: Problem, Ad: np.ndarray, Bd: np.ndarray, R_inf: np.
     G_inf, _ = gains(pb, Ad, Bd, R_inf)
     Ac = Ad + Bd @ G_inf
     W = pb.T * pb.P + tr(Bd) @ R_inf @ Bd
-    Sg = Bd @ np.linalg.solve(W, tr(Bd))
+    Sg = Bd @ solve(W, tr(Bd))
     rho = float(np.abs(eigvals(Ac)).max())
     if not 0.0 < rho < 1.0:
         return None
