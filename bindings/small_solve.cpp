@@ -1,6 +1,8 @@
-// Small dense algebra of the off-line solver (lqtrack.solution.doubling): the algebraic
-// Riccati, Lyapunov and Stein equations of every axis by doubling, and the closed-form terminal
-// correction of the finite horizon. The same iterations as the numpy formulation they replace,
+// Small dense algebra of the off-line solver (lqtrack.solution.doubling, .continuous,
+// .discrete): the algebraic Riccati, Lyapunov and Stein equations of every axis by doubling, the
+// closed-form terminal correction of the finite horizon and the per-sample algebra on its window
+// (gains, one-step residuals, the time-varying recursions' matrices), stacked solves, matrix
+// exponentials and eigenvalues. The same iterations as the numpy formulation they replace,
 // one axis after another in Eigen: on (2, 2) matrices numpy's per-call overhead was the whole
 // cost (issue 16 §4, short problems). Arrays are C-contiguous (J, a, b) stacks; a function
 // returns None where the method gives no answer, and the Python caller then falls back.
@@ -14,6 +16,7 @@
 #include <algorithm>
 #include <cmath>
 #include <complex>
+#include <limits>
 #include <stdexcept>
 #include <string>
 #include <type_traits>
@@ -443,6 +446,14 @@ py::object eigvals_stack(const Array& a) {
   return std::move(w);
 }
 
+// max(worst, |diff|), inf once an entry is not finite (std::max would drop a NaN, and the
+// caller's test of the residual must then fail).
+template <class Mat>
+double worse(double worst, const Mat& diff) {
+  if (!diff.allFinite()) return std::numeric_limits<double>::infinity();
+  return std::max(worst, maxabs(diff));
+}
+
 // The gains of the discrete Riccati difference equation on the closed-form window and the
 // residual of its exact one-step map (lqtrack.solution.discrete.finite_sweep_closed): for
 // i = 0..L-1, from R_next = R[i + 1] (R (L+1, J, n, n)),
@@ -477,7 +488,7 @@ py::object dare_window_sized(const Stack& Ad, const Stack& Bd, const Stack& Qd, 
       const MN g = GK.leftCols(n), k = GK.rightCols(n);
       const NN Ac = ad + bd * g;
       const NN Rk = qd + Ac.transpose() * Rn * Ac + g.transpose() * pd * g;
-      worst = std::max(worst, maxabs(NN(sym(Rk) - Ri)));
+      worst = worse(worst, NN(sym(Rk) - Ri));
       put(G.mutable_data() + (i * J + j) * m * n, g);
       put(K.mutable_data() + (i * J + j) * m * n, k);
     }
@@ -520,7 +531,7 @@ py::array_t<double> mobius_sized(const Stack& Psi, const Array& r) {
       const NN Rn = Eigen::Map<const RowMat>(r.data() + ((i + 1) * J + j) * n * n, n, n);
       const NN M = p11 + p12 * Ri, Nn = p21 + p22 * Ri;
       const NN step = M.transpose().partialPivLu().solve(Nn.transpose()).transpose();
-      worst = std::max(worst, maxabs(NN(sym(step) - Rn)));
+      worst = worse(worst, NN(sym(step) - Rn));
     }
     err.mutable_at(j) = worst;
   }

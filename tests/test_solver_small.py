@@ -428,3 +428,23 @@ def test_nine_states_take_the_numpy_window_path_and_equal_the_loops(method):
         _close(sol.h[:, j], h, f"h axis {j}")
         _close(sol.u_ff[:, j], uff, f"u_ff axis {j}")
         _close(sol.x_opt[:, j], x, f"x_opt axis {j}")
+
+
+def test_window_residuals_are_inf_on_a_non_finite_step():
+    """A NaN in the window makes that axis's residual inf (so the closed form is not taken),
+    the other axes' residuals as without it."""
+    rng = np.random.default_rng(303)
+    n, m, L = 2, 1, 5
+    Ad, Bd = rng.normal(size=(J, n, n)), rng.normal(size=(J, n, m))
+    Qd, Pd = np.broadcast_to(np.eye(n), (J, n, n)), np.broadcast_to(np.eye(m), (J, m, m))
+    Psi = expm(0.05 * rng.normal(size=(J, 2 * n + 2, 2 * n + 2)))
+    R = _window(rng, L, n)
+    _, _, err = _runtime.small_dare_window(Ad, Bd, Qd, Pd, R)
+    mob = _runtime.small_mobius_residual(Psi, R)
+    bad = R.copy()
+    bad[3, 1, 0, 1] = np.nan
+    _, _, err_bad = _runtime.small_dare_window(Ad, Bd, Qd, Pd, bad)
+    mob_bad = _runtime.small_mobius_residual(Psi, bad)
+    for got, want in ((err_bad, err), (mob_bad, mob)):
+        assert got[1] == np.inf
+        np.testing.assert_array_equal(got[[0, 2]], want[[0, 2]])
