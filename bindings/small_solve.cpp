@@ -11,7 +11,6 @@
 #include <pybind11/pybind11.h>
 
 #include <Eigen/Dense>
-#include <unsupported/Eigen/MatrixFunctions>
 
 #include <algorithm>
 #include <cmath>
@@ -394,33 +393,6 @@ py::ssize_t count(const Array& a, int dims) {
   return K;
 }
 
-// e^{A_i} for every matrix of a stack (..., s, s): Eigen's scaling and squaring with the
-// [13/13] Pade approximant (Higham 2005), the method of scipy.linalg.expm. None for a
-// non-finite entry in or out (the caller then asks scipy, which decides what that means).
-template <class Mat>
-void expm_each(const double* a, double* x, py::ssize_t K, py::ssize_t s) {
-  for (py::ssize_t i = 0; i < K; ++i) {
-    const Mat Ai = Eigen::Map<const RowMat>(a + i * s * s, s, s);
-    put(x + i * s * s, Mat(Ai.exp()));
-  }
-}
-
-py::object expm_stack(const Array& a) {
-  need(a.ndim() >= 2 && a.shape(a.ndim() - 1) == a.shape(a.ndim() - 2), "expm: A (..., s, s)");
-  const py::ssize_t s = a.shape(a.ndim() - 1), K = count(a, 2);
-  if (!all_finite(a.data(), a.size())) return py::none();
-  Array x(std::vector<py::ssize_t>(a.shape(), a.shape() + a.ndim()));
-  // one matrix per axis: the dynamic-size stack matrix (the fixed sizes would only add compile
-  // time here)
-  if (fits(s, s)) {
-    expm_each<SmallMat>(a.data(), x.mutable_data(), K, s);
-  } else {
-    expm_each<BigMat>(a.data(), x.mutable_data(), K, s);
-  }
-  if (!all_finite(x.data(), x.size())) return py::none();
-  return std::move(x);
-}
-
 // The eigenvalues (J, n) (complex, in no particular order) of every matrix of a stack, by
 // Eigen's real Schur decomposition; None if it does not converge or the input is not finite.
 template <class Mat>
@@ -616,9 +588,6 @@ void bind_small_solve(py::module_& m) {
   m.def("solve_stack", &solve_stack, py::arg("A"), py::arg("B"),
         "A_i^-1 B_i for every matrix of the stacks A (..., n, n), B (..., n, k) (LU with partial "
         "pivoting; a singular A_i gives inf or nan).");
-  m.def("small_expm", &expm_stack, py::arg("A"),
-        "e^{A_i} for every matrix of a stack (..., s, s) (Pade 13, scaling and squaring); None "
-        "for a non-finite entry in or out.");
   m.def("small_eigvals", &eigvals_stack, py::arg("A"),
         "Eigenvalues (J, n) (complex, unordered) of a stack (J, n, n); None if the real Schur "
         "iteration does not converge or an entry is not finite.");

@@ -203,110 +203,31 @@ def _small_matrices(rng):
             yield f"{kind} s={s}", A * 10.0 ** rng.uniform(-2, 0.8) / max(1.0, np.abs(lam).max())
 
 
-def _hamiltonian_blocks():
-    """The exponents the solver builds: -Z T of continuous._hamiltonian_exp and the ZOH block
-    [[A, B], [0, 0]] T of discrete.zoh, for the random plants above, at T = 1 ms and 10 ms."""
-    from lqtrack.solution import continuous as ct
-    from lqtrack.solution import solver
-
-    for name, pls, q, p, s, _, _, rng in PROBLEMS:
-        n, m = pls[0].n, pls[0].m
-        Q, P, S = _weights(q, p, s, n, m)
-        for T in (0.001, 0.01):
-            pb = solver.prepare(pls, _reference(5, T, rng), Q, P, S, "continuous", "finite",
-                                None, False, None, "boundary")[0]
-            Z = np.zeros((J, 2 * n + 2, 2 * n + 2))
-            Sig = pb.B @ np.linalg.solve(pb.P, ct.tr(pb.B))
-            DQ = ct.tr(pb.D) @ pb.Q
-            Z[:, :n, :n], Z[:, :n, n : 2 * n] = pb.A, -Sig
-            Z[:, n : 2 * n, :n], Z[:, n : 2 * n, n : 2 * n] = -DQ @ pb.D, -ct.tr(pb.A)
-            Z[:, n : 2 * n, 2 * n : 2 * n + 1] = DQ
-            Z[:, 2 * n, 2 * n + 1] = 1.0
-            yield f"hamiltonian {name} T={T}", -Z * T
-            M = np.zeros((J, n + m, n + m))
-            M[:, :n, :n], M[:, :n, n:] = pb.A, pb.B
-            yield f"zoh {name} T={T}", M * T
+def test_the_tracking_step_keeps_the_exact_loops_digits():
+    """The 1 kHz double integrator at q = 1e4 on a saw-tooth (the benchmark's problem, where
+    the time-varying window covers 2600 samples): h and G agree with the exact per-step loop
+    to 1e-13 and 2e-13 of their scale. The steps' small entries matter here: Eigen's Pade exponential,
+    tried in place of scipy's, was as close in norm but lost up to 1e-6 relative in them, and
+    with them 2.7e-12 of h."""
+    T, N = 0.001, 6000
+    ref = refs.sawtooth(0.5, 0.5, 1, T, t_start=0.5, t_end=(N - 1) * T)
+    r = np.asarray(ref.r)[:, 0]
+    sol = lqtrack.solve(plants.double_integrator(), ref, Q=1e4, P=1.0)
+    G, h, _, _ = _loop_continuous(plants.double_integrator(), 1e4, 1.0, 0.0, r,
+                                  sol.x_opt[0, 0], T)
+    assert np.abs(sol.h[:, 0] - h).max() <= 1e-13 * np.abs(h).max()
+    # the loop's own R settles 1.4e-13 (relative) from the algebraic solution lqtrack uses
+    assert np.abs(sol.G[:, 0] - G).max() <= 2e-13 * np.abs(G).max()
 
 
-def _expm_long_double(A):
-    """e^A by its Taylor series in long double (64-bit mantissa) on A / 2^12, squared back:
-    an independent reference a few digits beyond double."""
-    X = A.astype(np.longdouble) / 2.0**12
-    E = term = np.eye(A.shape[0], dtype=np.longdouble)
-    for k in range(1, 30):
-        term = term @ X / k
-        E = E + term
-    for _ in range(12):
-        E = E @ E
-    return E
-
-
-def _rel(got, want):
-    return float(np.abs(got - want).max() / np.abs(want).max())
-
-
-def test_expm_equals_scipy_and_a_long_double_series():
-    """The compiled expm against scipy.linalg.expm on the exponents the solver builds, and on
-    random stable and unstable matrices against the long-double series (there scipy itself is
-    off by up to 7e-14, e.g. on a (2, 2) block of norm 4, where the compiled one is within
-    1e-15 of the series)."""
-    for name, A in _hamiltonian_blocks():
-        got = _runtime.small_expm(A)
-        for j in range(A.shape[0]):
-            err = _rel(got[j], expm(A[j]))
-            assert err <= 1e-14, f"expm {name} axis {j}: relative error {err:.3g} to scipy"
-    rng = np.random.default_rng(77)
-    for name, A in _small_matrices(rng):
-        err = _rel(_runtime.small_expm(A[None])[0], _expm_long_double(A))
-        assert err <= 1e-14, f"expm {name}: relative error {err:.3g} to the series"
-    # stacked with two leading axes, as the solver's (J, s, s) and more
-    A = rng.normal(size=(3, 4, 5, 5))
-    _close(_runtime.small_expm(A), np.array([[expm(a) for a in b] for b in A]), "expm stack")
-
-
-def test_expm_and_eigvals_leave_non_finite_input_to_scipy_and_numpy():
+def test_eigvals_leave_non_finite_input_to_numpy():
     from lqtrack.solution import continuous as ct
 
     A = np.zeros((2, 3, 3))
     A[1, 0, 2] = np.inf
-    assert _runtime.small_expm(A) is None
     assert _runtime.small_eigvals(A) is None
-    assert _runtime.small_expm(np.full((1, 2, 2), 800.0)) is None  # overflows to inf
-    big = np.full((1, 2, 2), 800.0)
-    with np.errstate(over="ignore", invalid="ignore"):  # scipy's squarings overflow
-        np.testing.assert_array_equal(ct.expm(big), expm(big))  # scipy's answer, inf included
     with pytest.raises(np.linalg.LinAlgError):
         ct.eigvals(A)  # numpy's refusal of a non-finite matrix
-
-
-def test_expm_beyond_one_squaring_is_scipys():
-    """Above the 1-norm 2 x 5.37 (more than one squaring of the Pade 13 approximant) the
-    solver's expm is scipy's, bit for bit: there the compiled squarings lose digits on
-    non-normal exponents such as a stiff plant's ZOH block; below it, the compiled one."""
-    from lqtrack.solution import continuous as ct
-
-    pl = plants.hydraulic(55.0, 0.5, 2.0)
-    M = np.zeros((1, 4, 4))
-    M[0, :3, :3], M[0, :3, 3:] = pl.A, pl.B
-    M *= 0.01
-    assert np.abs(M).sum(axis=1).max() > 2 * 5.372
-    np.testing.assert_array_equal(ct.expm(M), expm(M))
-    small = M * (10.7 / np.abs(M).sum(axis=1).max())
-    np.testing.assert_array_equal(ct.expm(small), _runtime.small_expm(small))
-
-
-def test_expm_within_one_squaring_equals_a_long_double_series():
-    """Random non-normal matrices of 2-8 states scaled to 1-norms 5.4-10.7 (one squaring):
-    the compiled expm within 1e-14 of the long-double series."""
-    rng = np.random.default_rng(79)
-    for s in range(2, 9):
-        for _ in range(20):
-            V = rng.normal(size=(s, s)) + 2.0 * np.eye(s)
-            A = V @ np.diag(rng.uniform(-3, 3, s)) @ np.linalg.inv(V)
-            A += np.triu(5.0 * rng.normal(size=(s, s)), 1)
-            A *= rng.uniform(5.4, 10.7) / np.abs(A).sum(axis=0).max()
-            err = _rel(_runtime.small_expm(A[None])[0], _expm_long_double(A))
-            assert err <= 1e-14, f"expm s={s}: relative error {err:.3g} to the series"
 
 
 def test_eigvals_equal_numpy():

@@ -103,22 +103,11 @@ def are(pb: Problem, check: bool) -> np.ndarray | None:
     return np.array(out)
 
 
-# Higham (2005): below the 1-norm 5.37 the [13/13] Pade approximant needs no squaring; the
-# compiled expm is used up to one squaring
-_EXPM_COMPILED = 2.0 * 5.371920351148152
-
-
 def expm(M: np.ndarray) -> np.ndarray:
-    """e^M for every matrix of a stack (..., s, s): compiled (bindings/small_solve.cpp: Pade
-    13 with scaling and squaring, without scipy.linalg.expm's ~0.1 ms of argument handling per
-    call) where every 1-norm is at most _EXPM_COMPILED, scipy's otherwise. Beyond it the
-    compiled squarings lose digits that scipy's choice of scaling keeps (2e-11 against 4e-16 on
-    a stiff plant's Hamiltonian of norm 4e5); within it both are within 1e-14 of a long-double
-    series (tests/test_solver_small.py; the benchmark's Hamiltonian has norm 10)."""
-    if np.abs(M).sum(axis=-2).max() <= _EXPM_COMPILED:  # False for NaN
-        E = _runtime.small_expm(M)
-        if E is not None:
-            return E
+    """e^M for every matrix of a stack (..., s, s): scipy's. (Eigen's Pade expm, tried compiled,
+    was as close in norm but lost up to 1e-6 relative in the small entries of the Hamiltonian
+    steps, x <- lam and the reference columns, and with them 2.7e-12 of h against the exact
+    per-step loop, where scipy's gives 2e-14: tests/test_solver_small.py.)"""
     return scipy_expm(M)
 
 
