@@ -127,13 +127,9 @@ def _loop_discrete(pl, q, p, s, r, x0, T):
     return G, hs[:N], uff, x
 
 
-@pytest.mark.parametrize("case", PROBLEMS, ids=[c[0] for c in PROBLEMS])
-@pytest.mark.parametrize("method", ["continuous", "discrete"])
-def test_finite_horizon_equals_per_step_loops(case, method):
-    _, pls, q, p, s, x0, N, rng = case
-    T = 0.01
+def _equals_the_loops(pls, q, p, s, x0, ref, T, method):
+    """solve's G, h, u_ff and x_opt on every axis against the per-step loop of the method."""
     n, m = pls[0].n, pls[0].m
-    ref = _reference(N, T, rng)
     Q, P, S = _weights(q, p, s, n, m)
     sol = lqtrack.solve(pls, ref, Q=Q, P=P, S=S, method=method, x0=x0)
     loop = _loop_continuous if method == "continuous" else _loop_discrete
@@ -143,6 +139,14 @@ def test_finite_horizon_equals_per_step_loops(case, method):
         _close(sol.h[:, j], h, f"h axis {j}")
         _close(sol.u_ff[:, j], uff, f"u_ff axis {j}")
         _close(sol.x_opt[:, j], x, f"x_opt axis {j}")
+
+
+@pytest.mark.parametrize("case", PROBLEMS, ids=[c[0] for c in PROBLEMS])
+@pytest.mark.parametrize("method", ["continuous", "discrete"])
+def test_finite_horizon_equals_per_step_loops(case, method):
+    _, pls, q, p, s, x0, N, rng = case
+    T = 0.01
+    _equals_the_loops(pls, q, p, s, x0, _reference(N, T, rng), T, method)
 
 
 @pytest.mark.parametrize("case", PROBLEMS, ids=[c[0] for c in PROBLEMS])
@@ -206,9 +210,9 @@ def _small_matrices(rng):
 def test_the_tracking_step_keeps_the_exact_loops_digits():
     """The 1 kHz double integrator at q = 1e4 on a saw-tooth (the benchmark's problem, where
     the time-varying window covers 2600 samples): h and G agree with the exact per-step loop
-    to 1e-13 and 2e-13 of their scale. The steps' small entries matter here: Eigen's Pade exponential,
-    tried in place of scipy's, was as close in norm but lost up to 1e-6 relative in them, and
-    with them 2.7e-12 of h."""
+    to 1e-13 and 2e-13 of their scale. The steps' small entries matter here: Eigen's Pade
+    exponential, tried in place of scipy's, was as close in norm but lost up to 1e-6 relative
+    in them, and with them 2.7e-12 of h."""
     T, N = 0.001, 6000
     ref = refs.sawtooth(0.5, 0.5, 1, T, t_start=0.5, t_end=(N - 1) * T)
     r = np.asarray(ref.r)[:, 0]
@@ -339,16 +343,7 @@ def test_nine_states_take_the_numpy_window_path_and_equal_the_loops(method):
     pls = [_plant(rng, n, m, "stable") for _ in range(J)]
     q, p, s = 10.0 ** rng.uniform(0, 2, J), rng.uniform(0.5, 2.0, J), rng.uniform(0, 3, J)
     x0 = rng.normal(size=(J, n))
-    ref = _reference(N, T, rng)
-    Q, P, S = _weights(q, p, s, n, m)
-    sol = lqtrack.solve(pls, ref, Q=Q, P=P, S=S, method=method, x0=x0)
-    loop = _loop_continuous if method == "continuous" else _loop_discrete
-    for j in range(J):
-        G, h, uff, x = loop(pls[j], q[j], p[j], s[j], np.asarray(ref.r)[:, j], x0[j], T)
-        _close(sol.G[:, j], G, f"G axis {j}")
-        _close(sol.h[:, j], h, f"h axis {j}")
-        _close(sol.u_ff[:, j], uff, f"u_ff axis {j}")
-        _close(sol.x_opt[:, j], x, f"x_opt axis {j}")
+    _equals_the_loops(pls, q, p, s, x0, _reference(N, T, rng), T, method)
 
 
 def test_window_residuals_are_inf_on_a_non_finite_step():
