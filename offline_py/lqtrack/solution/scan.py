@@ -157,8 +157,8 @@ def _recur(A: np.ndarray, terms: list, out: np.ndarray, spec: list) -> list[bool
     warm = np.zeros((w + 1, *out.shape[1:]))  # states s-w..s from zero at s-w
     _runtime.scan_recur(A, [(M, X[s - w : s]) for M, X in terms], warm, [])
     out[s] = warm[w]
-    tail = _executor().submit(_runtime.scan_recur, A, [(M, X[s:]) for M, X in terms], out[s:],
-                        _part(spec, s, L + 1))
+    tail = _executor().submit(_runtime.scan_recur, A, [(M, X[s:]) for M, X in terms],
+                              out[s:], _part(spec, s, L + 1))
     head = _runtime.scan_recur(A, [(M, X[: s - 1]) for M, X in terms], out[:s],
                                _part(spec, 0, s))
     return [a and b for a, b in zip(head, tail.result(), strict=True)]
