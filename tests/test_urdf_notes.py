@@ -49,6 +49,13 @@ def _lqtrack(*args: object) -> Result:
     return Result(code, out.getvalue(), err.getvalue())
 
 
+def _refusal(*args: object) -> list[str]:
+    """The stderr lines of `lqtrack ARGS`, which must exit 2 without a traceback."""
+    res = _lqtrack(*args)
+    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
+    return res.stderr.strip().splitlines()
+
+
 def _closed_loop(tables) -> tuple[np.ndarray, np.ndarray]:
     """x (N, J, 2), u (N, J) of u_k = G_k x_k + u_ff_k on each axis's double integrator, exact
     at the sampling instants under the held u, from rest at the reference's first point."""
@@ -217,10 +224,9 @@ def test_a_predicted_run_beyond_an_effort_is_refused_naming_joint_and_time(fast)
     test's own rnea finds them on the predicted run of the tables made anyway."""
     arm, tmp = fast["arm"], fast["tmp"]
     job = _ur5_job(tmp, "stiff", 1.0, Q=1.0e8)
-    res = _lqtrack("check", job)
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
-    line = res.stderr.strip()
-    assert "\n" not in line, line
+    lines = _refusal("check", job)
+    assert len(lines) == 1, lines
+    line = lines[0]
     got = re.fullmatch(r"lqtrack check: error: (\S+): run 'lq': the predicted run asks torque "
                        r"(\S+) N m of joint (\w+) at t = (\S+) s, beyond the URDF's effort (\S+) "
                        r"N m: slow the reference \(or \[design\]\) or raise the limit", line)
@@ -263,10 +269,9 @@ def test_an_ik_failure_on_the_predicted_path_names_the_job_once(fast):
     (tmp / "ur5_cut.urdf").write_text(head + text[at:at + limit_tag.start()] + tag
                                       + text[at + limit_tag.end():])
     job = _ur5_job(tmp, "cut", 1.0, urdf="ur5_cut.urdf")
-    res = _lqtrack("check", job)
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
-    line = res.stderr.strip()
-    assert "\n" not in line and line.count(str(job)) == 1, line
+    lines = _refusal("check", job)
+    assert len(lines) == 1 and lines[0].count(str(job)) == 1, lines
+    line = lines[0]
     past = q[:, j] > limit if side == "upper" else q[:, j] < limit
     k = int(np.argmax(past))
     got = re.fullmatch(rf"lqtrack check: error: {re.escape(str(job))}: run 'lq': the predicted "
@@ -383,9 +388,7 @@ def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path
     # peak speed: both refused, each in its unit
     slow = _lift_job(tmp_path, "slow", effort=0.5 * (peak[0] + 3.0 * 9.81),
                      velocity=0.5 * speed[0])
-    res = _lqtrack("check", slow)
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
-    lines = res.stderr.strip().splitlines()
+    lines = _refusal("check", slow)
     assert len(lines) == 2, lines
     assert re.search(rf"run 'lq': the predicted run asks force -?{peak[0]:.4g} N of joint lift "
                      rf"at t = \S+ s, beyond the URDF's effort \S+ N: ", lines[0]), lines
@@ -395,9 +398,7 @@ def test_a_prismatic_joint_is_reported_in_newtons_and_metres_per_second(tmp_path
     keep = _lift_job(tmp_path, "keep", effort=0.5 * (peak[0] + 3.0 * 9.81),
                      velocity=0.5 * speed[0],
                      design='\n[design]\ntolerance = 0.005\ntiming = "keep"\n')
-    res = _lqtrack("design", keep, "-o", tmp_path / "d")
-    assert res.returncode == 2 and "Traceback" not in res.stderr, res.stderr
-    lines = res.stderr.strip().splitlines()
+    lines = _refusal("design", keep, "-o", tmp_path / "d")
     assert len(lines) == 2, lines
     assert re.search(r"the URDF's effort = \S+ N \(held to .* the predicted \|tau\| is \S+ N on "
                      r"joint lift ", lines[0]), lines
